@@ -1,0 +1,434 @@
+//! The raw iceoryx2 ping-pong baseline between two processes: 64-byte samples over
+//! publish-subscribe, the receiver woken either by an iceoryx2 event (a blocking listener, what
+//! the runtime does by default) or by busy-polling its subscriber (the upstream benchmarks' way).
+//!
+//! Each sample carries CLOCK_MONOTONIC stamps written by both sides (one clock for the whole
+//! machine), so the two one-way legs are measured directly, not halved from a round trip.
+//! Pacing: back to back (what upstream measures: the cores never idle) or one ping per period
+//! at a loop rate (what the loop sees: the receiver's core may idle between samples and has to
+//! wake up — the larger cost on a VM).
+//!
+//! The initiator lives in the measuring process (`hysteron bench`), the responder in a child
+//! process (`hysteron bench-peer`) that the launcher starts; this module holds both sides but
+//! starts no process.
+//!
+//! ```no_run
+//! use bench::ipc::{Initiator, PingPongConfig, WakeMode, new_tag};
+//! let tag = new_tag();
+//! let mut init = Initiator::open(&tag, WakeMode::Event).unwrap();
+//! // ... start `hysteron bench-peer --tag <tag> --mode event` here ...
+//! let r = init.run(&PingPongConfig { rate_hz: Some(1000.0), duration_s: 1.0, core: Some(0), fifo: true }).unwrap();
+//! println!("{:?}", r.one_way.summary());
+//! ```
+
+use std::time::Duration;
+
+use anyhow::{anyhow, bail, Context, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+use crate::hist::Distribution;
+use crate::rt::{self, RtOutcome};
+
+/// The 64-byte sample of the ping-pong: the size of the runtime's `SensorSample` order.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct Ping {
+    pub seq: u64,
+    /// Initiator's CLOCK_MONOTONIC at send.
+    pub sent_ns: u64,
+    /// Responder's CLOCK_MONOTONIC when it had the ping in hand (zero on the way out).
+    pub peer_received_ns: u64,
+    /// Responder's CLOCK_MONOTONIC at its send.
+    pub peer_sent_ns: u64,
+    /// Filler up to 64 bytes, so the copy into shared memory is the size that matters.
+    pub filler: [u64; 4],
+}
+
+const _: () = assert!(core::mem::size_of::<Ping>() == 64);
+
+/// Sequence number that tells the responder to exit.
+pub const STOP_SEQ: u64 = u64::MAX;
+
+/// How the receiving side of each leg wakes up.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WakeMode {
+    /// Blocks on an iceoryx2 listener; the sender notifies after each sample.
+    Event,
+    /// Spins on the subscriber; no notification is sent.
+    Poll,
+}
+
+impl WakeMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WakeMode::Event => "event",
+            WakeMode::Poll => "poll",
+        }
+    }
+
+    pub fn parse(s: &str) -> Result<WakeMode> {
+        match s {
+            "event" => Ok(WakeMode::Event),
+            "poll" => Ok(WakeMode::Poll),
+            other => bail!("unknown ping-pong mode `{other}`: use `event` or `poll`"),
+        }
+    }
+}
+
+/// A tag unique on this machine (pid and monotonic time), so parallel runs never share services.
+pub fn new_tag() -> String {
+    format!("{}-{}", std::process::id(), rt::monotonic_ns())
+}
+
+fn service_name(tag: &str, leg: &str, kind: &str) -> Result<ServiceName> {
+    let s = format!("hysteron-bench/{tag}/{leg}/{kind}");
+    ServiceName::new(&s).map_err(|e| anyhow!("invalid iceoryx2 service name `{s}`: {e:?}"))
+}
+
+/// One side's ports: it publishes on `out_leg` and subscribes to `in_leg`.
+struct Ports {
+    _node: Node<ipc::Service>,
+    publisher: Publisher<ipc::Service, Ping, ()>,
+    subscriber: Subscriber<ipc::Service, Ping, ()>,
+    notifier: Option<Notifier<ipc::Service>>,
+    listener: Option<Listener<ipc::Service>>,
+    mode: WakeMode,
+}
+
+impl Ports {
+    fn open(tag: &str, out_leg: &str, in_leg: &str, mode: WakeMode) -> Result<Ports> {
+        set_log_level(LogLevel::Error);
+        // Signal handling off: SIGTERM/SIGINT keep their default meaning for both processes.
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow!("creating the iceoryx2 node: {e:?}"))?;
+        // Residue of a killed earlier run would otherwise hold shared memory forever.
+        let _ = node.try_cleanup_dead_nodes();
+        let pubsub = |leg: &str| {
+            node.service_builder(&service_name(tag, leg, "data")?)
+                .publish_subscribe::<Ping>()
+                .max_publishers(1)
+                .max_subscribers(1)
+                .history_size(0)
+                .subscriber_max_buffer_size(1)
+                .enable_safe_overflow(true)
+                .open_or_create()
+                .map_err(|e| anyhow!("opening the ping-pong service `{leg}`: {e:?}"))
+        };
+        let out_service = pubsub(out_leg)?;
+        let in_service = pubsub(in_leg)?;
+        let publisher = out_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow!("creating the publisher: {e:?}"))?;
+        let subscriber = in_service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("creating the subscriber: {e:?}"))?;
+        let (notifier, listener) = match mode {
+            WakeMode::Poll => (None, None),
+            WakeMode::Event => {
+                let event = |leg: &str| {
+                    node.service_builder(&service_name(tag, leg, "wake")?)
+                        .event()
+                        .max_notifiers(1)
+                        .max_listeners(1)
+                        .open_or_create()
+                        .map_err(|e| anyhow!("opening the wake-up event `{leg}`: {e:?}"))
+                };
+                let notifier = event(out_leg)?
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| anyhow!("creating the notifier: {e:?}"))?;
+                let listener = event(in_leg)?
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| anyhow!("creating the listener: {e:?}"))?;
+                (Some(notifier), Some(listener))
+            }
+        };
+        Ok(Ports {
+            _node: node,
+            publisher,
+            subscriber,
+            notifier,
+            listener,
+            mode,
+        })
+    }
+
+    #[inline]
+    fn send(&self, ping: Ping) -> Result<()> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| anyhow!("loaning a sample: {e:?}"))?;
+        sample
+            .write_payload(ping)
+            .send()
+            .map_err(|e| anyhow!("sending a sample: {e:?}"))?;
+        if let Some(n) = &self.notifier {
+            n.notify().map_err(|e| anyhow!("notifying: {e:?}"))?;
+        }
+        Ok(())
+    }
+
+    /// The next sample, waiting at most `timeout_ns` in the configured way.
+    #[inline]
+    fn receive(&self, timeout_ns: u64) -> Result<Option<Ping>> {
+        let deadline = rt::monotonic_ns() + timeout_ns;
+        loop {
+            if let Some(s) = self
+                .subscriber
+                .receive()
+                .map_err(|e| anyhow!("receiving: {e:?}"))?
+            {
+                return Ok(Some(*s));
+            }
+            let now = rt::monotonic_ns();
+            if now >= deadline {
+                return Ok(None);
+            }
+            match (&self.listener, self.mode) {
+                (Some(l), WakeMode::Event) => {
+                    // A notification that raced ahead of an already-consumed sample only makes
+                    // this return early; the loop then blocks again.
+                    l.timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+                        .map_err(|e| anyhow!("waiting for the wake-up event: {e:?}"))?;
+                }
+                _ => std::hint::spin_loop(),
+            }
+        }
+    }
+}
+
+/// How to pace and place the initiator.
+#[derive(Clone, Debug)]
+pub struct PingPongConfig {
+    /// One ping per period at this rate; `None` sends the next ping as soon as the pong is back.
+    pub rate_hz: Option<f64>,
+    pub duration_s: f64,
+    pub core: Option<usize>,
+    /// SCHED_FIFO for the initiator (ignored for back-to-back busy-poll, see `run`).
+    pub fifo: bool,
+}
+
+#[derive(Clone, Debug)]
+pub struct PingPongResult {
+    pub mode: WakeMode,
+    pub rate_hz: Option<f64>,
+    /// Initiator → responder.
+    pub forward: Distribution,
+    /// Responder → initiator.
+    pub backward: Distribution,
+    /// Both legs together: the one-way latency distribution.
+    pub one_way: Distribution,
+    /// Send to pong in hand, as the initiator sees it (includes the responder's turnaround).
+    pub round_trip: Distribution,
+    /// Pings whose pong did not come back within the timeout.
+    pub lost: u64,
+    pub rt: RtOutcome,
+}
+
+/// The measuring side.
+pub struct Initiator {
+    ports: Ports,
+}
+
+impl Initiator {
+    pub fn open(tag: &str, mode: WakeMode) -> Result<Initiator> {
+        Ok(Initiator {
+            ports: Ports::open(tag, "a2b", "b2a", mode)?,
+        })
+    }
+
+    /// Waits until the responder answers (it may still be starting), then measures.
+    pub fn run(&mut self, cfg: &PingPongConfig) -> Result<PingPongResult> {
+        let ports = &self.ports;
+        let mode = ports.mode;
+        // A back-to-back busy-poll spins the whole time; under SCHED_FIFO the kernel throttles it
+        // to sched_rt_runtime_us (95 %) of every second and the baseline would show 50 ms
+        // stalls that are an artefact of the measurement, so it stays at normal priority.
+        let fifo = cfg.fifo && !(mode == WakeMode::Poll && cfg.rate_hz.is_none());
+        let rt_outcome = rt::setup_thread(cfg.core, fifo);
+
+        handshake(ports)?;
+
+        let label = match cfg.rate_hz {
+            Some(r) => format!("ipc {} {} Hz", mode.as_str(), r),
+            None => format!("ipc {} back-to-back", mode.as_str()),
+        };
+        let mut forward = Distribution::new(&format!("{label} forward"));
+        let mut backward = Distribution::new(&format!("{label} backward"));
+        let mut round_trip = Distribution::new(&format!("{label} round trip"));
+        let mut lost = 0u64;
+        let period_ns = cfg.rate_hz.map(|r| (1e9 / r).round() as u64);
+        let timeout_ns = period_ns.map(|p| (10 * p).max(100_000_000)).unwrap_or(100_000_000);
+        let start = rt::monotonic_ns() + period_ns.unwrap_or(0);
+        let end = start + (cfg.duration_s * 1e9) as u64;
+        let mut seq = 1u64;
+        loop {
+            if let Some(p) = period_ns {
+                let deadline = start + (seq - 1) * p;
+                if deadline >= end {
+                    break;
+                }
+                rt::sleep_until_ns(deadline);
+            } else if rt::monotonic_ns() >= end {
+                break;
+            }
+            let sent = rt::monotonic_ns();
+            ports.send(Ping {
+                seq,
+                sent_ns: sent,
+                ..Ping::default()
+            })?;
+            // Stale pongs (from a ping counted as lost) are skipped by their sequence number.
+            loop {
+                match ports.receive(timeout_ns)? {
+                    Some(pong) if pong.seq == seq => {
+                        let now = rt::monotonic_ns();
+                        forward.record_ns(pong.peer_received_ns.saturating_sub(pong.sent_ns));
+                        backward.record_ns(now.saturating_sub(pong.peer_sent_ns));
+                        round_trip.record_ns(now.saturating_sub(sent));
+                        break;
+                    }
+                    Some(_) => continue,
+                    None => {
+                        lost += 1;
+                        if lost > 100 {
+                            bail!("the ping-pong peer stopped answering ({lost} pings lost)");
+                        }
+                        break;
+                    }
+                }
+            }
+            seq += 1;
+        }
+        // Tell the responder to leave; it may already be gone, which is fine.
+        let _ = ports.send(Ping {
+            seq: STOP_SEQ,
+            ..Ping::default()
+        });
+        if rt_outcome.sched_fifo {
+            rt::sched_other();
+        }
+        let mut one_way = Distribution::new(&format!("{label} one-way"));
+        one_way.merge(&forward);
+        one_way.merge(&backward);
+        Ok(PingPongResult {
+            mode,
+            rate_hz: cfg.rate_hz,
+            forward,
+            backward,
+            one_way,
+            round_trip,
+            lost,
+            rt: rt_outcome,
+        })
+    }
+}
+
+/// Pings with sequence 0 every 10 ms until one comes back: the responder is up and connected.
+fn handshake(ports: &Ports) -> Result<()> {
+    let give_up = rt::monotonic_ns() + 20_000_000_000;
+    while rt::monotonic_ns() < give_up {
+        ports.send(Ping::default())?;
+        if let Some(p) = ports.receive(10_000_000)? {
+            if p.seq == 0 {
+                // Drain any duplicate answers to the repeated handshake pings.
+                while ports.receive(2_000_000)?.is_some() {}
+                return Ok(());
+            }
+        }
+    }
+    Err(anyhow!(
+        "the ping-pong peer did not answer within 20 s (is `hysteron bench-peer` running?)"
+    ))
+}
+
+/// The answering side: echoes every ping with its own stamps until told to stop, or until
+/// nothing has arrived for `idle_timeout` (the initiator died).
+pub fn run_responder(
+    tag: &str,
+    mode: WakeMode,
+    core: Option<usize>,
+    fifo: bool,
+    idle_timeout: Duration,
+) -> Result<RtOutcome> {
+    let ports = Ports::open(tag, "b2a", "a2b", mode).context("opening the responder's ports")?;
+    // The busy-polling responder spins for the whole run: see `Initiator::run` on throttling.
+    let rt_outcome = rt::setup_thread(core, fifo && mode == WakeMode::Event);
+    let idle_ns = idle_timeout.as_nanos() as u64;
+    let mut last_ping = rt::monotonic_ns();
+    loop {
+        let Some(ping) = ports.receive(100_000_000)? else {
+            if rt::monotonic_ns() - last_ping > idle_ns {
+                bail!("no ping for {idle_timeout:?}: the initiator is gone");
+            }
+            continue;
+        };
+        let received = rt::monotonic_ns();
+        last_ping = received;
+        if ping.seq == STOP_SEQ {
+            return Ok(rt_outcome);
+        }
+        ports.send(Ping {
+            peer_received_ns: received,
+            peer_sent_ns: rt::monotonic_ns(),
+            ..ping
+        })?;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ping_pong_in_threads(mode: WakeMode, rate: Option<f64>) -> PingPongResult {
+        let tag = format!("test-{}-{}", mode.as_str(), new_tag());
+        let mut init = Initiator::open(&tag, mode).unwrap();
+        let t = tag.clone();
+        let peer = std::thread::spawn(move || {
+            run_responder(&t, mode, None, false, Duration::from_secs(10)).unwrap()
+        });
+        let r = init
+            .run(&PingPongConfig {
+                rate_hz: rate,
+                duration_s: 0.2,
+                core: None,
+                fifo: false,
+            })
+            .unwrap();
+        peer.join().unwrap();
+        r
+    }
+
+    #[test]
+    fn event_ping_pong_at_a_rate_counts_every_period() {
+        let r = ping_pong_in_threads(WakeMode::Event, Some(500.0));
+        assert_eq!(r.round_trip.len() + r.lost, 100);
+        assert_eq!(r.one_way.len(), 2 * r.round_trip.len());
+        let s = r.round_trip.summary();
+        assert!(s.max >= r.forward.summary().p50, "{s:?}");
+    }
+
+    #[test]
+    fn poll_ping_pong_back_to_back_measures_many() {
+        let r = ping_pong_in_threads(WakeMode::Poll, None);
+        assert!(r.round_trip.len() > 10, "{}", r.round_trip.len());
+        assert_eq!(r.forward.len(), r.backward.len());
+    }
+
+    #[test]
+    fn modes_parse() {
+        assert_eq!(WakeMode::parse("event").unwrap(), WakeMode::Event);
+        assert_eq!(WakeMode::parse("poll").unwrap(), WakeMode::Poll);
+        assert!(WakeMode::parse("spin").is_err());
+    }
+}

@@ -1,0 +1,13 @@
+//! The measurement and reporting pieces of `hysteron bench` (issue 7): compute timing of the
+//! real controller, the baseline timer loop, the raw iceoryx2 ping-pong, CPU use from `/proc`,
+//! HdrHistogram `.hgrm` files, plots, `bench.json` / `bench.md`, and the verdict.
+//!
+//! The crate starts no process: the `hysteron` binary spawns the ping-pong peer and the loop's
+//! launcher and hands their results here.
+
+pub mod cpu;
+pub mod hgrm;
+pub mod hist;
+pub mod ipc;
+pub mod rt;
+pub mod timer;

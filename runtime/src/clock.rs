@@ -1,0 +1,145 @@
+//! The fixed-rate clock: absolute deadlines on CLOCK_MONOTONIC.
+//!
+//! Deadlines sit on the grid `start + k·period`, so the loop never drifts: a late wake-up
+//! shortens the next sleep instead of shifting every later period. `clock_nanosleep` with
+//! `TIMER_ABSTIME` is the only syscall of the wait.
+//!
+//! ```
+//! use runtime::clock::{now_ns, PeriodicClock};
+//! let mut clock = PeriodicClock::new(1_000_000, now_ns()); // 1 kHz
+//! let w = clock.wait_next();
+//! assert_eq!(w.seq, 0);
+//! assert!(now_ns() >= w.deadline_ns);
+//! ```
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// CLOCK_MONOTONIC in nanoseconds (vDSO, no syscall on Linux).
+#[inline]
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid pointer to a timespec on the stack.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleep until the absolute CLOCK_MONOTONIC time `deadline_ns`; returns early only when
+/// `stop` becomes true while interrupted by a signal.
+#[inline]
+pub fn sleep_until_ns(deadline_ns: u64, stop: &AtomicBool) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: valid timespec; remaining time is not needed with TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR || stop.load(Ordering::Relaxed) {
+            return;
+        }
+    }
+}
+
+/// One wake-up of [`PeriodicClock`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wake {
+    /// Period index.
+    pub seq: u64,
+    /// The scheduled deadline of this period.
+    pub deadline_ns: u64,
+    /// How late the thread actually woke up (timer latency).
+    pub late_ns: u64,
+}
+
+/// Absolute-deadline periodic clock.
+#[derive(Debug, Clone, Copy)]
+pub struct PeriodicClock {
+    period_ns: u64,
+    start_ns: u64,
+    seq: u64,
+}
+
+impl PeriodicClock {
+    /// A clock whose period 0 is due at `start_ns`.
+    pub fn new(period_ns: u64, start_ns: u64) -> Self {
+        assert!(period_ns > 0, "period must be positive");
+        Self {
+            period_ns,
+            start_ns,
+            seq: 0,
+        }
+    }
+
+    /// The period in ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Deadline of period `seq`.
+    pub fn deadline(&self, seq: u64) -> u64 {
+        self.start_ns + seq * self.period_ns
+    }
+
+    /// Sleep until the next deadline and advance. A wake-up more than a period late still
+    /// returns the next grid point (the caller counts it as an overrun); it never skips one,
+    /// so the simulated time stays tied to the period count.
+    pub fn wait_next(&mut self) -> Wake {
+        static NEVER: AtomicBool = AtomicBool::new(false);
+        self.wait_next_or_stop(&NEVER)
+    }
+
+    /// Like [`PeriodicClock::wait_next`], but a signal that sets `stop` cuts the sleep short.
+    pub fn wait_next_or_stop(&mut self, stop: &AtomicBool) -> Wake {
+        let deadline_ns = self.deadline(self.seq);
+        sleep_until_ns(deadline_ns, stop);
+        let now = now_ns();
+        let w = Wake {
+            seq: self.seq,
+            deadline_ns,
+            late_ns: now.saturating_sub(deadline_ns),
+        };
+        self.seq += 1;
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn deadlines_are_on_a_grid() {
+        let c = PeriodicClock::new(250_000, 1_000);
+        assert_eq!(c.deadline(0), 1_000);
+        assert_eq!(c.deadline(4), 1_001_000);
+    }
+
+    #[test]
+    fn waits_never_return_before_the_deadline() {
+        let start = now_ns();
+        let mut c = PeriodicClock::new(200_000, start);
+        for k in 0..5 {
+            let w = c.wait_next();
+            assert_eq!(w.seq, k);
+            assert!(now_ns() >= w.deadline_ns);
+            assert_eq!(w.deadline_ns, start + k * 200_000);
+        }
+    }
+
+    #[test]
+    fn monotonic_clock_advances() {
+        let a = now_ns();
+        let b = now_ns();
+        assert!(b >= a);
+    }
+}

@@ -1,0 +1,10 @@
+//! The hysteron runtime: fixed-layout samples over iceoryx2 shared memory, the fixed-rate
+//! clock, the plant/controller/estimator node processes and the `hysteron` launcher.
+//!
+//! See `ARCHITECTURE.md` at the workspace root for the process and sample map.
+
+pub mod clock;
+pub mod rt;
+pub mod samples;
+pub mod signals;
+pub mod transport;

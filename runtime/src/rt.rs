@@ -1,0 +1,120 @@
+//! Real-time set-up of a node process: core pinning, SCHED_FIFO and mlockall, each applied
+//! when the process is permitted and reported (one warning per process) when it is not.
+//!
+//! ```
+//! use runtime::rt::{apply, RtRequest};
+//! let got = apply("doc", &RtRequest { core: None, fifo_priority: 0, mlockall: false });
+//! assert!(!got.fifo);
+//! ```
+
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// What a node asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RtRequest {
+    /// Core to pin to, if any.
+    pub core: Option<usize>,
+    /// SCHED_FIFO priority 1..=99; 0 keeps the normal scheduler.
+    pub fifo_priority: i32,
+    /// Lock current and future pages (no page faults in the loop).
+    pub mlockall: bool,
+}
+
+/// What the node got; written into the node's report.
+#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq)]
+pub struct RtOutcome {
+    /// Pinned core, if pinning succeeded.
+    pub core: Option<usize>,
+    /// SCHED_FIFO active.
+    pub fifo: bool,
+    /// Priority in effect (0 if not FIFO).
+    pub priority: i32,
+    /// mlockall succeeded.
+    pub mlocked: bool,
+    /// Human-readable reasons for anything that was asked for and not granted.
+    pub warnings: Vec<String>,
+}
+
+static WARNED: AtomicBool = AtomicBool::new(false);
+
+/// Apply `req` to the calling thread/process. Never fails: a refused request is recorded in
+/// [`RtOutcome::warnings`] and printed once per process.
+pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
+    let mut out = RtOutcome::default();
+    if let Some(core) = req.core {
+        let ids = core_affinity::get_core_ids().unwrap_or_default();
+        match ids.iter().find(|c| c.id == core) {
+            Some(id) if core_affinity::set_for_current(*id) => out.core = Some(core),
+            Some(_) => out.warnings.push(format!("could not pin to core {core}")),
+            None => out
+                .warnings
+                .push(format!("core {core} does not exist on this machine")),
+        }
+    }
+    if req.fifo_priority > 0 {
+        let param = libc::sched_param {
+            sched_priority: req.fifo_priority,
+        };
+        // SAFETY: plain syscall on the calling thread with a valid sched_param.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            out.fifo = true;
+            out.priority = req.fifo_priority;
+        } else {
+            out.warnings.push(format!(
+                "SCHED_FIFO {} refused ({}); running at normal priority",
+                req.fifo_priority,
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    if req.mlockall {
+        // SAFETY: plain syscall.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc == 0 {
+            out.mlocked = true;
+        } else {
+            out.warnings.push(format!(
+                "mlockall refused ({}); page faults may add latency",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    if !out.warnings.is_empty() && !WARNED.swap(true, Ordering::Relaxed) {
+        eprintln!("hysteron {role}: warning: {}", out.warnings.join("; "));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nothing_requested_nothing_done() {
+        let got = apply(
+            "test",
+            &RtRequest {
+                core: None,
+                fifo_priority: 0,
+                mlockall: false,
+            },
+        );
+        assert_eq!(got, RtOutcome::default());
+    }
+
+    #[test]
+    fn missing_core_is_reported_not_fatal() {
+        let got = apply(
+            "test",
+            &RtRequest {
+                core: Some(100_000),
+                fifo_priority: 0,
+                mlockall: false,
+            },
+        );
+        assert_eq!(got.core, None);
+        assert!(got.warnings[0].contains("100000"));
+    }
+}

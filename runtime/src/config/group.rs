@@ -1,0 +1,511 @@
+//! The runtime's own tables: `[group]` (name, rate, duration, mode, cores, scheduling, wake-up,
+//! supervision) and `[record]`.
+//!
+//! ```
+//! use runtime::config::group::{GroupConfig, Mode};
+//! let g: GroupConfig = toml::from_str("name = \"a\"\nrate_hz = 1000\nduration_s = 2\nmode = \"lockstep\"").unwrap();
+//! assert_eq!(g.mode, Mode::Lockstep);
+//! assert_eq!(g.cycles(), 2000);
+//! g.validate().unwrap();
+//! ```
+
+use crate::wake::WakeStrategy;
+use plant::ParamError;
+use serde::de::{self, Deserializer, Visitor};
+use serde::{Deserialize, Serialize, Serializer};
+use std::fmt;
+
+/// `group.mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// The plant is the clock; late commands are counted misses.
+    Realtime,
+    /// The plant waits for each answer; bit-identical, as fast as possible.
+    Lockstep,
+}
+
+impl Mode {
+    /// The TOML name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        }
+    }
+}
+
+/// A core to pin to, or `"none"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pin {
+    /// Leave the process to the scheduler.
+    None,
+    /// Pin to this core id.
+    Core(usize),
+}
+
+impl Pin {
+    /// The core id, if pinned.
+    pub fn core(self) -> Option<usize> {
+        match self {
+            Pin::None => None,
+            Pin::Core(c) => Some(c),
+        }
+    }
+}
+
+impl Serialize for Pin {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Pin::None => s.serialize_str("none"),
+            Pin::Core(c) => s.serialize_u64(*c as u64),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Pin {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = Pin;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a core id (integer >= 0) or \"none\"")
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Pin, E> {
+                if v < 0 {
+                    Err(E::custom(format!(
+                        "core id {v} is negative; give a core id >= 0 or \"none\""
+                    )))
+                } else {
+                    Ok(Pin::Core(v as usize))
+                }
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Pin, E> {
+                Ok(Pin::Core(v as usize))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<Pin, E> {
+                if v == "none" {
+                    Ok(Pin::None)
+                } else {
+                    Err(E::custom(format!(
+                        "\"{v}\" is not a core; give a core id (integer >= 0) or \"none\""
+                    )))
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// `[group.cores]`: default plant on core 0, controller on core 1, the rest unpinned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Cores {
+    /// Core of the plant process.
+    pub plant: Pin,
+    /// Core of the controller process.
+    pub controller: Pin,
+    /// Core of the estimator process.
+    pub estimator: Pin,
+}
+
+impl Default for Cores {
+    fn default() -> Self {
+        Cores {
+            plant: Pin::Core(0),
+            controller: Pin::Core(1),
+            estimator: Pin::None,
+        }
+    }
+}
+
+/// `[group.scheduling]`: SCHED_FIFO for plant and controller when permitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scheduling {
+    /// SCHED_FIFO priority of plant and controller, 1..=99; 0 = normal scheduler.
+    pub fifo_priority: i32,
+    /// mlockall in plant and controller.
+    pub mlockall: bool,
+}
+
+impl Default for Scheduling {
+    fn default() -> Self {
+        Scheduling {
+            fifo_priority: 80,
+            mlockall: true,
+        }
+    }
+}
+
+/// `group.wake.strategy`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WakeKind {
+    /// Sleep until just before the sample, spin a bounded window, then block.
+    Hybrid,
+    /// Block on the iceoryx2 listener.
+    Event,
+    /// Spin (a whole core).
+    Busy,
+}
+
+/// `[group.wake]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WakeConfig {
+    /// How the controller (and the plant, for the command) waits.
+    pub strategy: WakeKind,
+    /// Hybrid: stop sleeping this long before the expected sample, µs.
+    pub lead_us: f64,
+    /// Hybrid: spin at most this long, µs, before blocking.
+    pub spin_us: f64,
+}
+
+impl Default for WakeConfig {
+    fn default() -> Self {
+        WakeConfig {
+            strategy: WakeKind::Hybrid,
+            lead_us: 30.0,
+            spin_us: 100.0,
+        }
+    }
+}
+
+impl WakeConfig {
+    /// As a [`WakeStrategy`].
+    pub fn strategy(&self) -> WakeStrategy {
+        match self.strategy {
+            WakeKind::Hybrid => WakeStrategy::Hybrid {
+                lead_ns: (self.lead_us * 1e3) as u64,
+                spin_ns: (self.spin_us * 1e3) as u64,
+            },
+            WakeKind::Event => WakeStrategy::Event,
+            WakeKind::Busy => WakeStrategy::Busy,
+        }
+    }
+}
+
+/// Restart policy of one node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Policy {
+    /// A node that exits ends the run.
+    #[serde(rename = "never")]
+    Never,
+    /// A node that exits unexpectedly is started again, up to `max` times.
+    #[serde(rename = "on-failure")]
+    OnFailure,
+}
+
+/// `[group.restart.<node>]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartPolicy {
+    /// `never` | `on-failure`.
+    pub policy: Policy,
+    /// Most restarts in one run.
+    #[serde(default = "default_max_restarts")]
+    pub max: u32,
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+
+/// `[group.restart]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Restart {
+    /// The plant carries the simulated physics: restarting it would reset the stage.
+    pub plant: RestartPolicy,
+    /// Controller: restarted fresh (state reset), the plant holds its safe state meanwhile.
+    pub controller: RestartPolicy,
+    /// Estimator: restarted; the controller keeps its last coefficients meanwhile.
+    pub estimator: RestartPolicy,
+}
+
+impl Default for Restart {
+    fn default() -> Self {
+        Restart {
+            plant: RestartPolicy {
+                policy: Policy::Never,
+                max: 0,
+            },
+            controller: RestartPolicy {
+                policy: Policy::OnFailure,
+                max: 3,
+            },
+            estimator: RestartPolicy {
+                policy: Policy::OnFailure,
+                max: 3,
+            },
+        }
+    }
+}
+
+/// `[group]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroupConfig {
+    /// Group name: the iceoryx2 service prefix `hysteron/<name>/`.
+    pub name: String,
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// Run length, s (simulated time; in realtime also wall time).
+    pub duration_s: f64,
+    /// `realtime` | `lockstep`.
+    pub mode: Mode,
+    /// Core pinning.
+    #[serde(default)]
+    pub cores: Cores,
+    /// SCHED_FIFO / mlockall.
+    #[serde(default)]
+    pub scheduling: Scheduling,
+    /// Wake-up strategy.
+    #[serde(default)]
+    pub wake: WakeConfig,
+    /// Realtime: fraction of the period the plant waits for the command after publishing the
+    /// sample; the rest is for its own integration step.
+    #[serde(default = "default_command_window")]
+    pub command_window: f64,
+    /// How long the launcher waits for every node to connect, s.
+    #[serde(default = "default_connect_timeout")]
+    pub connect_timeout_s: f64,
+    /// Lockstep: how long the plant waits for an answer before it counts a miss, s.
+    #[serde(default = "default_lockstep_timeout")]
+    pub lockstep_timeout_s: f64,
+    /// Supervision.
+    #[serde(default)]
+    pub restart: Restart,
+}
+
+fn default_command_window() -> f64 {
+    0.5
+}
+fn default_connect_timeout() -> f64 {
+    10.0
+}
+fn default_lockstep_timeout() -> f64 {
+    1.0
+}
+
+/// Highest loop rate accepted (the plant's integration step must fit in what remains).
+pub const MAX_RATE_HZ: f64 = 100_000.0;
+
+fn err(key: &str, value: impl fmt::Display, fix: &str) -> ParamError {
+    ParamError::new(key, value, fix)
+}
+
+impl GroupConfig {
+    /// Control period, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Control period, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round() as u64
+    }
+
+    /// Number of periods in the run.
+    pub fn cycles(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+
+    /// Range checks; keys are full dotted paths.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let name_ok = !self.name.is_empty()
+            && self.name.len() <= 48
+            && self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if !name_ok {
+            return Err(err(
+                "group.name",
+                format!("{:?}", self.name),
+                "use 1 to 48 characters from A-Z a-z 0-9 - _ (it becomes the iceoryx2 service prefix)",
+            ));
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= MAX_RATE_HZ) {
+            return Err(err(
+                "group.rate_hz",
+                self.rate_hz,
+                "give a rate in (0, 100000] Hz, e.g. 1000",
+            ));
+        }
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(err(
+                "group.duration_s",
+                self.duration_s,
+                "give a positive duration in seconds, e.g. 10",
+            ));
+        }
+        if self.cycles() == 0 || self.cycles() > 10_000_000_000 {
+            return Err(err(
+                "group.duration_s",
+                self.duration_s,
+                "duration × rate must give between 1 and 1e10 periods",
+            ));
+        }
+        let available: Vec<usize> = core_affinity::get_core_ids()
+            .unwrap_or_default()
+            .into_iter()
+            .map(|c| c.id)
+            .collect();
+        for (key, pin) in [
+            ("group.cores.plant", self.cores.plant),
+            ("group.cores.controller", self.cores.controller),
+            ("group.cores.estimator", self.cores.estimator),
+        ] {
+            if let Pin::Core(c) = pin {
+                if !available.is_empty() && !available.contains(&c) {
+                    return Err(err(
+                        key,
+                        c,
+                        &format!(
+                            "this machine has cores {:?}; pick one of them or \"none\"",
+                            available
+                        ),
+                    ));
+                }
+            }
+        }
+        if !(0..=99).contains(&self.scheduling.fifo_priority) {
+            return Err(err(
+                "group.scheduling.fifo_priority",
+                self.scheduling.fifo_priority,
+                "give 1..=99 for SCHED_FIFO, or 0 for the normal scheduler",
+            ));
+        }
+        let period_us = self.period_s() * 1e6;
+        for (key, v) in [
+            ("group.wake.lead_us", self.wake.lead_us),
+            ("group.wake.spin_us", self.wake.spin_us),
+        ] {
+            if !(v.is_finite() && v >= 0.0 && v < period_us) {
+                return Err(err(
+                    key,
+                    v,
+                    &format!("give a time in [0, {period_us}) µs (less than one period)"),
+                ));
+            }
+        }
+        if !(self.command_window.is_finite()
+            && self.command_window > 0.0
+            && self.command_window < 1.0)
+        {
+            return Err(err(
+                "group.command_window",
+                self.command_window,
+                "give a fraction of the period in (0, 1), e.g. 0.5",
+            ));
+        }
+        for (key, v) in [
+            ("group.connect_timeout_s", self.connect_timeout_s),
+            ("group.lockstep_timeout_s", self.lockstep_timeout_s),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 3600.0) {
+                return Err(err(key, v, "give a timeout in (0, 3600] s"));
+            }
+        }
+        for (key, r) in [
+            ("group.restart.plant", self.restart.plant),
+            ("group.restart.controller", self.restart.controller),
+            ("group.restart.estimator", self.restart.estimator),
+        ] {
+            if r.max > 1000 {
+                return Err(err(
+                    &format!("{key}.max"),
+                    r.max,
+                    "give at most 1000 restarts",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `[record]`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Parent folder of the default run folder `<dir>/<group>-<UTC timestamp>/`.
+    pub dir: String,
+    /// Write the PNG plots and report.md.
+    pub plots: bool,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        RecordConfig {
+            dir: "runs".into(),
+            plots: true,
+        }
+    }
+}
+
+impl RecordConfig {
+    /// Range checks.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if self.dir.trim().is_empty() {
+            return Err(err(
+                "record.dir",
+                "\"\"",
+                "give a folder for the runs, e.g. \"runs\"",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> GroupConfig {
+        toml::from_str("name = \"t\"\nrate_hz = 1000\nduration_s = 1\nmode = \"realtime\"").unwrap()
+    }
+
+    #[test]
+    fn defaults_match_the_issue() {
+        let g = base();
+        assert_eq!(g.cores.plant, Pin::Core(0));
+        assert_eq!(g.cores.controller, Pin::Core(1));
+        assert_eq!(g.cores.estimator, Pin::None);
+        assert_eq!(g.restart.controller.policy, Policy::OnFailure);
+        assert_eq!(g.period_ns(), 1_000_000);
+    }
+
+    #[test]
+    fn range_errors_name_the_key() {
+        let mut g = base();
+        g.rate_hz = -5.0;
+        assert_eq!(g.validate().unwrap_err().key, "group.rate_hz");
+        let mut g = base();
+        g.name = "a/b".into();
+        assert_eq!(g.validate().unwrap_err().key, "group.name");
+        let mut g = base();
+        g.cores.controller = Pin::Core(4096);
+        assert_eq!(g.validate().unwrap_err().key, "group.cores.controller");
+        let mut g = base();
+        g.wake.spin_us = 5000.0;
+        assert_eq!(g.validate().unwrap_err().key, "group.wake.spin_us");
+        let mut g = base();
+        g.command_window = 1.0;
+        assert_eq!(g.validate().unwrap_err().key, "group.command_window");
+    }
+
+    #[test]
+    fn pins_parse() {
+        let c: Cores = toml::from_str("plant = \"none\"\ncontroller = 0").unwrap();
+        assert_eq!(c.plant, Pin::None);
+        assert_eq!(c.controller, Pin::Core(0));
+        assert!(toml::from_str::<Cores>("plant = -1").is_err());
+        assert!(toml::from_str::<Cores>("plant = \"fast\"").is_err());
+        let r: Restart =
+            toml::from_str("controller = { policy = \"never\" }").unwrap();
+        assert_eq!(r.controller.policy, Policy::Never);
+        assert_eq!(r.controller.max, 3);
+    }
+}

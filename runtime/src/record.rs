@@ -1,0 +1,410 @@
+//! The recorder: trace rows → `trace.csv`, plus the wall-clock distributions
+//! (hdrhistogram) that a lockstep trace deliberately leaves out.
+//!
+//! `trace.csv` has one row per period. In lockstep the timing columns are empty, so two
+//! lockstep runs of one config give byte-identical files; the distributions still go to
+//! `summary.json`.
+//!
+//! ```
+//! use runtime::record::Recorder;
+//! use runtime::samples::TraceRow;
+//! let dir = std::env::temp_dir().join(format!("hysteron-doc-{}", std::process::id()));
+//! std::fs::create_dir_all(&dir).unwrap();
+//! let mut rec = Recorder::create(&dir.join("trace.csv"), true).unwrap();
+//! let mut row = TraceRow::new();
+//! row.latency_ns = 12_000;
+//! rec.push(&row).unwrap();
+//! let stats = rec.finish().unwrap();
+//! assert_eq!(stats.rows, 1);
+//! assert_eq!(stats.latency.len(), 1);
+//! ```
+
+use crate::samples::{trace_flags, TraceRow};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
+
+/// The columns of `trace.csv`, in order (the issue's minimum first; never rename).
+pub const COLUMNS: &str = "seq,t,r,ym,y,ydot,u_d,v,u,sigma,controller_id,latency_us,missed,safe_state,compute_us,wake_late_us,parameter_version,flags";
+
+/// Counts and distributions of one recording.
+#[derive(Debug)]
+pub struct RecordStats {
+    /// Rows written.
+    pub rows: u64,
+    /// Highest sequence seen + 1 (what the plant published, as far as the recorder knows).
+    pub seq_end: u64,
+    /// Sequences never received (gaps).
+    pub gaps: u64,
+    /// Rows with the miss flag.
+    pub misses: u64,
+    /// Rows in safe state.
+    pub safe_state_rows: u64,
+    /// Rows with a rejected command.
+    pub invalid_commands: u64,
+    /// Rows where the plant woke more than a period late.
+    pub overruns: u64,
+    /// Commands that arrived after their period.
+    pub late_commands: u64,
+    /// Rows where new estimator coefficients took effect.
+    pub parameter_updates: u64,
+    /// The last row (flag LAST) arrived.
+    pub saw_last: bool,
+    /// Sample → command at the plant, ns.
+    pub latency: Histogram<u64>,
+    /// Controller compute (sample taken → command written), ns.
+    pub compute: Histogram<u64>,
+    /// Timer wake-up lateness of the plant (the baseline), ns.
+    pub wake_late: Histogram<u64>,
+}
+
+/// Writes `trace.csv` as rows arrive.
+pub struct Recorder {
+    out: BufWriter<File>,
+    timing_columns: bool,
+    stats: RecordStats,
+    next_seq: u64,
+}
+
+fn histogram() -> Histogram<u64> {
+    // 1 ns .. 100 s at 3 significant digits.
+    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("static bounds are valid")
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+impl Recorder {
+    /// Create `path`; `timing_columns = false` (lockstep) leaves the wall-clock columns empty.
+    pub fn create(path: &Path, timing_columns: bool) -> io::Result<Self> {
+        let mut out = BufWriter::with_capacity(1 << 16, File::create(path)?);
+        writeln!(out, "{COLUMNS}")?;
+        Ok(Recorder {
+            out,
+            timing_columns,
+            stats: RecordStats {
+                rows: 0,
+                seq_end: 0,
+                gaps: 0,
+                misses: 0,
+                safe_state_rows: 0,
+                invalid_commands: 0,
+                overruns: 0,
+                late_commands: 0,
+                parameter_updates: 0,
+                saw_last: false,
+                latency: histogram(),
+                compute: histogram(),
+                wake_late: histogram(),
+            },
+            next_seq: 0,
+        })
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> u64 {
+        self.stats.rows
+    }
+
+    /// Highest sequence + 1 seen so far.
+    pub fn seq_end(&self) -> u64 {
+        self.stats.seq_end
+    }
+
+    /// Append one row; rows must come in sequence order (gaps are counted, not filled).
+    pub fn push(&mut self, row: &TraceRow) -> io::Result<()> {
+        let s = &mut self.stats;
+        if row.seq > self.next_seq {
+            s.gaps += row.seq - self.next_seq;
+        }
+        self.next_seq = self.next_seq.max(row.seq + 1);
+        s.seq_end = s.seq_end.max(row.seq + 1);
+        s.rows += 1;
+        let missed = row.has(trace_flags::MISSED);
+        let safe = row.has(trace_flags::SAFE_STATE);
+        s.misses += missed as u64;
+        s.safe_state_rows += safe as u64;
+        s.invalid_commands += row.has(trace_flags::INVALID_COMMAND) as u64;
+        s.overruns += row.has(trace_flags::OVERRUN) as u64;
+        s.parameter_updates += row.has(trace_flags::PARAMETERS_APPLIED) as u64;
+        s.late_commands += row.late_commands as u64;
+        s.saw_last |= row.has(trace_flags::LAST);
+        if row.latency_ns != u64::MAX {
+            let _ = s.latency.record(row.latency_ns.max(1));
+        }
+        if row.compute_ns != u64::MAX {
+            let _ = s.compute.record(row.compute_ns.max(1));
+        }
+        let _ = s.wake_late.record(row.wake_late_ns.max(1));
+
+        let o = &mut self.out;
+        write!(
+            o,
+            "{},{},{},{},{},{},{},{},{},{},{},",
+            row.seq,
+            row.t,
+            row.r,
+            row.ym,
+            row.y,
+            row.ydot,
+            row.u_d,
+            row.v,
+            row.u,
+            row.sigma,
+            row.controller_id
+        )?;
+        if self.timing_columns && row.latency_ns != u64::MAX {
+            write!(o, "{}", us(row.latency_ns))?;
+        }
+        write!(o, ",{},{},", missed as u8, safe as u8)?;
+        if self.timing_columns {
+            if row.compute_ns != u64::MAX {
+                write!(o, "{}", us(row.compute_ns))?;
+            }
+            write!(o, ",{}", us(row.wake_late_ns))?;
+        } else {
+            write!(o, ",")?;
+        }
+        writeln!(o, ",{},{}", row.parameter_version, row.flags)
+    }
+
+    /// Flush and return the counts.
+    pub fn finish(mut self) -> io::Result<RecordStats> {
+        self.out.flush()?;
+        Ok(self.stats)
+    }
+}
+
+/// Percentiles of a latency histogram, µs (the issue's keys).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Percentiles {
+    /// Number of values.
+    pub count: u64,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th.
+    pub p999: f64,
+    /// 99.99th.
+    pub p9999: f64,
+    /// Maximum.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+impl Percentiles {
+    /// From a histogram of ns values; zeros when empty.
+    pub fn of(h: &Histogram<u64>) -> Self {
+        if h.is_empty() {
+            return Percentiles {
+                count: 0,
+                p50: 0.0,
+                p99: 0.0,
+                p999: 0.0,
+                p9999: 0.0,
+                max: 0.0,
+                mean: 0.0,
+            };
+        }
+        Percentiles {
+            count: h.len(),
+            p50: us(h.value_at_quantile(0.5)),
+            p99: us(h.value_at_quantile(0.99)),
+            p999: us(h.value_at_quantile(0.999)),
+            p9999: us(h.value_at_quantile(0.9999)),
+            max: us(h.max()),
+            mean: h.mean() / 1e3,
+        }
+    }
+}
+
+/// One parsed row of `trace.csv` (what the summary and plots need).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CsvRow {
+    /// Sequence.
+    pub seq: u64,
+    /// Plant time.
+    pub t: f64,
+    /// Reference.
+    pub r: f64,
+    /// Desired output.
+    pub ym: f64,
+    /// Position.
+    pub y: f64,
+    /// Desired actuator output.
+    pub u_d: f64,
+    /// Applied field.
+    pub v: f64,
+    /// Actuator output.
+    pub u: f64,
+    /// σ.
+    pub sigma: f64,
+    /// Latency, µs (NaN when empty).
+    pub latency_us: f64,
+    /// Miss flag.
+    pub missed: bool,
+    /// Safe state.
+    pub safe_state: bool,
+    /// Controller id.
+    pub controller_id: u32,
+}
+
+fn num(s: &str) -> f64 {
+    if s.is_empty() {
+        f64::NAN
+    } else {
+        s.parse().unwrap_or(f64::NAN)
+    }
+}
+
+/// Read `trace.csv` back row by row (the summary is computed from the record itself, so the
+/// two can never disagree).
+pub fn read_trace(path: &Path, mut f: impl FnMut(&CsvRow)) -> io::Result<u64> {
+    use std::io::BufRead;
+    let file = io::BufReader::new(File::open(path)?);
+    let mut n = 0;
+    for (i, line) in file.lines().enumerate() {
+        let line = line?;
+        if i == 0 {
+            continue;
+        }
+        let c: Vec<&str> = line.split(',').collect();
+        if c.len() < 13 {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("{}: line {} has {} columns", path.display(), i + 1, c.len()),
+            ));
+        }
+        let row = CsvRow {
+            seq: c[0].parse().unwrap_or(0),
+            t: num(c[1]),
+            r: num(c[2]),
+            ym: num(c[3]),
+            y: num(c[4]),
+            u_d: num(c[6]),
+            v: num(c[7]),
+            u: num(c[8]),
+            sigma: num(c[9]),
+            controller_id: c[10].parse().unwrap_or(0),
+            latency_us: num(c[11]),
+            missed: c[12] == "1",
+            safe_state: c.get(13).is_some_and(|s| *s == "1"),
+        };
+        f(&row);
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// RMS and max |·| accumulator over finite values.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ErrorStats {
+    n: u64,
+    sum_sq: f64,
+    max_abs: f64,
+}
+
+impl ErrorStats {
+    /// Add one error value; non-finite values are skipped.
+    pub fn push(&mut self, e: f64) {
+        if e.is_finite() {
+            self.n += 1;
+            self.sum_sq += e * e;
+            self.max_abs = self.max_abs.max(e.abs());
+        }
+    }
+    /// Root mean square (NaN when empty).
+    pub fn rmse(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            (self.sum_sq / self.n as f64).sqrt()
+        }
+    }
+    /// Largest |e| (NaN when empty).
+    pub fn max_abs(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            self.max_abs
+        }
+    }
+    /// Values counted.
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("hysteron-rec-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d.join("trace.csv")
+    }
+
+    #[test]
+    fn rows_round_trip_and_gaps_are_counted() {
+        let p = tmp("rt");
+        let mut rec = Recorder::create(&p, true).unwrap();
+        for seq in [0u64, 1, 3] {
+            let mut row = TraceRow::new();
+            row.seq = seq;
+            row.t = seq as f64 * 1e-3;
+            row.y = 0.5;
+            row.ym = 0.25;
+            row.latency_ns = 10_000 + seq;
+            if seq == 3 {
+                row.flags = trace_flags::MISSED | trace_flags::LAST;
+                row.latency_ns = u64::MAX;
+            }
+            rec.push(&row).unwrap();
+        }
+        let s = rec.finish().unwrap();
+        assert_eq!((s.rows, s.gaps, s.misses, s.seq_end), (3, 1, 1, 4));
+        assert!(s.saw_last);
+        assert_eq!(s.latency.len(), 2);
+        let mut seen = Vec::new();
+        read_trace(&p, |r| seen.push(*r)).unwrap();
+        assert_eq!(seen.len(), 3);
+        assert_eq!(seen[1].t, 1e-3);
+        assert!(seen[2].missed);
+        assert!(seen[2].latency_us.is_nan());
+        assert_eq!(seen[0].latency_us, 10.0);
+    }
+
+    #[test]
+    fn lockstep_rows_carry_no_wall_clock() {
+        let p = tmp("ls");
+        let mut rec = Recorder::create(&p, false).unwrap();
+        let mut row = TraceRow::new();
+        row.latency_ns = 1234;
+        row.compute_ns = 55;
+        row.wake_late_ns = 77;
+        rec.push(&row).unwrap();
+        rec.finish().unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let line = text.lines().nth(1).unwrap();
+        assert!(!line.contains("1.234"), "{line}");
+        assert_eq!(line.split(',').count(), COLUMNS.split(',').count());
+    }
+
+    #[test]
+    fn error_stats() {
+        let mut e = ErrorStats::default();
+        for x in [3.0, -4.0, f64::NAN] {
+            e.push(x);
+        }
+        assert_eq!(e.count(), 2);
+        assert!((e.rmse() - (12.5f64).sqrt()).abs() < 1e-12);
+        assert_eq!(e.max_abs(), 4.0);
+        assert!(ErrorStats::default().rmse().is_nan());
+    }
+}

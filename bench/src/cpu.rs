@@ -269,7 +269,10 @@ mod tests {
             .unwrap();
         assert!(!status.success(), "timeout ends the spinning shell");
         let roles = sampler.finish();
-        let sh = roles.iter().find(|r| r.role == "sh").expect("the shell was sampled");
+        let sh = roles
+            .iter()
+            .find(|r| r.role == "sh")
+            .expect("the shell was sampled");
         assert!(sh.percent_of_core > 5.0, "{roles:?}");
     }
 }

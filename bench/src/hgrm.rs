@@ -182,7 +182,10 @@ mod tests {
 
     #[test]
     fn stems_are_safe() {
-        assert_eq!(file_stem("compute L1 32x32/thermal"), "compute_l1_32x32_thermal");
+        assert_eq!(
+            file_stem("compute L1 32x32/thermal"),
+            "compute_l1_32x32_thermal"
+        );
         assert_eq!(file_stem("loop-1000Hz latency"), "loop-1000hz_latency");
     }
 }

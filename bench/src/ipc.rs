@@ -268,7 +268,9 @@ impl Initiator {
         let mut round_trip = Distribution::new(&format!("{label} round trip"));
         let mut lost = 0u64;
         let period_ns = cfg.rate_hz.map(|r| (1e9 / r).round() as u64);
-        let timeout_ns = period_ns.map(|p| (10 * p).max(100_000_000)).unwrap_or(100_000_000);
+        let timeout_ns = period_ns
+            .map(|p| (10 * p).max(100_000_000))
+            .unwrap_or(100_000_000);
         let start = rt::monotonic_ns() + period_ns.unwrap_or(0);
         let end = start + (cfg.duration_s * 1e9) as u64;
         let mut seq = 1u64;

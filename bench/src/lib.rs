@@ -9,5 +9,8 @@ pub mod cpu;
 pub mod hgrm;
 pub mod hist;
 pub mod ipc;
+pub mod machine;
+pub mod report;
 pub mod rt;
 pub mod timer;
+pub mod verdict;

@@ -1,0 +1,287 @@
+//! Compute timing: the distribution of one inversion-plus-control step of the real controller
+//! (`controllers::build`, L1 with the HEM inverse filter), for each quadrature size, kernel and
+//! inverse method, pinned on the controller's core.
+//!
+//! Each sample is one `ControlLaw::step` on an observation from a real plant simulator run in
+//! closed loop with the same controller (the plant step itself is not timed), so the inverse sees
+//! the targets and reversals of the configured reference, not a synthetic sweep. Steps run back
+//! to back; every 20 ms of work the thread sleeps 2 ms so that a SCHED_FIFO measurement never
+//! reaches the kernel's real-time throttle (sched_rt_runtime_us = 95 %) and shows its 50 ms
+//! stall as a "step time".
+//!
+//! ```no_run
+//! # fn cfgs() -> (controllers::ControllerConfig, plant::PlantConfig, plant::signal::Signal) { unimplemented!() }
+//! use bench::compute::{variants, time_variant, ComputeRun};
+//! let (controller, plant, reference) = cfgs();
+//! for v in variants(&controller, plant.actuator.as_ref()).unwrap() {
+//!     let d = time_variant(&v, &plant, &reference, &ComputeRun::quick(1000.0)).unwrap();
+//!     println!("{} p99.9 {:.2} µs", v.name, d.summary().p999);
+//! }
+//! ```
+
+use anyhow::{anyhow, bail, Result};
+use controllers::config::InverseMethodName;
+use controllers::{ControllerConfig, ControllerKind, InverseConfig, Observation};
+use plant::hem::params::{KernelKind, ThermalParams};
+use plant::signal::Signal;
+use plant::{ActuatorParams, PlantConfig, PlantSimulator};
+
+use crate::hist::Distribution;
+use crate::rt;
+
+/// Quadrature points per axis of the issue's two sizes.
+pub const QUADRATURE_POINTS: [usize; 2] = [8, 32];
+
+/// In-well spread β of the thermal variant when neither the controller's model nor the plant's
+/// actuator has a `[thermal]` table, as a fraction of P_R: β = √(kT/(Vη)) ≈ 3e-3 C/m² for PZT
+/// at 300 K with V ≈ 1e-24 m³ and Table 2.1's η, about 5 % of its P_R.
+pub const DEFAULT_WELL_SPREAD_OF_REMANENCE: f64 = 0.05;
+/// Relaxation time τ of that default, s: well below a 100 µs period, so that each step relaxes
+/// most of the way (the regime in which the thermal kernel is costliest to invert).
+pub const DEFAULT_RELAXATION_TIME_S: f64 = 1e-5;
+/// Field step of the seed's step inverse when the configuration does not give one, as a
+/// fraction of E_max (1800 V/m for Table 2.1's E_max).
+pub const DEFAULT_FIELD_STEP_OF_FIELD_MAX: f64 = 1e-3;
+
+/// One controller configuration to time.
+#[derive(Clone, Debug)]
+pub struct ComputeVariant {
+    pub name: String,
+    /// `<coercive points>x<interaction points>`.
+    pub quadrature: String,
+    pub kernel: String,
+    pub inverse: String,
+    pub controller: ControllerConfig,
+    /// The controller exactly as configured.
+    pub configured: bool,
+}
+
+fn method_name(m: InverseMethodName) -> &'static str {
+    match m {
+        InverseMethodName::Exact => "exact",
+        InverseMethodName::Step => "step",
+        InverseMethodName::Newton => "newton",
+    }
+}
+
+fn describe(cfg: &ControllerConfig) -> (String, String, String) {
+    match &cfg.inverse {
+        Some(inv) => {
+            let q = &inv.model.quadrature;
+            (
+                format!(
+                    "{}x{}",
+                    q.coercive_intervals * q.points_per_interval,
+                    q.interaction_intervals * q.points_per_interval
+                ),
+                inv.model.kernel.name().to_string(),
+                method_name(inv.method).to_string(),
+            )
+        }
+        None => ("-".into(), "-".into(), "none".into()),
+    }
+}
+
+/// The issue's variants (8×8 and 32×32; relaxation-free and thermal; exact — Newton for the
+/// thermal kernel, which has no exact inverse — and the seed's step inverse), each an L1 law
+/// built from `base` with only the inverse filter's model and method changed, then the
+/// controller exactly as configured.
+///
+/// The inverse filter's model comes from `base.inverse`, or else from the plant's actuator.
+pub fn variants(
+    base: &ControllerConfig,
+    plant_actuator: Option<&ActuatorParams>,
+) -> Result<Vec<ComputeVariant>> {
+    let model = match (&base.inverse, plant_actuator) {
+        (Some(inv), _) => inv.model.clone(),
+        (None, Some(a)) => a.clone(),
+        (None, None) => bail!(
+            "controller.inverse: the configuration has no HEM model to time (neither \
+             [controller.inverse.model] nor [plant.actuator]); add one"
+        ),
+    };
+    let thermal = model
+        .thermal
+        .clone()
+        .or_else(|| plant_actuator.and_then(|a| a.thermal.clone()))
+        .unwrap_or(ThermalParams {
+            temperature: None,
+            volume: None,
+            well_spread: Some(DEFAULT_WELL_SPREAD_OF_REMANENCE * model.remanence),
+            relaxation_time: DEFAULT_RELAXATION_TIME_S,
+            rate_beyond_coercive: Default::default(),
+        });
+    let field_step = base
+        .inverse
+        .as_ref()
+        .and_then(|i| i.field_step)
+        .unwrap_or(DEFAULT_FIELD_STEP_OF_FIELD_MAX * model.field_max);
+    let mut out = Vec::new();
+    for points in QUADRATURE_POINTS {
+        for kernel in [KernelKind::RelaxationFree, KernelKind::Thermal] {
+            for step in [false, true] {
+                let mut m = model.clone();
+                m.kernel = kernel;
+                m.thermal = (kernel == KernelKind::Thermal).then(|| thermal.clone());
+                let ppi = if points % m.quadrature.points_per_interval == 0 {
+                    m.quadrature.points_per_interval
+                } else {
+                    2
+                };
+                m.quadrature.points_per_interval = ppi;
+                m.quadrature.coercive_intervals = points / ppi;
+                m.quadrature.interaction_intervals = points / ppi;
+                let method = match (step, kernel) {
+                    (true, _) => InverseMethodName::Step,
+                    (false, KernelKind::Thermal) => InverseMethodName::Newton,
+                    (false, _) => InverseMethodName::Exact,
+                };
+                let mut c = base.clone();
+                c.kind = ControllerKind::L1;
+                c.inverse = Some(InverseConfig {
+                    method,
+                    field_step: step.then_some(field_step),
+                    model: m,
+                });
+                let (quadrature, kernel_name, inverse) = describe(&c);
+                out.push(ComputeVariant {
+                    name: format!("l1 {quadrature} {kernel_name} {inverse}"),
+                    quadrature,
+                    kernel: kernel_name,
+                    inverse,
+                    controller: c,
+                    configured: false,
+                });
+            }
+        }
+    }
+    let (quadrature, kernel, inverse) = describe(base);
+    out.push(ComputeVariant {
+        name: format!("configured {} {quadrature} {kernel} {inverse}", base.kind.name()),
+        quadrature,
+        kernel,
+        inverse,
+        controller: base.clone(),
+        configured: true,
+    });
+    Ok(out)
+}
+
+/// How many steps to time, where, at what period.
+#[derive(Clone, Debug)]
+pub struct ComputeRun {
+    /// The control period the law is built for (its discretization), s.
+    pub period_s: f64,
+    /// Steps run before timing starts (caches, branch predictors, the first reversals).
+    pub warmup: usize,
+    pub samples: usize,
+    pub core: Option<usize>,
+    pub fifo: bool,
+}
+
+impl ComputeRun {
+    pub fn quick(rate_hz: f64) -> ComputeRun {
+        ComputeRun {
+            period_s: 1.0 / rate_hz,
+            warmup: 200,
+            samples: 2_000,
+            core: None,
+            fifo: false,
+        }
+    }
+}
+
+/// Busy time after which the measuring thread rests, and for how long (see the module docs).
+const WORK_SLICE_NS: u64 = 20_000_000;
+const REST_NS: u64 = 2_000_000;
+
+/// Times `samples` steps of the variant's controller in closed loop with the plant, on a fresh
+/// thread pinned as `run` says.
+pub fn time_variant(
+    v: &ComputeVariant,
+    plant: &PlantConfig,
+    reference: &Signal,
+    run: &ComputeRun,
+) -> Result<Distribution> {
+    let mut law = controllers::build(&v.controller, run.period_s, reference)
+        .map_err(|e| anyhow!("building `{}`: {e}", v.name))?;
+    let mut sim = PlantSimulator::new(plant, run.period_s)
+        .map_err(|e| anyhow!("building the plant for `{}`: {e}", v.name))?;
+    let reference = reference.clone();
+    let run = run.clone();
+    let name = v.name.clone();
+    std::thread::Builder::new()
+        .name("bench-compute".into())
+        .spawn(move || {
+            let rt_outcome = rt::setup_thread(run.core, run.fifo);
+            let mut dist = Distribution::new(&format!("compute {name}"));
+            let mut m = sim.measurement();
+            let mut slice_start = rt::monotonic_ns();
+            for k in 0..(run.warmup + run.samples) {
+                let obs = Observation {
+                    seq: k as u64,
+                    t: m.t,
+                    r: reference.value(m.t),
+                    y: m.y,
+                    ydot: m.ydot,
+                    u_measured: m.u_measured,
+                };
+                let t0 = rt::monotonic_ns();
+                let cmd = law.step(&obs);
+                let t1 = rt::monotonic_ns();
+                if k >= run.warmup {
+                    dist.record_ns(t1 - t0);
+                }
+                m = sim.step(Some(std::hint::black_box(cmd).v));
+                if t1 - slice_start > WORK_SLICE_NS {
+                    rt::sleep_until_ns(t1 + REST_NS);
+                    slice_start = rt::monotonic_ns();
+                }
+            }
+            if rt_outcome.sched_fifo {
+                rt::sched_other();
+            }
+            dist
+        })
+        .map_err(|e| anyhow!("spawning the compute thread: {e}"))?
+        .join()
+        .map_err(|_| anyhow!("the compute thread for `{}` panicked", v.name))
+}
+
+/// The cost of the two clock reads around each step (median of many), which every compute
+/// sample includes: reported beside the figures, not subtracted.
+pub fn clock_overhead_ns() -> u64 {
+    let mut d = Distribution::new("clock");
+    for _ in 0..10_000 {
+        let a = rt::monotonic_ns();
+        let b = rt::monotonic_ns();
+        d.record_ns(b - a);
+    }
+    (d.quantile_us(0.5) * 1000.0).round() as u64
+}
+
+/// Steps the real plant simulator at `rate_hz` on absolute deadlines until `duration_s` has
+/// passed: the plant process's load on its own core while the compute step is timed on the
+/// other. The field follows a slow sine within ±E_max/2 so the true actuator keeps switching.
+pub fn run_plant_load(plant: &PlantConfig, rate_hz: f64, duration_s: f64, core: Option<usize>, fifo: bool) -> Result<u64> {
+    let period_s = 1.0 / rate_hz;
+    let mut sim = PlantSimulator::new(plant, period_s).map_err(|e| anyhow!("building the plant: {e}"))?;
+    let field_amplitude = plant
+        .actuator
+        .as_ref()
+        .map(|a| 0.5 * a.field_max)
+        .unwrap_or(1.0);
+    let rt_outcome = rt::setup_thread(core, fifo);
+    let period_ns = (1e9 * period_s).round() as u64;
+    let cycles = (duration_s * rate_hz).round() as u64;
+    let start = rt::monotonic_ns() + period_ns;
+    for k in 0..cycles {
+        rt::sleep_until_ns(start + k * period_ns);
+        let t = k as f64 * period_s;
+        std::hint::black_box(sim.step(Some(field_amplitude * (2.0 * std::f64::consts::PI * t).sin())));
+    }
+    if rt_outcome.sched_fifo {
+        rt::sched_other();
+    }
+    Ok(cycles)
+}

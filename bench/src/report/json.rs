@@ -1,0 +1,167 @@
+//! `bench.json`: the keys issue 7 names (never renamed; more may be added beside them).
+//! Every latency is in microseconds.
+
+use serde_json::{json, Map, Value};
+
+use super::{BenchResults, LoopOutcome};
+use crate::hist::{round3, Distribution};
+use crate::ipc::PingPongResult;
+
+fn p4(d: &Distribution) -> Value {
+    let s = d.summary();
+    json!({ "p50": round3(s.p50), "p99": round3(s.p99), "p999": round3(s.p999), "max": round3(s.max), "n": s.n })
+}
+
+fn p5(d: &Distribution) -> Value {
+    let s = d.summary();
+    json!({ "p50": round3(s.p50), "p99": round3(s.p99), "p999": round3(s.p999), "p9999": round3(s.p9999), "max": round3(s.max), "n": s.n })
+}
+
+fn ipc_pair(p: Option<&PingPongResult>) -> (Value, Value, Value) {
+    match p {
+        Some(p) => (p4(&p.one_way), p4(&p.round_trip), json!(p.lost)),
+        None => {
+            let empty = Distribution::new("none");
+            (p4(&empty), p4(&empty), Value::Null)
+        }
+    }
+}
+
+fn cpu_map(cpu: &[crate::cpu::RoleCpu]) -> Value {
+    let mut m = Map::new();
+    for r in cpu {
+        m.insert(r.role.clone(), json!(round3(r.percent_of_core)));
+    }
+    Value::Object(m)
+}
+
+pub fn to_json(r: &BenchResults) -> Value {
+    let compute: Vec<Value> = r
+        .compute
+        .iter()
+        .map(|c| {
+            let s = c.step.summary();
+            json!({
+                "name": c.name, "quadrature": c.quadrature, "kernel": c.kernel, "inverse": c.inverse,
+                "p50": round3(s.p50), "p99": round3(s.p99), "p999": round3(s.p999), "max": round3(s.max), "n": s.n,
+                "p9999": round3(s.p9999), "mean": round3(s.mean),
+                "configured": c.configured, "core": c.core, "plant_load_on_other_core": c.plant_load,
+            })
+        })
+        .collect();
+
+    let loops: Vec<Value> = r
+        .loops
+        .iter()
+        .filter_map(|l| l.ran())
+        .map(|l| {
+            let machine_share: f64 = l.cpu.iter().map(|c| c.percent_of_core).sum::<f64>()
+                / r.machine.cores.max(1) as f64;
+            json!({
+                "rate_hz": l.rate_hz, "period_us": round3(l.period_us), "cycles": l.cycles,
+                "latency_us": p5(&l.latency),
+                "jitter_us": p4(&l.jitter),
+                "misses": l.misses,
+                "miss_rate": if l.cycles > 0 { l.misses as f64 / l.cycles as f64 } else { 0.0 },
+                "jitter_source": l.jitter_source,
+                "wake_mode": l.wake_mode,
+                "samples_lost": l.samples_lost,
+                "cpu_percent": cpu_map(&l.cpu),
+                "cpu_percent_of_machine": round3(machine_share),
+                "run_dir": l.run_dir.display().to_string(),
+            })
+        })
+        .collect();
+    let loop_errors: Vec<Value> = r
+        .loops
+        .iter()
+        .filter_map(|l| match l {
+            LoopOutcome::Failed { rate_hz, error } => {
+                Some(json!({"rate_hz": rate_hz, "error": error}))
+            }
+            LoopOutcome::Ran(_) => None,
+        })
+        .collect();
+
+    let timers: Vec<Value> = r
+        .timers
+        .iter()
+        .map(|t| {
+            json!({
+                "rate_hz": t.rate_hz,
+                "wake_latency_us": p5(&t.wake_latency),
+                "overruns": t.overruns,
+                "overrun_rate": t.overrun_rate(),
+                "cycles": t.cycles,
+                "period_us": round3(t.period_ns as f64 / 1000.0),
+                "pinned": t.rt.pinned, "sched_fifo": t.rt.sched_fifo,
+            })
+        })
+        .collect();
+
+    let (event_one_way, event_round_trip, event_lost) = ipc_pair(r.ipc_event.as_ref());
+    let (poll_one_way, poll_round_trip, poll_lost) = ipc_pair(r.ipc_poll.as_ref());
+    let at_rate: Vec<Value> = r
+        .ipc_at_rate
+        .iter()
+        .map(|p| {
+            json!({
+                "rate_hz": p.rate_hz, "mode": p.mode.as_str(),
+                "one_way": p4(&p.one_way), "round_trip": p4(&p.round_trip),
+                "forward": p4(&p.forward), "backward": p4(&p.backward),
+                "lost": p.lost, "sched_fifo": p.rt.sched_fifo,
+            })
+        })
+        .collect();
+
+    // cpu_percent: the nodes at the lowest rate that ran (the 1 kHz target); every rate is in
+    // `loop[].cpu_percent`.
+    let first_loop = r
+        .loops
+        .iter()
+        .filter_map(|l| l.ran())
+        .min_by(|a, b| a.rate_hz.total_cmp(&b.rate_hz));
+    let cpu_percent = first_loop
+        .map(|l| cpu_map(&l.cpu))
+        .unwrap_or_else(|| Value::Object(Map::new()));
+
+    let verdict: Vec<Value> = r
+        .verdicts
+        .iter()
+        .map(|v| {
+            json!({
+                "rate_hz": v.rate_hz, "pass": v.pass, "reason": v.reason,
+                "budget_us": round3(v.budget_us),
+                "compute_plus_ipc_p999_us": round3(v.compute_plus_ipc_p999_us),
+                "allowed_misses": v.allowed_misses,
+            })
+        })
+        .collect();
+
+    json!({
+        "compute_us": compute,
+        "loop": loops,
+        "baseline_timer": timers,
+        "baseline_ipc_us": {
+            "event_one_way": event_one_way,
+            "poll_one_way": poll_one_way,
+            "event_round_trip": event_round_trip,
+            "poll_round_trip": poll_round_trip,
+            "event_lost": event_lost,
+            "poll_lost": poll_lost,
+            "pacing": "back to back (as upstream measures); `at_rate` is paced at each loop rate",
+            "at_rate": at_rate,
+        },
+        "cpu_percent": cpu_percent,
+        "cpu_percent_rate_hz": first_loop.map(|l| l.rate_hz),
+        "cpu_percent_unit": "percent of one core (100 = one core busy), from /proc/<pid>/stat",
+        "verdict": verdict,
+        "pass": !r.verdicts.is_empty() && r.verdicts.iter().all(|v| v.pass),
+        "machine": r.machine,
+        "command": r.command,
+        "config": r.config,
+        "duration_s": r.duration_s,
+        "loop_errors": loop_errors,
+        "warnings": r.warnings,
+    })
+}

@@ -1,0 +1,278 @@
+//! `bench.md`: the tables of a run, its plots and the list of `.hgrm` files.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use super::{BenchResults, ComputeResult, LoopOutcome};
+use crate::hist::Distribution;
+use crate::ipc::PingPongResult;
+
+fn f(x: f64) -> String {
+    if x >= 100.0 {
+        format!("{x:.0}")
+    } else if x >= 10.0 {
+        format!("{x:.1}")
+    } else {
+        format!("{x:.2}")
+    }
+}
+
+/// The compute targets (reported, never asserted): p99.9 in µs.
+pub fn compute_target_us(c: &ComputeResult) -> Option<f64> {
+    match (c.quadrature.as_str(), c.kernel.as_str(), c.inverse.as_str()) {
+        ("32x32", "relaxation_free", "exact") => Some(5.0),
+        ("8x8", "relaxation_free", "exact") => Some(1.0),
+        ("32x32", "thermal", _) => Some(50.0),
+        _ => None,
+    }
+}
+
+fn rel(path: &Path, dir: &Path) -> String {
+    path.strip_prefix(dir).unwrap_or(path).display().to_string()
+}
+
+fn ipc_row(out: &mut String, pacing: &str, p: &PingPongResult) {
+    let o = p.one_way.summary();
+    let r = p.round_trip.summary();
+    let _ = writeln!(
+        out,
+        "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+        p.mode.as_str(),
+        pacing,
+        f(o.p50),
+        f(o.p99),
+        f(o.p999),
+        f(o.max),
+        f(r.p50),
+        f(r.p99),
+        f(r.p999),
+        f(r.max),
+        r.n,
+        p.lost
+    );
+}
+
+fn dist_cells(d: &Distribution) -> String {
+    let s = d.summary();
+    format!(
+        "{} | {} | {} | {} | {}",
+        f(s.p50),
+        f(s.p99),
+        f(s.p999),
+        f(s.p9999),
+        f(s.max)
+    )
+}
+
+pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &Path) -> String {
+    let mut o = String::new();
+    let m = &r.machine;
+    let _ = writeln!(o, "# hysteron bench\n");
+    let _ = writeln!(o, "Command: `{}`  ", r.command);
+    let _ = writeln!(o, "Config: `{}`  ", r.config);
+    let _ = writeln!(
+        o,
+        "Machine: {} cores ({}), kernel {} `{}`, clock source {}, sched_rt_runtime_us {}, isolated cpus `{}`  ",
+        m.cores,
+        m.cpu_model,
+        m.kernel,
+        m.kernel_version,
+        m.clock_source,
+        m.sched_rt_runtime_us
+            .map(|v| v.to_string())
+            .unwrap_or_else(|| "?".into()),
+        m.isolated_cpus
+    );
+    let _ = writeln!(
+        o,
+        "SCHED_FIFO took effect: **{}**; mlockall took effect: **{}**\n",
+        m.sched_fifo, m.mlockall
+    );
+    let _ = writeln!(
+        o,
+        "All latencies in µs. Compare figures only within one run: on a VM the tails drift over the day.\n"
+    );
+
+    let _ = writeln!(o, "## Verdict\n");
+    let _ = writeln!(o, "| rate (Hz) | pass | reason |\n|---:|:---:|---|");
+    for v in &r.verdicts {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} |",
+            v.rate_hz,
+            if v.pass { "yes" } else { "**no**" },
+            v.reason
+        );
+    }
+
+    let _ = writeln!(
+        o,
+        "\n## Compute: one inversion-plus-control step\n\nL1 with the HEM inverse filter, `ControlLaw::step` timed alone (the plant is stepped between samples, untimed), pinned on the controller's core.\n"
+    );
+    let _ = writeln!(
+        o,
+        "| variant | quadrature | kernel | inverse | p50 | p99 | p99.9 | p99.99 | max | n | target p99.9 |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|---|"
+    );
+    for c in &r.compute {
+        let s = c.step.summary();
+        let target = match compute_target_us(c) {
+            Some(t) if s.p999 <= t => format!("≤ {t} met"),
+            Some(t) => format!("≤ {t} **missed**"),
+            None => String::new(),
+        };
+        let _ = writeln!(
+            o,
+            "| {}{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            c.name,
+            if c.configured { " (configured)" } else { "" },
+            c.quadrature,
+            c.kernel,
+            c.inverse,
+            f(s.p50),
+            f(s.p99),
+            f(s.p999),
+            f(s.p9999),
+            f(s.max),
+            s.n,
+            target
+        );
+    }
+
+    let _ = writeln!(
+        o,
+        "\n## Loop: plant, controller and estimator processes (`hysteron up`)\n"
+    );
+    let _ = writeln!(
+        o,
+        "| rate (Hz) | cycles | latency p50 | p99 | p99.9 | p99.99 | max | jitter p50 | p99 | p99.9 | max | misses | miss rate | timer overrun rate | CPU % of machine |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for l in &r.loops {
+        match l {
+            LoopOutcome::Ran(l) => {
+                let j = l.jitter.summary();
+                let timer_rate = r
+                    .timer_at(l.rate_hz)
+                    .map(|t| format!("{:.2e}", t.overrun_rate()))
+                    .unwrap_or_default();
+                let cpu: f64 = l.cpu.iter().map(|c| c.percent_of_core).sum::<f64>()
+                    / r.machine.cores.max(1) as f64;
+                let _ = writeln!(
+                    o,
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {:.2e} | {} | {} |",
+                    l.rate_hz,
+                    l.cycles,
+                    dist_cells(&l.latency),
+                    f(j.p50),
+                    f(j.p99),
+                    f(j.p999),
+                    f(j.max),
+                    l.misses,
+                    l.misses as f64 / l.cycles.max(1) as f64,
+                    timer_rate,
+                    f(cpu)
+                );
+            }
+            LoopOutcome::Failed { rate_hz, error } => {
+                let _ = writeln!(o, "| {rate_hz} | did not run: {error} |||||||||||||");
+            }
+        }
+    }
+    let ran: Vec<_> = r.loops.iter().filter_map(|l| l.ran()).collect();
+    if let Some(l) = ran.first() {
+        let _ = writeln!(
+            o,
+            "\nLatency: sensor→command as the plant measures it. Jitter: {}. Controller wake-up: {}.",
+            l.jitter_source, l.wake_mode
+        );
+    }
+    if !ran.is_empty() {
+        let _ = writeln!(
+            o,
+            "\n### CPU per process (% of one core)\n\n| rate (Hz) | {} |\n|---:|{}",
+            ran[0]
+                .cpu
+                .iter()
+                .map(|c| c.role.clone())
+                .collect::<Vec<_>>()
+                .join(" | "),
+            "---:|".repeat(ran[0].cpu.len())
+        );
+        for l in &ran {
+            let _ = writeln!(
+                o,
+                "| {} | {} |",
+                l.rate_hz,
+                l.cpu
+                    .iter()
+                    .map(|c| f(c.percent_of_core))
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            );
+        }
+    }
+
+    let _ = writeln!(
+        o,
+        "\n## Baseline: absolute-deadline timer loop (what cyclictest measures)\n"
+    );
+    let _ = writeln!(
+        o,
+        "| rate (Hz) | cycles | wake p50 | p99 | p99.9 | p99.99 | max | overruns | overrun rate | SCHED_FIFO |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|"
+    );
+    for t in &r.timers {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {:.2e} | {} |",
+            t.rate_hz,
+            t.cycles,
+            dist_cells(&t.wake_latency),
+            t.overruns,
+            t.overrun_rate(),
+            t.rt.sched_fifo
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\nAn overrun is a wake-up at or after the next deadline."
+    );
+
+    let _ = writeln!(
+        o,
+        "\n## Baseline: raw iceoryx2 ping-pong, 64-byte samples, two processes\n"
+    );
+    let _ = writeln!(
+        o,
+        "| wake-up | pacing | one-way p50 | p99 | p99.9 | max | round trip p50 | p99 | p99.9 | max | n | lost |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for p in r.ipc_event.iter().chain(r.ipc_poll.iter()) {
+        ipc_row(&mut o, "back to back", p);
+    }
+    for p in &r.ipc_at_rate {
+        ipc_row(&mut o, &format!("{} Hz", p.rate_hz.unwrap_or(0.0)), p);
+    }
+    let _ = writeln!(
+        o,
+        "\nEvent: the receiver blocks on an iceoryx2 listener. Poll: it spins on its subscriber (at normal priority: a spinning SCHED_FIFO thread is throttled by sched_rt_runtime_us). One-way legs are stamped by both processes on CLOCK_MONOTONIC."
+    );
+
+    if !plots.is_empty() {
+        let _ = writeln!(o, "\n## Plots\n");
+        for p in plots {
+            let name = rel(p, dir);
+            let _ = writeln!(o, "![{name}]({name})\n");
+        }
+    }
+    if !hgrm.is_empty() {
+        let _ = writeln!(o, "## Distributions (HdrHistogram percentile format, µs)\n");
+        for h in hgrm {
+            let _ = writeln!(o, "- [{0}]({0})", rel(h, dir));
+        }
+    }
+    if !r.warnings.is_empty() {
+        let _ = writeln!(o, "\n## Warnings\n");
+        for w in &r.warnings {
+            let _ = writeln!(o, "- {w}");
+        }
+    }
+    o
+}

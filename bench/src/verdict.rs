@@ -1,0 +1,192 @@
+//! The verdict of issue 7 at one rate: pass when
+//!   compute p99.9 + loop IPC p99.9 < period / 2
+//! and the loop's miss rate is at most twice the baseline timer's overrun rate, with a small
+//! absolute allowance because counts under 10 are noise (a Poisson count of 3 has a standard
+//! deviation of 1.7: "twice zero" cannot be the bar).
+//!
+//! "Loop IPC" is the sensor→command path's share that is pure transport: two one-way legs, so
+//! the ping-pong *round trip* measured at the same rate, cores and wake-up mode as the loop.
+//!
+//! ```
+//! use bench::verdict::{judge, VerdictInputs};
+//! let v = judge(&VerdictInputs {
+//!     rate_hz: 1000.0, compute_p999_us: 4.0, compute_name: "l1".into(),
+//!     ipc_p999_us: 80.0, ipc_name: "event round trip".into(),
+//!     loop_cycles: Some(3000), loop_misses: Some(1), timer_overrun_rate: 0.0,
+//! });
+//! assert!(v.pass, "{}", v.reason);
+//! ```
+
+use serde::Serialize;
+
+/// Misses below this count are within noise and always allowed.
+pub const NOISE_ALLOWANCE: u64 = 10;
+
+#[derive(Clone, Debug)]
+pub struct VerdictInputs {
+    pub rate_hz: f64,
+    pub compute_p999_us: f64,
+    /// Which compute distribution was used (the configured controller's).
+    pub compute_name: String,
+    pub ipc_p999_us: f64,
+    pub ipc_name: String,
+    /// `None` when the loop did not run (then the verdict fails).
+    pub loop_cycles: Option<u64>,
+    pub loop_misses: Option<u64>,
+    pub timer_overrun_rate: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Verdict {
+    pub rate_hz: f64,
+    pub pass: bool,
+    pub reason: String,
+    /// The budget test's two sides, for tables.
+    pub budget_us: f64,
+    pub compute_plus_ipc_p999_us: f64,
+    /// Largest miss count that passes.
+    pub allowed_misses: Option<u64>,
+}
+
+/// The largest miss count that passes for `cycles` periods against a timer overrun rate.
+pub fn allowed_misses(cycles: u64, timer_overrun_rate: f64) -> u64 {
+    let twice = (2.0 * timer_overrun_rate * cycles as f64).ceil() as u64;
+    twice.max(NOISE_ALLOWANCE - 1)
+}
+
+pub fn judge(v: &VerdictInputs) -> Verdict {
+    let period_us = 1e6 / v.rate_hz;
+    let budget_us = period_us / 2.0;
+    let sum = v.compute_p999_us + v.ipc_p999_us;
+    let mut failures = Vec::new();
+    let mut notes = Vec::new();
+    if sum < budget_us {
+        notes.push(format!(
+            "compute p99.9 {:.2} µs ({}) + IPC p99.9 {:.2} µs ({}) = {:.2} µs < half period {:.1} µs",
+            v.compute_p999_us, v.compute_name, v.ipc_p999_us, v.ipc_name, sum, budget_us
+        ));
+    } else {
+        failures.push(format!(
+            "compute p99.9 {:.2} µs ({}) + IPC p99.9 {:.2} µs ({}) = {:.2} µs is not under half the period ({:.1} µs)",
+            v.compute_p999_us, v.compute_name, v.ipc_p999_us, v.ipc_name, sum, budget_us
+        ));
+    }
+    let allowed = match (v.loop_cycles, v.loop_misses) {
+        (Some(cycles), Some(misses)) => {
+            let allowed = allowed_misses(cycles, v.timer_overrun_rate);
+            let text = format!(
+                "loop misses {misses} of {cycles} (rate {:.2e}) against at most {allowed} (2 × timer overrun rate {:.2e}, or fewer than {NOISE_ALLOWANCE})",
+                misses as f64 / cycles.max(1) as f64,
+                v.timer_overrun_rate
+            );
+            if misses <= allowed {
+                notes.push(text);
+            } else {
+                failures.push(text);
+            }
+            Some(allowed)
+        }
+        _ => {
+            failures.push("the loop did not run, so its misses are unknown".to_string());
+            None
+        }
+    };
+    let pass = failures.is_empty();
+    let reason = if pass {
+        format!("pass: {}", notes.join("; "))
+    } else {
+        format!("FAIL: {}", failures.join("; "))
+    };
+    Verdict {
+        rate_hz: v.rate_hz,
+        pass,
+        reason,
+        budget_us,
+        compute_plus_ipc_p999_us: sum,
+        allowed_misses: allowed,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn inputs() -> VerdictInputs {
+        VerdictInputs {
+            rate_hz: 10_000.0,
+            compute_p999_us: 5.0,
+            compute_name: "c".into(),
+            ipc_p999_us: 20.0,
+            ipc_name: "i".into(),
+            loop_cycles: Some(30_000),
+            loop_misses: Some(0),
+            timer_overrun_rate: 1e-3,
+        }
+    }
+
+    #[test]
+    fn budget_is_half_the_period() {
+        let v = judge(&inputs());
+        assert!(v.pass, "{}", v.reason);
+        assert_eq!(v.budget_us, 50.0);
+        let v = judge(&VerdictInputs {
+            ipc_p999_us: 45.0,
+            ..inputs()
+        });
+        assert!(!v.pass);
+        assert!(v.reason.contains("half the period"), "{}", v.reason);
+    }
+
+    #[test]
+    fn misses_against_twice_the_timer_overruns() {
+        // 1e-3 × 30000 × 2 = 60 allowed.
+        assert_eq!(allowed_misses(30_000, 1e-3), 60);
+        let ok = judge(&VerdictInputs {
+            loop_misses: Some(60),
+            ..inputs()
+        });
+        assert!(ok.pass, "{}", ok.reason);
+        let bad = judge(&VerdictInputs {
+            loop_misses: Some(61),
+            ..inputs()
+        });
+        assert!(!bad.pass);
+        assert!(bad.reason.contains("loop misses 61"), "{}", bad.reason);
+    }
+
+    #[test]
+    fn small_counts_are_noise() {
+        let v = VerdictInputs {
+            timer_overrun_rate: 0.0,
+            loop_misses: Some(9),
+            ..inputs()
+        };
+        assert!(judge(&v).pass);
+        let v = VerdictInputs {
+            loop_misses: Some(10),
+            ..v
+        };
+        assert!(!judge(&v).pass);
+    }
+
+    #[test]
+    fn no_loop_fails_with_a_reason() {
+        let v = judge(&VerdictInputs {
+            loop_cycles: None,
+            loop_misses: None,
+            ..inputs()
+        });
+        assert!(!v.pass);
+        assert!(v.reason.contains("did not run"));
+    }
+
+    #[test]
+    fn both_failures_are_named() {
+        let v = judge(&VerdictInputs {
+            compute_p999_us: 100.0,
+            loop_misses: Some(1000),
+            ..inputs()
+        });
+        assert!(v.reason.contains("half the period") && v.reason.contains("loop misses"));
+    }
+}

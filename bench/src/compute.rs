@@ -157,7 +157,10 @@ pub fn variants(
     }
     let (quadrature, kernel, inverse) = describe(base);
     out.push(ComputeVariant {
-        name: format!("configured {} {quadrature} {kernel} {inverse}", base.kind.name()),
+        name: format!(
+            "configured {} {quadrature} {kernel} {inverse}",
+            base.kind.name()
+        ),
         quadrature,
         kernel,
         inverse,
@@ -263,9 +266,16 @@ pub fn clock_overhead_ns() -> u64 {
 /// Steps the real plant simulator at `rate_hz` on absolute deadlines until `duration_s` has
 /// passed: the plant process's load on its own core while the compute step is timed on the
 /// other. The field follows a slow sine within ±E_max/2 so the true actuator keeps switching.
-pub fn run_plant_load(plant: &PlantConfig, rate_hz: f64, duration_s: f64, core: Option<usize>, fifo: bool) -> Result<u64> {
+pub fn run_plant_load(
+    plant: &PlantConfig,
+    rate_hz: f64,
+    duration_s: f64,
+    core: Option<usize>,
+    fifo: bool,
+) -> Result<u64> {
     let period_s = 1.0 / rate_hz;
-    let mut sim = PlantSimulator::new(plant, period_s).map_err(|e| anyhow!("building the plant: {e}"))?;
+    let mut sim =
+        PlantSimulator::new(plant, period_s).map_err(|e| anyhow!("building the plant: {e}"))?;
     let field_amplitude = plant
         .actuator
         .as_ref()
@@ -278,7 +288,9 @@ pub fn run_plant_load(plant: &PlantConfig, rate_hz: f64, duration_s: f64, core: 
     for k in 0..cycles {
         rt::sleep_until_ns(start + k * period_ns);
         let t = k as f64 * period_s;
-        std::hint::black_box(sim.step(Some(field_amplitude * (2.0 * std::f64::consts::PI * t).sin())));
+        std::hint::black_box(sim.step(Some(
+            field_amplitude * (2.0 * std::f64::consts::PI * t).sin(),
+        )));
     }
     if rt_outcome.sched_fifo {
         rt::sched_other();

@@ -1,6 +1,7 @@
 //! The raw iceoryx2 ping-pong baseline between two processes: 64-byte samples over
-//! publish-subscribe, the receiver woken either by an iceoryx2 event (a blocking listener, what
-//! the runtime does by default) or by busy-polling its subscriber (the upstream benchmarks' way).
+//! publish-subscribe, the receiver woken by an iceoryx2 event (a blocking listener), by
+//! busy-polling its subscriber (the upstream benchmarks' way), or the runtime's default hybrid
+//! (sleep until just before the sample is due, spin a bounded window, then block).
 //!
 //! Each sample carries CLOCK_MONOTONIC stamps written by both sides (one clock for the whole
 //! machine), so the two one-way legs are measured directly, not halved from a round trip.
@@ -60,6 +61,9 @@ pub enum WakeMode {
     Event,
     /// Spins on the subscriber; no notification is sent.
     Poll,
+    /// The runtime's default (`group.wake.strategy = "hybrid"`): sleep until `lead_ns` before
+    /// the sample is expected, spin at most `spin_ns`, then block on the listener.
+    Hybrid { lead_ns: u64, spin_ns: u64 },
 }
 
 impl WakeMode {
@@ -67,15 +71,27 @@ impl WakeMode {
         match self {
             WakeMode::Event => "event",
             WakeMode::Poll => "poll",
+            WakeMode::Hybrid { .. } => "hybrid",
         }
     }
 
-    pub fn parse(s: &str) -> Result<WakeMode> {
+    /// `event`, `poll` or `hybrid` (with the given lead and spin window).
+    pub fn parse(s: &str, lead_ns: u64, spin_ns: u64) -> Result<WakeMode> {
         match s {
             "event" => Ok(WakeMode::Event),
-            "poll" => Ok(WakeMode::Poll),
-            other => bail!("unknown ping-pong mode `{other}`: use `event` or `poll`"),
+            "poll" | "busy" => Ok(WakeMode::Poll),
+            "hybrid" => Ok(WakeMode::Hybrid { lead_ns, spin_ns }),
+            other => bail!("unknown ping-pong mode `{other}`: use `event`, `poll` or `hybrid`"),
         }
+    }
+
+    fn notifies(self) -> bool {
+        !matches!(self, WakeMode::Poll)
+    }
+
+    /// Whether this mode keeps its thread spinning for the whole run.
+    fn spins_forever(self) -> bool {
+        matches!(self, WakeMode::Poll)
     }
 }
 
@@ -130,9 +146,9 @@ impl Ports {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("creating the subscriber: {e:?}"))?;
-        let (notifier, listener) = match mode {
-            WakeMode::Poll => (None, None),
-            WakeMode::Event => {
+        let (notifier, listener) = match mode.notifies() {
+            false => (None, None),
+            true => {
                 let event = |leg: &str| {
                     node.service_builder(&service_name(tag, leg, "wake")?)
                         .event()
@@ -178,32 +194,52 @@ impl Ports {
         Ok(())
     }
 
-    /// The next sample, waiting at most `timeout_ns` in the configured way.
+    /// The next sample, waiting at most `timeout_ns` in the configured way. `expected_ns` is
+    /// when it should arrive (the hybrid mode sleeps until just before it).
     #[inline]
-    fn receive(&self, timeout_ns: u64) -> Result<Option<Ping>> {
-        let deadline = rt::monotonic_ns() + timeout_ns;
+    fn receive(&self, timeout_ns: u64, expected_ns: Option<u64>) -> Result<Option<Ping>> {
+        let start = rt::monotonic_ns();
+        let deadline = start + timeout_ns;
+        let mut spin_until = match self.mode {
+            WakeMode::Poll => u64::MAX,
+            WakeMode::Event => 0,
+            WakeMode::Hybrid { lead_ns, spin_ns } => {
+                let wake = expected_ns.map_or(start, |e| e.saturating_sub(lead_ns).max(start));
+                if wake > start && self.peek()?.is_none() {
+                    rt::sleep_until_ns(wake.min(deadline));
+                }
+                wake.max(rt::monotonic_ns()) + spin_ns
+            }
+        };
         loop {
-            if let Some(s) = self
-                .subscriber
-                .receive()
-                .map_err(|e| anyhow!("receiving: {e:?}"))?
-            {
-                return Ok(Some(*s));
+            if let Some(p) = self.peek()? {
+                return Ok(Some(p));
             }
             let now = rt::monotonic_ns();
             if now >= deadline {
                 return Ok(None);
             }
-            match (&self.listener, self.mode) {
-                (Some(l), WakeMode::Event) => {
-                    // A notification that raced ahead of an already-consumed sample only makes
-                    // this return early; the loop then blocks again.
-                    l.timed_wait(|_| {}, Duration::from_nanos(deadline - now))
-                        .map_err(|e| anyhow!("waiting for the wake-up event: {e:?}"))?;
-                }
-                _ => std::hint::spin_loop(),
+            if now < spin_until {
+                std::hint::spin_loop();
+                continue;
+            }
+            spin_until = 0;
+            if let Some(l) = &self.listener {
+                // A notification that raced ahead of an already-consumed sample only makes
+                // this return early; the loop then blocks again.
+                l.timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+                    .map_err(|e| anyhow!("waiting for the wake-up event: {e:?}"))?;
             }
         }
+    }
+
+    #[inline]
+    fn peek(&self) -> Result<Option<Ping>> {
+        Ok(self
+            .subscriber
+            .receive()
+            .map_err(|e| anyhow!("receiving: {e:?}"))?
+            .map(|s| *s))
     }
 }
 
@@ -254,7 +290,7 @@ impl Initiator {
         // A back-to-back busy-poll spins the whole time; under SCHED_FIFO the kernel throttles it
         // to sched_rt_runtime_us (95 %) of every second and the baseline would show 50 ms
         // stalls that are an artefact of the measurement, so it stays at normal priority.
-        let fifo = cfg.fifo && !(mode == WakeMode::Poll && cfg.rate_hz.is_none());
+        let fifo = cfg.fifo && !(mode.spins_forever() && cfg.rate_hz.is_none());
         let rt_outcome = rt::setup_thread(cfg.core, fifo);
 
         handshake(ports)?;
@@ -292,7 +328,7 @@ impl Initiator {
             })?;
             // Stale pongs (from a ping counted as lost) are skipped by their sequence number.
             loop {
-                match ports.receive(timeout_ns)? {
+                match ports.receive(timeout_ns, Some(sent))? {
                     Some(pong) if pong.seq == seq => {
                         let now = rt::monotonic_ns();
                         forward.record_ns(pong.peer_received_ns.saturating_sub(pong.sent_ns));
@@ -341,10 +377,10 @@ fn handshake(ports: &Ports) -> Result<()> {
     let give_up = rt::monotonic_ns() + 20_000_000_000;
     while rt::monotonic_ns() < give_up {
         ports.send(Ping::default())?;
-        if let Some(p) = ports.receive(10_000_000)? {
+        if let Some(p) = ports.receive(10_000_000, None)? {
             if p.seq == 0 {
                 // Drain any duplicate answers to the repeated handshake pings.
-                while ports.receive(2_000_000)?.is_some() {}
+                while ports.receive(2_000_000, None)?.is_some() {}
                 return Ok(());
             }
         }
@@ -355,24 +391,28 @@ fn handshake(ports: &Ports) -> Result<()> {
 }
 
 /// The answering side: echoes every ping with its own stamps until told to stop, or until
-/// nothing has arrived for `idle_timeout` (the initiator died).
+/// nothing has arrived for `idle_timeout` (the initiator died). `period_ns` is the initiator's
+/// pacing, which tells the hybrid mode when the next ping is due.
 pub fn run_responder(
     tag: &str,
     mode: WakeMode,
+    period_ns: Option<u64>,
     core: Option<usize>,
     fifo: bool,
     idle_timeout: Duration,
 ) -> Result<RtOutcome> {
     let ports = Ports::open(tag, "b2a", "a2b", mode).context("opening the responder's ports")?;
     // The busy-polling responder spins for the whole run: see `Initiator::run` on throttling.
-    let rt_outcome = rt::setup_thread(core, fifo && mode == WakeMode::Event);
+    let rt_outcome = rt::setup_thread(core, fifo && !mode.spins_forever());
     let idle_ns = idle_timeout.as_nanos() as u64;
     let mut last_ping = rt::monotonic_ns();
+    let mut expected: Option<u64> = None;
     loop {
-        let Some(ping) = ports.receive(100_000_000)? else {
+        let Some(ping) = ports.receive(100_000_000, expected)? else {
             if rt::monotonic_ns() - last_ping > idle_ns {
                 bail!("no ping for {idle_timeout:?}: the initiator is gone");
             }
+            expected = None;
             continue;
         };
         let received = rt::monotonic_ns();
@@ -385,6 +425,11 @@ pub fn run_responder(
             peer_sent_ns: rt::monotonic_ns(),
             ..ping
         })?;
+        // Pings after the handshake come on the initiator's period grid.
+        expected = match (ping.seq, period_ns) {
+            (0, _) | (_, None) => None,
+            (_, Some(p)) => Some(ping.sent_ns + p),
+        };
     }
 }
 
@@ -397,7 +442,8 @@ mod tests {
         let mut init = Initiator::open(&tag, mode).unwrap();
         let t = tag.clone();
         let peer = std::thread::spawn(move || {
-            run_responder(&t, mode, None, false, Duration::from_secs(10)).unwrap()
+            let period = rate.map(|r| (1e9 / r) as u64);
+            run_responder(&t, mode, period, None, false, Duration::from_secs(10)).unwrap()
         });
         let r = init
             .run(&PingPongConfig {
@@ -428,9 +474,28 @@ mod tests {
     }
 
     #[test]
+    fn hybrid_ping_pong_at_a_rate() {
+        let r = ping_pong_in_threads(
+            WakeMode::Hybrid {
+                lead_ns: 30_000,
+                spin_ns: 100_000,
+            },
+            Some(1000.0),
+        );
+        assert_eq!(r.round_trip.len() + r.lost, 200);
+    }
+
+    #[test]
     fn modes_parse() {
-        assert_eq!(WakeMode::parse("event").unwrap(), WakeMode::Event);
-        assert_eq!(WakeMode::parse("poll").unwrap(), WakeMode::Poll);
-        assert!(WakeMode::parse("spin").is_err());
+        assert_eq!(WakeMode::parse("event", 0, 0).unwrap(), WakeMode::Event);
+        assert_eq!(WakeMode::parse("poll", 0, 0).unwrap(), WakeMode::Poll);
+        assert_eq!(
+            WakeMode::parse("hybrid", 1, 2).unwrap(),
+            WakeMode::Hybrid {
+                lead_ns: 1,
+                spin_ns: 2
+            }
+        );
+        assert!(WakeMode::parse("spin", 0, 0).is_err());
     }
 }

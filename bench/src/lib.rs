@@ -13,4 +13,5 @@ pub mod machine;
 pub mod report;
 pub mod rt;
 pub mod timer;
+pub mod trace;
 pub mod verdict;

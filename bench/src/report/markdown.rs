@@ -7,6 +7,15 @@ use super::{BenchResults, ComputeResult, LoopOutcome};
 use crate::hist::Distribution;
 use crate::ipc::PingPongResult;
 
+/// A rate (misses per period) for a table: "0" or one decimal of scientific notation.
+fn sci(x: f64) -> String {
+    if x == 0.0 {
+        "0".into()
+    } else {
+        format!("{x:.1e}")
+    }
+}
+
 fn f(x: f64) -> String {
     if x >= 100.0 {
         format!("{x:.0}")
@@ -152,13 +161,13 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
                 let j = l.jitter.summary();
                 let timer_rate = r
                     .timer_at(l.rate_hz)
-                    .map(|t| format!("{:.2e}", t.overrun_rate()))
+                    .map(|t| sci(t.overrun_rate()))
                     .unwrap_or_default();
                 let cpu: f64 = l.cpu.iter().map(|c| c.percent_of_core).sum::<f64>()
                     / r.machine.cores.max(1) as f64;
                 let _ = writeln!(
                     o,
-                    "| {} | {} | {} | {} | {} | {} | {} | {} | {:.2e} | {} | {} |",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     l.rate_hz,
                     l.cycles,
                     dist_cells(&l.latency),
@@ -167,7 +176,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
                     f(j.p999),
                     f(j.max),
                     l.misses,
-                    l.misses as f64 / l.cycles.max(1) as f64,
+                    sci(l.misses as f64 / l.cycles.max(1) as f64),
                     timer_rate,
                     f(cpu)
                 );
@@ -184,6 +193,13 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
             "\nLatency: sensor→command as the plant measures it. Jitter: {}. Controller wake-up: {}.",
             l.jitter_source, l.wake_mode
         );
+        let _ = writeln!(
+            o,
+            "\n| rate (Hz) | in-loop compute p50 | p99 | p99.9 | p99.99 | max |\n|---:|---:|---:|---:|---:|---:|"
+        );
+        for l in &ran {
+            let _ = writeln!(o, "| {} | {} |", l.rate_hz, dist_cells(&l.compute));
+        }
     }
     if !ran.is_empty() {
         let _ = writeln!(
@@ -222,12 +238,12 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
     for t in &r.timers {
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {} | {:.2e} | {} |",
+            "| {} | {} | {} | {} | {} | {} |",
             t.rate_hz,
             t.cycles,
             dist_cells(&t.wake_latency),
             t.overruns,
-            t.overrun_rate(),
+            sci(t.overrun_rate()),
             t.rt.sched_fifo
         );
     }

@@ -54,6 +54,8 @@ pub struct LoopResult {
     pub jitter: Distribution,
     /// How the jitter was obtained (which trace column), for the reader.
     pub jitter_source: String,
+    /// The controller's compute inside the loop, as the controller node stamps it.
+    pub compute: Distribution,
     pub misses: u64,
     pub cpu: Vec<RoleCpu>,
     pub run_dir: PathBuf,
@@ -127,10 +129,11 @@ impl BenchResults {
         self.timers.iter().find(|t| t.rate_hz == rate_hz)
     }
 
-    pub fn ipc_at(&self, rate_hz: f64, mode: crate::ipc::WakeMode) -> Option<&PingPongResult> {
+    /// The ping-pong paced at `rate_hz` in the mode named `mode` (`event`, `poll`, `hybrid`).
+    pub fn ipc_at(&self, rate_hz: f64, mode: &str) -> Option<&PingPongResult> {
         self.ipc_at_rate
             .iter()
-            .find(|p| p.rate_hz == Some(rate_hz) && p.mode == mode)
+            .find(|p| p.rate_hz == Some(rate_hz) && p.mode.as_str() == mode)
     }
 
     /// Every distribution of the run, for the `.hgrm` files.
@@ -142,6 +145,9 @@ impl BenchResults {
         for l in self.loops.iter().filter_map(|l| l.ran()) {
             d.push(&l.latency);
             d.push(&l.jitter);
+            if !l.compute.is_empty() {
+                d.push(&l.compute);
+            }
         }
         for t in &self.timers {
             d.push(&t.wake_latency);

@@ -12,7 +12,6 @@ use plotters::prelude::*;
 
 use super::BenchResults;
 use crate::hist::Distribution;
-use crate::ipc::WakeMode;
 
 static FONT: Once = Once::new();
 
@@ -284,10 +283,8 @@ pub fn write_plots(r: &BenchResults, dir: &Path) -> Result<Vec<PathBuf>> {
         if let Some(t) = r.timer_at(rate) {
             series.push(("timer wake-up".into(), &t.wake_latency));
         }
-        for mode in [WakeMode::Event, WakeMode::Poll] {
-            if let Some(p) = r.ipc_at(rate, mode) {
-                series.push((format!("ipc {} round trip", mode.as_str()), &p.round_trip));
-            }
+        for p in r.ipc_at_rate.iter().filter(|p| p.rate_hz == Some(rate)) {
+            series.push((format!("ipc {} round trip", p.mode.as_str()), &p.round_trip));
         }
         let named: Vec<(&str, &Distribution)> =
             series.iter().map(|(n, d)| (n.as_str(), *d)).collect();

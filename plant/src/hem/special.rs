@@ -1,0 +1,280 @@
+//! Error functions for the closed-form integrals of the boundary and thermal kernels.
+//!
+//! W. J. Cody's rational Chebyshev approximations (Math. Comp. 23 (1969) 631–637; the
+//! coefficients of netlib SPECFUN `CALERF`), accurate to about 1e-16 relative, on three
+//! ranges: |x| ≤ 0.46875, ≤ 4, > 4. `erfcx` needs no exponential for x > 0.46875, which keeps
+//! the thermal kernel cheap where a well has vanished.
+//!
+//! ```
+//! use plant::hem::special::{erf, erfcx};
+//! assert!((erf(1.0) - 0.842_700_792_949_714_9).abs() < 1e-15);
+//! assert!((erfcx(10.0) - 0.056_140_992_743_822_59).abs() < 1e-16);
+//! ```
+
+// The coefficients are kept digit for digit as Cody published them (18 significant digits).
+#![allow(clippy::excessive_precision)]
+
+const A: [f64; 5] = [
+    3.161_123_743_870_565_6,
+    1.138_641_541_510_501_6e2,
+    3.774_852_376_853_020_2e2,
+    3.209_377_589_138_469_5e3,
+    1.857_777_061_846_031_5e-1,
+];
+const B: [f64; 4] = [
+    2.360_129_095_234_412_1e1,
+    2.440_246_379_344_441_7e2,
+    1.282_616_526_077_372_3e3,
+    2.844_236_833_439_170_6e3,
+];
+const C: [f64; 9] = [
+    5.641_884_969_886_700_9e-1,
+    8.883_149_794_388_376,
+    6.611_919_063_714_163e1,
+    2.986_351_381_974_001_3e2,
+    8.819_522_212_417_691e2,
+    1.712_047_612_634_070_6e3,
+    2.051_078_377_826_071_5e3,
+    1.230_339_354_797_997_2e3,
+    2.153_115_354_744_038_5e-8,
+];
+const D: [f64; 8] = [
+    1.574_492_611_070_983_5e1,
+    1.176_939_508_913_125e2,
+    5.371_811_018_620_098_6e2,
+    1.621_389_574_566_690_2e3,
+    3.290_799_235_733_459_6e3,
+    4.362_619_090_143_247e3,
+    3.439_367_674_143_721_6e3,
+    1.230_339_354_803_749_4e3,
+];
+const P: [f64; 6] = [
+    3.053_266_349_612_323_4e-1,
+    3.603_448_999_498_044_4e-1,
+    1.257_817_261_112_292_5e-1,
+    1.608_378_514_874_227_7e-2,
+    6.587_491_615_298_378e-4,
+    1.631_538_713_730_209_8e-2,
+];
+const Q: [f64; 5] = [
+    2.568_520_192_289_822_4,
+    1.872_952_849_923_460_4,
+    5.279_051_029_514_284e-1,
+    6.051_834_131_244_132e-2,
+    2.335_204_976_268_691_8e-3,
+];
+/// 1/√π.
+const FRAC_1_SQRT_PI: f64 = 0.564_189_583_547_756_3;
+const THRESH: f64 = 0.46875;
+
+/// erf on |x| ≤ 0.46875 (odd rational in x).
+#[inline]
+fn erf_small(x: f64) -> f64 {
+    let z = x * x;
+    let mut num = A[4] * z;
+    let mut den = z;
+    for i in 0..3 {
+        num = (num + A[i]) * z;
+        den = (den + B[i]) * z;
+    }
+    x * (num + A[3]) / (den + B[3])
+}
+
+/// erfcx(y) = e^{y²} erfc(y) for 0.46875 < y ≤ 4.
+#[inline]
+fn erfcx_mid(y: f64) -> f64 {
+    let mut num = C[8] * y;
+    let mut den = y;
+    for i in 0..7 {
+        num = (num + C[i]) * y;
+        den = (den + D[i]) * y;
+    }
+    (num + C[7]) / (den + D[7])
+}
+
+/// erfcx(y) for y > 4 (asymptotic rational in 1/y²).
+#[inline]
+fn erfcx_large(y: f64) -> f64 {
+    if y >= 6.71e7 {
+        return FRAC_1_SQRT_PI / y;
+    }
+    let z = 1.0 / (y * y);
+    let mut num = P[5] * z;
+    let mut den = z;
+    for i in 0..4 {
+        num = (num + P[i]) * z;
+        den = (den + Q[i]) * z;
+    }
+    let r = z * (num + P[4]) / (den + Q[4]);
+    (FRAC_1_SQRT_PI - r) / y
+}
+
+/// e^{−y²} computed as e^{−a²}·e^{−(y−a)(y+a)} with a = y rounded to 1/16, as Cody does, so the
+/// rounding of y² does not cost relative accuracy for large y.
+#[inline]
+fn exp_neg_sq(y: f64) -> f64 {
+    let a = (y * 16.0).trunc() / 16.0;
+    let del = (y - a) * (y + a);
+    (-a * a).exp() * (-del).exp()
+}
+
+/// e^{+y²}, split the same way.
+#[inline]
+fn exp_sq(y: f64) -> f64 {
+    let a = (y * 16.0).trunc() / 16.0;
+    let del = (y - a) * (y + a);
+    (a * a).exp() * del.exp()
+}
+
+/// The scaled complementary error function e^{x²}·erfc(x).
+pub fn erfcx(x: f64) -> f64 {
+    let y = x.abs();
+    if y <= THRESH {
+        return (x * x).exp() * (1.0 - erf_small(x));
+    }
+    let r = if y <= 4.0 {
+        erfcx_mid(y)
+    } else {
+        erfcx_large(y)
+    };
+    if x >= 0.0 {
+        r
+    } else if x < -26.628 {
+        f64::INFINITY
+    } else {
+        let e = exp_sq(y);
+        (e + e) - r
+    }
+}
+
+/// The complementary error function.
+pub fn erfc(x: f64) -> f64 {
+    let y = x.abs();
+    if y <= THRESH {
+        return 1.0 - erf_small(x);
+    }
+    let r = if y >= 26.543 {
+        0.0
+    } else if y <= 4.0 {
+        exp_neg_sq(y) * erfcx_mid(y)
+    } else {
+        exp_neg_sq(y) * erfcx_large(y)
+    };
+    if x < 0.0 {
+        2.0 - r
+    } else {
+        r
+    }
+}
+
+/// The error function.
+pub fn erf(x: f64) -> f64 {
+    erf_and_gauss(x).0
+}
+
+/// (erf(x), e^{−x²}): the boundary kernel needs both, and for |x| > 0.46875 Cody's erfc
+/// already computes the exponential.
+#[inline]
+pub fn erf_and_gauss(x: f64) -> (f64, f64) {
+    let y = x.abs();
+    if y <= THRESH {
+        return (erf_small(x), (-x * x).exp());
+    }
+    if y >= 6.0 {
+        // erfc(6) = 2.2e-17 < ulp(1)/2: erf is ±1 to rounding.
+        let g = if y >= 27.3 { 0.0 } else { exp_neg_sq(y) };
+        return (if x < 0.0 { -1.0 } else { 1.0 }, g);
+    }
+    let g = exp_neg_sq(y);
+    let c = if y <= 4.0 {
+        g * erfcx_mid(y)
+    } else {
+        g * erfcx_large(y)
+    };
+    let e = (0.5 - c) + 0.5;
+    (if x < 0.0 { -e } else { e }, g)
+}
+
+/// √(2/π).
+const SQRT_2_OVER_PI: f64 = 0.797_884_560_802_865_4;
+/// 1/√(2π).
+const FRAC_1_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
+
+/// Below this z the inverse Mills ratio is flushed to zero: g(−12.5) ≈ 4e-35, so a likelihood
+/// g/τ stepped over dt contributes less than 4e-35·dt/τ to a dipole fraction, below rounding
+/// for any dt/τ < 1e12, and β·g is far below the rounding of P.
+pub const MILLS_FLUSH: f64 = -12.5;
+
+/// The inverse Mills ratio g(z) = φ(z)/Q(z) (standard normal density over its upper tail):
+/// the closed form of the truncated-Gaussian integrals of (2.6) and (2.8) (NOTES erratum 13).
+/// g is increasing, g(z) → z for large z, g' = g(g − z) ∈ (0, 1).
+#[inline]
+pub fn inverse_mills(z: f64) -> f64 {
+    if z < MILLS_FLUSH {
+        0.0
+    } else if z < -8.3 {
+        // Q(z) = 1 − Q(|z|) rounds to 1 here (Q(8.3) = 5e-17).
+        FRAC_1_SQRT_2PI * exp_neg_sq(z * std::f64::consts::FRAC_1_SQRT_2)
+    } else {
+        SQRT_2_OVER_PI / erfcx(z * std::f64::consts::FRAC_1_SQRT_2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // Reference values from the series/continued fraction evaluated in high precision.
+    #[test]
+    fn matches_reference_values() {
+        let cases = [
+            (0.1, 0.112_462_916_018_284_9),
+            (0.5, 0.520_499_877_813_046_5),
+            (1.0, 0.842_700_792_949_714_9),
+            (2.0, 0.995_322_265_018_952_7),
+            (3.5, 0.999_999_256_901_627_7),
+        ];
+        for (x, e) in cases {
+            assert!((erf(x) - e).abs() < 2e-16, "erf({x})");
+            assert!((erf(-x) + e).abs() < 2e-16);
+        }
+        assert!((erfc(3.0) - 2.209_049_699_858_544e-5).abs() < 1e-20);
+        assert!((erfc(5.0) - 1.537_459_794_428_035e-12).abs() < 1e-26);
+        assert!((erfcx(1.0) - 0.427_583_576_155_807).abs() < 1e-15);
+        assert!((erfcx(-1.0) - 5.008_980_080_762_283).abs() < 1e-14);
+        assert!((erfcx(100.0) - 0.005_641_613_782_989_433).abs() < 1e-17);
+    }
+
+    #[test]
+    fn mills_ratio_is_monotone_with_the_right_limits() {
+        let mut prev = 0.0;
+        let mut z = -12.4;
+        while z < 50.0 {
+            let g = inverse_mills(z);
+            assert!(g >= prev, "g not monotone at {z}");
+            assert!(g >= z.max(0.0));
+            prev = g;
+            z += 0.01;
+        }
+        assert!((inverse_mills(0.0) - SQRT_2_OVER_PI).abs() < 1e-15);
+        assert!((inverse_mills(40.0) - 40.0) < 1.0 / 40.0);
+        // continuity across the branch points
+        for zb in [-8.3, MILLS_FLUSH + 1e-12] {
+            let a = inverse_mills(zb - 1e-9);
+            let b = inverse_mills(zb + 1e-9);
+            // g' = g(g − z): over 2e-9 the relative change is about 2e-9·|z|.
+            assert!((a - b).abs() <= 3e-8 * b + 1e-34, "{zb}: {a} {b}");
+        }
+    }
+
+    #[test]
+    fn erf_gauss_pair_is_consistent() {
+        for k in -700..700 {
+            let x = k as f64 * 0.01;
+            let (e, g) = erf_and_gauss(x);
+            assert!((g - (-x * x).exp()).abs() <= 1e-15 * g.max(1e-300) * (1.0 + x * x));
+            assert!((e - erf(x)).abs() == 0.0);
+            assert!((1.0 - e - erfc(x)).abs() < 4e-16);
+        }
+    }
+}

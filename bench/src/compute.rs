@@ -178,6 +178,10 @@ pub struct ComputeRun {
     /// Steps run before timing starts (caches, branch predictors, the first reversals).
     pub warmup: usize,
     pub samples: usize,
+    /// Wall-clock cap: a slow variant (the step inverse on the thermal kernel) stops early,
+    /// with at least `min_samples` timed.
+    pub max_seconds: f64,
+    pub min_samples: usize,
     pub core: Option<usize>,
     pub fifo: bool,
 }
@@ -188,6 +192,8 @@ impl ComputeRun {
             period_s: 1.0 / rate_hz,
             warmup: 200,
             samples: 2_000,
+            max_seconds: 2.0,
+            min_samples: 200,
             core: None,
             fifo: false,
         }
@@ -220,6 +226,7 @@ pub fn time_variant(
             let mut dist = Distribution::new(&format!("compute {name}"));
             let mut m = sim.measurement();
             let mut slice_start = rt::monotonic_ns();
+            let give_up = slice_start + (run.max_seconds * 1e9) as u64;
             for k in 0..(run.warmup + run.samples) {
                 let obs = Observation {
                     seq: k as u64,
@@ -236,6 +243,9 @@ pub fn time_variant(
                     dist.record_ns(t1 - t0);
                 }
                 m = sim.step(Some(std::hint::black_box(cmd).v));
+                if k >= run.warmup + run.min_samples && t1 > give_up {
+                    break;
+                }
                 if t1 - slice_start > WORK_SLICE_NS {
                     rt::sleep_until_ns(t1 + REST_NS);
                     slice_start = rt::monotonic_ns();

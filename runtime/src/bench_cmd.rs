@@ -1,0 +1,742 @@
+//! `hysteron bench`: the latency harness of issue 7. In one run, on the cores the config gives
+//! the plant and the controller, it measures
+//! 1. **compute** — one inversion-plus-control step of the real L1 controller for each
+//!    quadrature size, kernel and inverse, pinned on the controller's core while a plant process
+//!    steps the real simulator on the other;
+//! 2. **baselines** — the absolute-deadline timer loop (cyclictest's measurement) and the raw
+//!    iceoryx2 ping-pong between two processes (event, busy-poll and the runtime's hybrid
+//!    wake-up), back to back and paced at each rate;
+//! 3. **loop** — `hysteron up` at each rate across the real plant, controller and estimator
+//!    processes, with their CPU use from `/proc`;
+//!
+//! then writes `bench.json`, `bench.md`, PNG plots and one `.hgrm` per distribution, and exits
+//! 1 when the verdict fails at any rate (the reason is printed).
+//!
+//! The two-process pieces need a second process: `hysteron bench-peer` (hidden) is the
+//! ping-pong responder or the plant load, started from [`std::env::current_exe`].
+//!
+//! ```no_run
+//! use clap::Parser;
+//! #[derive(Parser)]
+//! struct Cli { #[command(flatten)] bench: runtime::bench_cmd::BenchArgs }
+//! let cli = Cli::parse_from(["hysteron", "--rate", "1000", "--duration", "1"]);
+//! let code = runtime::bench_cmd::run(&cli.bench).unwrap();
+//! std::process::exit(code);
+//! ```
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context, Result};
+use bench::compute::{self, ComputeRun};
+use bench::cpu::TreeSampler;
+use bench::ipc::{self, Initiator, PingPongConfig, PingPongResult, WakeMode};
+use bench::machine::MachineInfo;
+use bench::report::{self, BenchResults, ComputeResult, LoopOutcome, LoopResult};
+use bench::timer::{self, TimerConfig};
+use bench::verdict::{self, VerdictInputs};
+
+use crate::config::group::WakeKind;
+use crate::config::{self, RunConfig};
+
+/// Seconds per part and rate by default: enough for p99.9 at 1 kHz (3000 periods), short
+/// enough for a quick look (the whole run takes about a minute).
+pub const DEFAULT_DURATION_S: f64 = 3.0;
+/// Seconds per part and rate with `--long`.
+pub const LONG_DURATION_S: f64 = 60.0;
+pub const DEFAULT_COMPUTE_SAMPLES: usize = 20_000;
+pub const LONG_COMPUTE_SAMPLES: usize = 500_000;
+pub const DEFAULT_RATES_HZ: [f64; 2] = [1000.0, 10_000.0];
+/// The back-to-back ping-pong collects hundreds of thousands of round trips per second; more
+/// than 2 s adds nothing.
+const BACK_TO_BACK_MAX_S: f64 = 2.0;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Run config whose plant, controller, cores and wake-up are measured (default: the
+    /// embedded configs/default.toml).
+    #[arg(long, value_name = "CONFIG")]
+    pub config: Option<PathBuf>,
+    /// Loop rate to measure, Hz; repeat for several (default: 1000 and 10000).
+    #[arg(long = "rate", value_name = "HZ")]
+    pub rates: Vec<f64>,
+    /// Seconds per part and rate (default 3; 60 with --long).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Report folder (default: runs/bench-<UTC timestamp>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Soak preset: 60 s per part and rate, 500000 compute samples per variant.
+    #[arg(long)]
+    pub long: bool,
+    /// Timed steps per compute variant (default 20000; 500000 with --long).
+    #[arg(long, value_name = "N")]
+    pub compute_samples: Option<usize>,
+    /// Override a config key by its dotted path, as for `hysteron up` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerRole {
+    /// Answer ping-pong samples (the IPC baseline's second process).
+    PingPong,
+    /// Step the real plant simulator at a rate (the other core's load while compute is timed).
+    PlantLoad,
+}
+
+/// The hidden `hysteron bench-peer`: the second process of the two-process measurements.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchPeerArgs {
+    #[arg(long, value_enum)]
+    pub role: PeerRole,
+    /// Ping-pong: the service tag the initiator opened.
+    #[arg(long, default_value = "")]
+    pub tag: String,
+    /// Ping-pong: event | poll | hybrid.
+    #[arg(long, default_value = "event")]
+    pub mode: String,
+    #[arg(long, default_value_t = 30.0)]
+    pub lead_us: f64,
+    #[arg(long, default_value_t = 100.0)]
+    pub spin_us: f64,
+    /// Ping-pong: the initiator's pacing (absent: back to back). Plant load: its rate.
+    #[arg(long)]
+    pub rate: Option<f64>,
+    #[arg(long)]
+    pub core: Option<usize>,
+    #[arg(long)]
+    pub fifo: bool,
+    #[arg(long)]
+    pub mlockall: bool,
+    /// Plant load: the `[plant]` table as JSON.
+    #[arg(long)]
+    pub plant: Option<PathBuf>,
+    /// Longest the peer lives, s (it also ends when the bench stops it or goes away).
+    #[arg(long, default_value_t = 600.0)]
+    pub duration: f64,
+}
+
+/// What the run will do, resolved from the arguments.
+#[derive(Debug, Clone)]
+struct Plan {
+    rates: Vec<f64>,
+    duration_s: f64,
+    compute_samples: usize,
+    out: PathBuf,
+    plant_core: Option<usize>,
+    controller_core: Option<usize>,
+    fifo: bool,
+    mlockall: bool,
+    wake: WakeMode,
+    wake_kind: WakeKind,
+    exe: PathBuf,
+}
+
+fn say(msg: impl AsRef<str>) {
+    eprintln!("bench: {}", msg.as_ref());
+}
+
+pub fn run(args: &BenchArgs) -> Result<i32> {
+    let loaded = match config::load_path(args.config.as_deref(), &args.sets) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("{e}");
+            return Ok(2);
+        }
+    };
+    let cfg = &loaded.config;
+    let rates = if args.rates.is_empty() {
+        DEFAULT_RATES_HZ.to_vec()
+    } else {
+        args.rates.clone()
+    };
+    for r in &rates {
+        if !(r.is_finite() && *r > 0.0 && *r <= 100_000.0) {
+            eprintln!("invalid --rate {r}: give a rate in Hz, 0 < rate <= 100000 (e.g. --rate 1000)");
+            return Ok(2);
+        }
+    }
+    let duration_s = args
+        .duration
+        .unwrap_or(if args.long { LONG_DURATION_S } else { DEFAULT_DURATION_S });
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        eprintln!("invalid --duration {duration_s}: give seconds > 0 (e.g. --duration 3)");
+        return Ok(2);
+    }
+    let compute_samples = args.compute_samples.unwrap_or(if args.long {
+        LONG_COMPUTE_SAMPLES
+    } else {
+        DEFAULT_COMPUTE_SAMPLES
+    });
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "bench-{}",
+            crate::util::utc_stamp(crate::util::unix_now())
+        ))
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let wake_cfg = cfg.group.wake;
+    let plan = Plan {
+        rates,
+        duration_s,
+        compute_samples: compute_samples.max(1),
+        out,
+        plant_core: cfg.group.cores.plant.core(),
+        controller_core: cfg.group.cores.controller.core(),
+        fifo: cfg.group.scheduling.fifo_priority > 0,
+        mlockall: cfg.group.scheduling.mlockall,
+        wake: match wake_cfg.strategy {
+            WakeKind::Event => WakeMode::Event,
+            WakeKind::Busy => WakeMode::Poll,
+            WakeKind::Hybrid => WakeMode::Hybrid {
+                lead_ns: (wake_cfg.lead_us * 1e3) as u64,
+                spin_ns: (wake_cfg.spin_us * 1e3) as u64,
+            },
+        },
+        wake_kind: wake_cfg.strategy,
+        exe: std::env::current_exe().context("finding the hysteron executable")?,
+    };
+
+    let locked = plan.mlockall && bench::rt::try_mlockall();
+    let mut results = BenchResults::empty(&command_line());
+    results.config = match &args.config {
+        Some(p) => p.display().to_string(),
+        None => "configs/default.toml (embedded)".into(),
+    };
+    if !args.sets.is_empty() {
+        results.config += &format!(" with --set {}", args.sets.join(" --set "));
+    }
+    results.duration_s = plan.duration_s;
+    say(format!(
+        "rates {:?} Hz, {} s per part, {} compute samples per variant, report in {}",
+        plan.rates,
+        plan.duration_s,
+        plan.compute_samples,
+        plan.out.display()
+    ));
+
+    measure_compute(cfg, &plan, &mut results);
+    measure_timers(&plan, &mut results);
+    measure_ipc(&plan, &mut results);
+    measure_loops(args, &plan, &mut results);
+
+    let fifo_took = results.timers.iter().any(|t| t.rt.sched_fifo);
+    results.machine = MachineInfo::probe(fifo_took, locked);
+    if plan.fifo && !fifo_took {
+        results.warnings.push(
+            "SCHED_FIFO was requested but not granted (run as root or give CAP_SYS_NICE): every figure is at normal priority".into(),
+        );
+    }
+    if plan.mlockall && !locked {
+        results
+            .warnings
+            .push("mlockall was requested but did not take effect (RLIMIT_MEMLOCK)".into());
+    }
+    judge(&plan, &mut results);
+
+    let written = report::write_all(&results, &plan.out)?;
+    print_summary(&results, &written);
+    Ok(if results.verdicts.iter().all(|v| v.pass) {
+        0
+    } else {
+        1
+    })
+}
+
+fn command_line() -> String {
+    let mut args: Vec<String> = std::env::args().collect();
+    if let Some(first) = args.first_mut() {
+        if let Some(name) = Path::new(first.as_str()).file_name() {
+            *first = name.to_string_lossy().into_owned();
+        }
+    }
+    args.join(" ")
+}
+
+// ---------------------------------------------------------------------------------------------
+// compute
+
+fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
+    let variants = match compute::variants(&cfg.controller, cfg.plant.actuator.as_ref()) {
+        Ok(v) => v,
+        Err(e) => {
+            results.warnings.push(format!("compute not measured: {e:#}"));
+            return;
+        }
+    };
+    let rate = plan.rates[0];
+    // The plant process on the other core, stepping the real simulator at the first rate.
+    let load = start_plant_load(cfg, plan, rate);
+    if let Err(e) = &load {
+        results
+            .warnings
+            .push(format!("compute timed without the plant load on the other core: {e:#}"));
+    }
+    let run = ComputeRun {
+        period_s: 1.0 / rate,
+        warmup: (plan.compute_samples / 10).clamp(10, 2000),
+        samples: plan.compute_samples,
+        max_seconds: plan.duration_s,
+        min_samples: plan.compute_samples.min(1000),
+        core: plan.controller_core,
+        fifo: plan.fifo,
+    };
+    for v in &variants {
+        match compute::time_variant(v, &cfg.plant, &cfg.reference, &run) {
+            Ok(step) => {
+                let s = step.summary();
+                say(format!(
+                    "compute {:<44} p50 {:>8.2} µs  p99.9 {:>8.2} µs  max {:>8.1} µs  (n {})",
+                    v.name, s.p50, s.p999, s.max, s.n
+                ));
+                results.compute.push(ComputeResult {
+                    name: v.name.clone(),
+                    quadrature: v.quadrature.clone(),
+                    kernel: v.kernel.clone(),
+                    inverse: v.inverse.clone(),
+                    step,
+                    configured: v.configured,
+                    core: plan.controller_core,
+                    plant_load: load.is_ok(),
+                });
+            }
+            Err(e) => results
+                .warnings
+                .push(format!("compute `{}` not measured: {e:#}", v.name)),
+        }
+    }
+    if let Ok(child) = load {
+        stop_child(child, Duration::from_secs(2));
+    }
+}
+
+fn start_plant_load(cfg: &RunConfig, plan: &Plan, rate: f64) -> Result<Child> {
+    let plant_json = plan.out.join("bench-plant.json");
+    std::fs::write(&plant_json, serde_json::to_string_pretty(&cfg.plant)?)
+        .with_context(|| format!("writing {}", plant_json.display()))?;
+    let mut cmd = Command::new(&plan.exe);
+    cmd.arg("bench-peer")
+        .args(["--role", "plant-load", "--rate", &rate.to_string()])
+        .arg("--plant")
+        .arg(&plant_json);
+    if let Some(c) = plan.plant_core {
+        cmd.args(["--core", &c.to_string()]);
+    }
+    if plan.fifo {
+        cmd.arg("--fifo");
+    }
+    if plan.mlockall {
+        cmd.arg("--mlockall");
+    }
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .context("starting `hysteron bench-peer --role plant-load`")?;
+    // Let it build its plant and reach its first period before the first timed step.
+    std::thread::sleep(Duration::from_millis(200));
+    if let Some(status) = child.try_wait()? {
+        return Err(anyhow!("the plant load exited at once ({status})"));
+    }
+    Ok(child)
+}
+
+// ---------------------------------------------------------------------------------------------
+// baselines
+
+fn measure_timers(plan: &Plan, results: &mut BenchResults) {
+    for &rate in &plan.rates {
+        let t = timer::run_timer_loop(&TimerConfig {
+            rate_hz: rate,
+            duration_s: plan.duration_s,
+            core: plan.plant_core,
+            fifo: plan.fifo,
+        });
+        let s = t.wake_latency.summary();
+        say(format!(
+            "timer {rate} Hz: wake p50 {:.1} µs p99.9 {:.1} µs max {:.0} µs, {} overruns of {}",
+            s.p50, s.p999, s.max, t.overruns, t.cycles
+        ));
+        results.timers.push(t);
+    }
+}
+
+fn measure_ipc(plan: &Plan, results: &mut BenchResults) {
+    let b2b = plan.duration_s.min(BACK_TO_BACK_MAX_S);
+    for mode in [WakeMode::Event, WakeMode::Poll] {
+        match ping_pong(plan, mode, None, b2b) {
+            Ok(p) => {
+                say_ipc(&p);
+                if mode == WakeMode::Event {
+                    results.ipc_event = Some(p);
+                } else {
+                    results.ipc_poll = Some(p);
+                }
+            }
+            Err(e) => results.warnings.push(format!(
+                "ipc {} back-to-back not measured: {e:#}",
+                mode.as_str()
+            )),
+        }
+    }
+    let mut modes = vec![WakeMode::Event, WakeMode::Poll];
+    if matches!(plan.wake, WakeMode::Hybrid { .. }) {
+        modes.push(plan.wake);
+    }
+    for &rate in &plan.rates {
+        for &mode in &modes {
+            match ping_pong(plan, mode, Some(rate), plan.duration_s) {
+                Ok(p) => {
+                    say_ipc(&p);
+                    results.ipc_at_rate.push(p);
+                }
+                Err(e) => results.warnings.push(format!(
+                    "ipc {} at {rate} Hz not measured: {e:#}",
+                    mode.as_str()
+                )),
+            }
+        }
+    }
+}
+
+fn say_ipc(p: &PingPongResult) {
+    let o = p.one_way.summary();
+    let r = p.round_trip.summary();
+    let pacing = p
+        .rate_hz
+        .map(|r| format!("{r} Hz"))
+        .unwrap_or_else(|| "back to back".into());
+    say(format!(
+        "ipc {} {pacing}: one-way p50 {:.2} µs p99.9 {:.1} µs; round trip p50 {:.2} µs p99.9 {:.1} µs max {:.0} µs (n {}, lost {})",
+        p.mode.as_str(), o.p50, o.p999, r.p50, r.p999, r.max, r.n, p.lost
+    ));
+}
+
+fn ping_pong(
+    plan: &Plan,
+    mode: WakeMode,
+    rate: Option<f64>,
+    duration_s: f64,
+) -> Result<PingPongResult> {
+    let tag = ipc::new_tag();
+    let mut initiator = Initiator::open(&tag, mode)?;
+    let mut cmd = Command::new(&plan.exe);
+    cmd.arg("bench-peer")
+        .args(["--role", "ping-pong", "--tag", &tag, "--mode", mode.as_str()]);
+    if let WakeMode::Hybrid { lead_ns, spin_ns } = mode {
+        cmd.args([
+            "--lead-us",
+            &(lead_ns as f64 / 1e3).to_string(),
+            "--spin-us",
+            &(spin_ns as f64 / 1e3).to_string(),
+        ]);
+    }
+    if let Some(r) = rate {
+        cmd.args(["--rate", &r.to_string()]);
+    }
+    if let Some(c) = plan.controller_core {
+        cmd.args(["--core", &c.to_string()]);
+    }
+    if plan.fifo {
+        cmd.arg("--fifo");
+    }
+    if plan.mlockall {
+        cmd.arg("--mlockall");
+    }
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .context("starting `hysteron bench-peer --role ping-pong`")?;
+    let result = initiator.run(&PingPongConfig {
+        rate_hz: rate,
+        duration_s,
+        core: plan.plant_core,
+        fifo: plan.fifo,
+    });
+    // The responder leaves on the stop sample; give it a moment, then make sure.
+    stop_child(child, Duration::from_secs(3));
+    result
+}
+
+/// Waits up to `grace` for a child to exit, then SIGTERM, then SIGKILL.
+fn stop_child(mut child: Child, grace: Duration) -> Option<std::process::ExitStatus> {
+    let until = Instant::now() + grace;
+    loop {
+        if let Ok(Some(status)) = child.try_wait() {
+            return Some(status);
+        }
+        if Instant::now() >= until {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // SAFETY: signalling our own child by its pid.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let until = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < until {
+        if let Ok(Some(status)) = child.try_wait() {
+            return Some(status);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    child.wait().ok()
+}
+
+// ---------------------------------------------------------------------------------------------
+// loop
+
+fn measure_loops(args: &BenchArgs, plan: &Plan, results: &mut BenchResults) {
+    for &rate in &plan.rates {
+        let outcome = match run_loop(args, plan, rate) {
+            Ok(l) => {
+                let s = l.latency.summary();
+                say(format!(
+                    "loop {rate} Hz: {} cycles, latency p50 {:.1} µs p99.9 {:.1} µs max {:.0} µs, {} misses",
+                    l.cycles, s.p50, s.p999, s.max, l.misses
+                ));
+                LoopOutcome::Ran(Box::new(l))
+            }
+            Err(e) => {
+                say(format!("loop {rate} Hz did not run: {e:#}"));
+                LoopOutcome::Failed {
+                    rate_hz: rate,
+                    error: format!("{e:#}"),
+                }
+            }
+        };
+        results.loops.push(outcome);
+    }
+}
+
+fn rate_tag(rate: f64) -> String {
+    if rate.fract() == 0.0 {
+        format!("{}", rate as u64)
+    } else {
+        format!("{rate}").replace('.', "_")
+    }
+}
+
+fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
+    let tag = rate_tag(rate);
+    let dir = plan.out.join(format!("loop-{tag}"));
+    let log_path = plan.out.join(format!("loop-{tag}.log"));
+    let log = std::fs::File::create(&log_path)
+        .with_context(|| format!("creating {}", log_path.display()))?;
+    let mut cmd = Command::new(&plan.exe);
+    cmd.arg("up");
+    if let Some(c) = &args.config {
+        cmd.arg(c);
+    }
+    cmd.arg("--duration")
+        .arg(plan.duration_s.to_string())
+        .arg("--out")
+        .arg(&dir);
+    // The user's overrides first; the bench's own (rate, mode, a group name of its own so a
+    // running group of the same name is never disturbed) after them, so they win.
+    for s in &args.sets {
+        cmd.arg("--set").arg(s);
+    }
+    cmd.args(["--set", &format!("group.rate_hz={rate}")])
+        .args(["--set", "group.mode=\"realtime\""])
+        .args([
+            "--set",
+            &format!("group.name=\"bench-{}-{tag}\"", std::process::id()),
+        ]);
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::from(log.try_clone()?))
+        .stderr(Stdio::from(log))
+        .spawn()
+        .context("starting `hysteron up`")?;
+    let sampler = TreeSampler::start(child.id(), Duration::from_millis(50));
+    let limit = Duration::from_secs_f64(plan.duration_s + 60.0);
+    let started = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait()? {
+            break s;
+        }
+        if started.elapsed() > limit {
+            let _ = sampler.finish();
+            stop_child(child, Duration::ZERO);
+            return Err(anyhow!(
+                "`hysteron up` did not finish within {:.0} s (log: {})",
+                limit.as_secs_f64(),
+                log_path.display()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let cpu = sampler.finish();
+    if !status.success() {
+        return Err(anyhow!(
+            "`hysteron up` exited with {status}: {}",
+            log_tail(&log_path)
+        ));
+    }
+    let trace = bench::trace::read_trace(&dir.join("trace.csv"), rate)?;
+    let summary = bench::trace::read_summary(&dir.join("summary.json")).ok();
+    Ok(LoopResult {
+        rate_hz: rate,
+        period_us: 1e6 / rate,
+        cycles: trace.cycles,
+        latency: trace.latency,
+        jitter: trace.jitter,
+        jitter_source: trace.jitter_source,
+        compute: trace.compute,
+        misses: trace.misses,
+        cpu,
+        run_dir: dir,
+        samples_lost: summary.and_then(|s| s.samples_lost),
+        wake_mode: match plan.wake_kind {
+            WakeKind::Hybrid => format!(
+                "hybrid (sleep to {} µs before the sample, spin up to {} µs, then block)",
+                plan.wake_lead_us(),
+                plan.wake_spin_us()
+            ),
+            WakeKind::Event => "event (blocking iceoryx2 listener)".into(),
+            WakeKind::Busy => "busy (spinning on the subscriber)".into(),
+        },
+    })
+}
+
+impl Plan {
+    fn wake_lead_us(&self) -> f64 {
+        match self.wake {
+            WakeMode::Hybrid { lead_ns, .. } => lead_ns as f64 / 1e3,
+            _ => 0.0,
+        }
+    }
+    fn wake_spin_us(&self) -> f64 {
+        match self.wake {
+            WakeMode::Hybrid { spin_ns, .. } => spin_ns as f64 / 1e3,
+            _ => 0.0,
+        }
+    }
+}
+
+fn log_tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    let tail = lines[lines.len().saturating_sub(6)..].join(" | ");
+    if tail.is_empty() {
+        format!("no output (log: {})", path.display())
+    } else {
+        format!("{tail} (log: {})", path.display())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// verdict and summary
+
+fn judge(plan: &Plan, results: &mut BenchResults) {
+    // The compute figure is the controller the loop runs (the configured one); without it,
+    // the worst variant (a verdict must not pass on a figure that was not measured).
+    let compute = results
+        .compute
+        .iter()
+        .find(|c| c.configured)
+        .map(|c| (c.step.summary().p999, c.name.clone()))
+        .or_else(|| {
+            results
+                .compute
+                .iter()
+                .map(|c| (c.step.summary().p999, c.name.clone()))
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+        });
+    let mut verdicts = Vec::new();
+    for &rate in &plan.rates {
+        let ipc = results
+            .ipc_at(rate, plan.wake.as_str())
+            .map(|p| (p.round_trip.summary().p999, format!("{} round trip at {rate} Hz", p.mode.as_str())));
+        let lp = results
+            .loops
+            .iter()
+            .filter_map(|l| l.ran())
+            .find(|l| l.rate_hz == rate);
+        let timer_rate = results
+            .timer_at(rate)
+            .map(|t| t.overrun_rate())
+            .unwrap_or(0.0);
+        let (compute_p999, compute_name) = compute
+            .clone()
+            .unwrap_or((f64::INFINITY, "not measured".into()));
+        let (ipc_p999, ipc_name) = ipc.unwrap_or((f64::INFINITY, "not measured".into()));
+        verdicts.push(verdict::judge(&VerdictInputs {
+            rate_hz: rate,
+            compute_p999_us: compute_p999,
+            compute_name,
+            ipc_p999_us: ipc_p999,
+            ipc_name,
+            loop_cycles: lp.map(|l| l.cycles),
+            loop_misses: lp.map(|l| l.misses),
+            timer_overrun_rate: timer_rate,
+        }));
+    }
+    results.verdicts = verdicts;
+}
+
+fn print_summary(results: &BenchResults, written: &report::Written) {
+    let mut out = std::io::stdout().lock();
+    for v in &results.verdicts {
+        let _ = writeln!(out, "{} Hz: {}", v.rate_hz, v.reason);
+    }
+    for w in &results.warnings {
+        let _ = writeln!(out, "warning: {w}");
+    }
+    let _ = writeln!(
+        out,
+        "report: {} ({} plots, {} .hgrm files), {}",
+        written.markdown.display(),
+        written.plots.len(),
+        written.hgrm.len(),
+        written.json.display()
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// peer
+
+pub fn run_peer(args: &BenchPeerArgs) -> Result<()> {
+    if args.mlockall {
+        bench::rt::try_mlockall();
+    }
+    match args.role {
+        PeerRole::PingPong => {
+            if args.tag.is_empty() {
+                return Err(anyhow!("bench-peer --role ping-pong needs --tag"));
+            }
+            let mode = WakeMode::parse(
+                &args.mode,
+                (args.lead_us * 1e3) as u64,
+                (args.spin_us * 1e3) as u64,
+            )?;
+            ipc::run_responder(
+                &args.tag,
+                mode,
+                args.rate.map(|r| (1e9 / r).round() as u64),
+                args.core,
+                args.fifo,
+                Duration::from_secs_f64(args.duration.clamp(1.0, 3600.0)),
+            )?;
+            Ok(())
+        }
+        PeerRole::PlantLoad => {
+            let path = args
+                .plant
+                .as_ref()
+                .ok_or_else(|| anyhow!("bench-peer --role plant-load needs --plant FILE"))?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let plant: plant::simulator::PlantConfig = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", path.display()))?;
+            let rate = args.rate.unwrap_or(1000.0);
+            compute::run_plant_load(&plant, rate, args.duration, args.core, args.fifo)?;
+            Ok(())
+        }
+    }
+}

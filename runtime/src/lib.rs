@@ -4,7 +4,15 @@
 //! See `ARCHITECTURE.md` at the workspace root for the process and sample map.
 
 pub mod clock;
+pub mod config;
+pub mod launcher;
+pub mod node;
+pub mod record;
+pub mod report;
 pub mod rt;
 pub mod samples;
 pub mod signals;
+pub mod summary;
 pub mod transport;
+pub mod util;
+pub mod wake;

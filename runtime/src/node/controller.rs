@@ -1,0 +1,211 @@
+//! The controller node: wake on each sensor sample, run the control law (inverse filter
+//! included), answer with a command.
+//!
+//! Wake-up (realtime): the sample is due at the plant's next deadline, so the node sleeps
+//! until just before it, spins a bounded window, then blocks on the iceoryx2 listener (the
+//! hybrid of `wake`). Estimator coefficients are applied at the sample boundary named by
+//! their `effective_seq`, never in the middle of a period; a slow or dead estimator only
+//! means the previous coefficients stay in use.
+
+use super::{write_report, NodeArgs};
+use crate::clock::now_ns;
+use crate::config::RunConfig;
+use crate::rt::{self, RtRequest};
+use crate::samples::{sensor_flags, ActuatorCommand, ParameterUpdate, Sample, SensorSample};
+use crate::transport::{events, Endpoint, Qos, Role};
+use crate::wake::{wait_for, Waited};
+use anyhow::{anyhow, bail, Result};
+use controllers::Observation;
+use serde::Serialize;
+
+/// Pending estimator updates kept for a future `effective_seq`.
+const PENDING: usize = 8;
+
+/// What the controller counted.
+#[derive(Debug, Default, Serialize)]
+pub struct ControllerNodeCounters {
+    /// Sensor samples answered.
+    pub commands_sent: u64,
+    /// Samples skipped because a newer one was already there (realtime, after a stall).
+    pub samples_skipped: u64,
+    /// Estimator updates applied.
+    pub parameter_updates_applied: u64,
+    /// Estimator updates the law rejected (wrong length, invalid values).
+    pub parameter_updates_rejected: u64,
+    /// Estimator updates dropped because the pending queue was full.
+    pub parameter_updates_dropped: u64,
+    /// Version of the coefficients in use at the end.
+    pub parameter_version: u64,
+}
+
+/// Run the controller node.
+pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
+    let g = &cfg.group;
+    let mut law = controllers::build(&cfg.controller, g.period_s(), &cfg.reference)
+        .map_err(|e| anyhow!("{e}"))?;
+    let ep = Endpoint::new(&g.name, Role::Controller, args.instance)?;
+    let qos = Qos::for_rate(g.rate_hz);
+    let sensor_sub = ep
+        .pubsub::<SensorSample>(&qos, false)?
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .map_err(|e| anyhow!("sensor subscriber: {e:?}"))?;
+    let command_pub = ep
+        .pubsub::<ActuatorCommand>(&qos, false)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow!("command publisher: {e:?}"))?;
+    let params_sub = ep
+        .pubsub::<ParameterUpdate>(&qos, false)?
+        .subscriber_builder()
+        .buffer_size(64)
+        .create()
+        .map_err(|e| anyhow!("parameter subscriber: {e:?}"))?;
+    let sensor_ev = ep
+        .event(events::SENSOR, false)?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow!("sensor listener: {e:?}"))?;
+    let command_ev = ep
+        .event(events::COMMAND, false)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow!("command notifier: {e:?}"))?;
+    let ready = ep
+        .event(events::READY, false)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow!("ready notifier: {e:?}"))?;
+    let rt_outcome = rt::apply(
+        "controller",
+        &RtRequest {
+            core: g.cores.controller.core(),
+            fifo_priority: g.scheduling.fifo_priority,
+            mlockall: g.scheduling.mlockall,
+        },
+    );
+    ready
+        .notify_with_custom_event_id(iceoryx2::prelude::EventId::new(Role::Controller.ready_id()))
+        .map_err(|e| anyhow!("ready: {e:?}"))?;
+
+    let strategy = g.wake.strategy();
+    let realtime = g.mode == crate::config::group::Mode::Realtime;
+    let period_ns = g.period_ns();
+    let mut counters = ControllerNodeCounters::default();
+    let mut pending = [ParameterUpdate::new(); PENDING];
+    let mut n_pending = 0usize;
+    let mut expected: Option<u64> = None;
+    let mut parameter_version = 0u64;
+
+    loop {
+        let mut newest: Option<SensorSample> = None;
+        let mut drained = 0u64;
+        let mut err = None;
+        let w = wait_for(strategy, &sensor_ev, expected, u64::MAX, || {
+            loop {
+                match sensor_sub.receive() {
+                    Ok(Some(s)) => {
+                        newest = Some(*s);
+                        drained += 1;
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        err = Some(e);
+                        break;
+                    }
+                }
+            }
+            newest.is_some()
+        });
+        if let Some(e) = err {
+            bail!("sensor receive: {e:?}");
+        }
+        if w == Waited::Stopped {
+            break;
+        }
+        let Some(s) = newest else { continue };
+        let taken_ns = now_ns();
+        counters.samples_skipped += drained.saturating_sub(1);
+        if !s.layout_ok() {
+            bail!(
+                "sensor sample with a foreign layout (hash {:016x}, expected {:016x}): the plant \
+                 was built from another hysteron version; rebuild and restart the group",
+                s.layout,
+                SensorSample::LAYOUT_HASH
+            );
+        }
+
+        // Estimator updates: queue them, apply those due at this sample boundary in order.
+        while let Ok(Some(p)) = params_sub.receive() {
+            if p.coefficients().is_none() || p.len == 0 || p.version <= parameter_version {
+                continue; // acknowledgement only, stale, or malformed
+            }
+            if n_pending < PENDING {
+                pending[n_pending] = *p;
+                n_pending += 1;
+            } else {
+                counters.parameter_updates_dropped += 1;
+            }
+        }
+        let mut i = 0;
+        while i < n_pending {
+            if pending[i].effective_seq <= s.seq {
+                let p = pending[i];
+                if let Some(c) = p.coefficients() {
+                    match law.apply_parameters(c) {
+                        Ok(()) => {
+                            parameter_version = p.version;
+                            counters.parameter_updates_applied += 1;
+                        }
+                        Err(_) => counters.parameter_updates_rejected += 1,
+                    }
+                }
+                pending.copy_within(i + 1..n_pending, i);
+                n_pending -= 1;
+            } else {
+                i += 1;
+            }
+        }
+
+        let c = law.step(&Observation {
+            seq: s.seq,
+            t: s.t,
+            r: s.r,
+            y: s.y,
+            ydot: s.ydot,
+            u_measured: s.u_measured,
+        });
+        let cmd = ActuatorCommand {
+            seq: s.seq,
+            v: c.v,
+            u_d: c.u_d,
+            ym: c.ym,
+            sigma: c.sigma,
+            received_ns: taken_ns,
+            sent_ns: now_ns(),
+            parameter_version,
+            controller_id: args.instance,
+            flags: 0,
+            ..ActuatorCommand::new()
+        };
+        command_pub
+            .loan_uninit()
+            .map_err(|e| anyhow!("command loan: {e:?}"))?
+            .write_payload(cmd)
+            .send()
+            .map_err(|e| anyhow!("command send: {e:?}"))?;
+        let _ = command_ev.notify();
+        counters.commands_sent += 1;
+        // Realtime: the next sample is due one period after this one's deadline. Lockstep:
+        // it comes as soon as the plant has integrated, so there is nothing to sleep for.
+        if realtime {
+            expected = Some(s.deadline_ns + period_ns);
+        }
+        if s.flags & sensor_flags::LAST != 0 {
+            break;
+        }
+    }
+    counters.parameter_version = parameter_version;
+    write_report(&args.out, "controller", args.instance, rt_outcome, counters)
+}

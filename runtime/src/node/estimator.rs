@@ -1,0 +1,153 @@
+//! The estimator node: every sensor sample carries the field the plant applied over the
+//! previous period and the actuator output it produced; the estimator library advances its
+//! own model with them and, when it publishes a new coefficient version, this node sends it as
+//! a [`ParameterUpdate`] effective `apply_delay` samples later (a named sample boundary, so a
+//! lockstep run stays deterministic). In lockstep every sample is acknowledged, so the plant
+//! can wait for the estimator before the next period.
+//!
+//! Runs at normal priority and unpinned by default: a slow estimator delays no command.
+
+use super::{write_report, NodeArgs};
+use crate::config::group::Mode;
+use crate::config::RunConfig;
+use crate::rt::{self, RtRequest};
+use crate::samples::{
+    parameter_flags, sensor_flags, ParameterUpdate, Sample, SensorSample, MAX_COEFFICIENTS,
+};
+use crate::transport::{events, Endpoint, Qos, Role};
+use crate::wake::{wait_for, WakeStrategy, Waited};
+use anyhow::{anyhow, bail, Result};
+use serde::Serialize;
+
+/// What the estimator node counted.
+#[derive(Debug, Default, Serialize)]
+pub struct EstimatorNodeCounters {
+    /// Samples processed.
+    pub samples: u64,
+    /// Samples lost because the node fell behind (sequence gaps).
+    pub samples_missed: u64,
+    /// Coefficient versions published.
+    pub updates_published: u64,
+    /// Library counters (its `Debug` text).
+    pub library: String,
+    /// Last a-priori prediction error û − u.
+    pub last_prediction_error: f64,
+}
+
+/// Run the estimator node.
+pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
+    let g = &cfg.group;
+    let Some(ecfg) = cfg.estimator.as_ref().filter(|e| e.enabled) else {
+        bail!("the config has no enabled [estimator]; the launcher should not have started one");
+    };
+    let fallback = cfg.controller.inverse.as_ref().map(|i| &i.model);
+    let mut est = estimator::Estimator::new(ecfg, fallback)
+        .map_err(|e| anyhow!("{}", e.prefixed("estimator")))?;
+    if est.galerkin_len() > MAX_COEFFICIENTS {
+        bail!(
+            "the estimator's model has {} Galerkin coefficients; a ParameterUpdate carries at most {MAX_COEFFICIENTS}",
+            est.galerkin_len()
+        );
+    }
+    let lockstep = g.mode == Mode::Lockstep;
+    let dt = g.period_s();
+    let ep = Endpoint::new(&g.name, Role::Estimator, args.instance)?;
+    let qos = Qos::for_rate(g.rate_hz);
+    let sensor_sub = ep
+        .pubsub::<SensorSample>(&qos, false)?
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .map_err(|e| anyhow!("sensor subscriber: {e:?}"))?;
+    let params_pub = ep
+        .pubsub::<ParameterUpdate>(&qos, false)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow!("parameter publisher: {e:?}"))?;
+    let sensor_ev = ep
+        .event(events::SENSOR, false)?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow!("sensor listener: {e:?}"))?;
+    let params_ev = ep
+        .event(events::PARAMETERS, false)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow!("parameter notifier: {e:?}"))?;
+    let ready = ep
+        .event(events::READY, false)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow!("ready notifier: {e:?}"))?;
+    let rt_outcome = rt::apply(
+        "estimator",
+        &RtRequest {
+            core: g.cores.estimator.core(),
+            fifo_priority: 0,
+            mlockall: false,
+        },
+    );
+    ready
+        .notify_with_custom_event_id(iceoryx2::prelude::EventId::new(Role::Estimator.ready_id()))
+        .map_err(|e| anyhow!("ready: {e:?}"))?;
+
+    let mut counters = EstimatorNodeCounters::default();
+    let mut next_seq: Option<u64> = None;
+    let mut update = ParameterUpdate::new();
+    let mut done = false;
+    while !done {
+        let w = wait_for(WakeStrategy::Event, &sensor_ev, None, u64::MAX, || {
+            sensor_sub.has_samples().unwrap_or(false)
+        });
+        if w == Waited::Stopped {
+            break;
+        }
+        while let Some(s) = sensor_sub
+            .receive()
+            .map_err(|e| anyhow!("sensor receive: {e:?}"))?
+        {
+            let s = *s;
+            if !s.layout_ok() {
+                bail!("sensor sample with a foreign layout: rebuild every node from one binary");
+            }
+            if let Some(n) = next_seq {
+                counters.samples_missed += s.seq.saturating_sub(n);
+            }
+            next_seq = Some(s.seq + 1);
+            counters.samples += 1;
+            done |= s.flags & sensor_flags::LAST != 0;
+            // Sample 0 follows no period: there is no applied field to learn from yet.
+            let published = if s.seq > 0 {
+                est.update(s.field_applied, s.u_measured, dt)
+            } else {
+                None
+            };
+            match published {
+                Some(c) => {
+                    update.len = c.len() as u32;
+                    update.coefficients[..c.len()].copy_from_slice(c);
+                    update.flags = 0;
+                    update.version = est.version();
+                    counters.updates_published += 1;
+                }
+                None if lockstep => {
+                    update.flags = parameter_flags::ACK_ONLY;
+                    update.len = 0;
+                }
+                None => continue,
+            }
+            update.source_seq = s.seq;
+            update.effective_seq = s.seq + est.apply_delay();
+            params_pub
+                .loan_uninit()
+                .map_err(|e| anyhow!("parameter loan: {e:?}"))?
+                .write_payload(update)
+                .send()
+                .map_err(|e| anyhow!("parameter send: {e:?}"))?;
+            let _ = params_ev.notify();
+        }
+    }
+    counters.library = format!("{:?}", est.counters());
+    counters.last_prediction_error = est.last_prediction_error();
+    write_report(&args.out, "estimator", args.instance, rt_outcome, counters)
+}

@@ -5,8 +5,11 @@
 //! - [`error`]: [`ParamError`], shared by every `validate` of the crate.
 
 pub mod actuator;
+pub mod dynamics;
 pub mod error;
 pub mod hem;
+pub mod signal;
+pub mod simulator;
 
 pub use actuator::{ActuatorInversion, HysteresisActuator};
 pub use error::ParamError;

@@ -167,19 +167,20 @@ fn default_true() -> bool {
 pub const MAX_SUBSTEPS: usize = 10_000;
 
 impl Default for PlantConfig {
-    /// The ch. 4 plant through a unit linear gain, trapezoid, 10 substeps.
+    /// An empty `[plant]` table plus the Table 2.1 actuator: the ch. 4 plant driven through
+    /// the relaxation-free HEM with u = P, trapezoid, 10 substeps.
     fn default() -> Self {
         Self {
             model: PlantModel::SecondOrder,
             integrator: Integrator::Trapezoid,
             substeps: default_substeps(),
-            input: InputPath::LinearGain,
+            input: InputPath::Hem,
             gain: 1.0,
             command_max: None,
             second_order: SecondOrderConfig::default(),
             rod: RodParams::default(),
             fem: FemConfig::default(),
-            actuator: None,
+            actuator: Some(ActuatorParams::table_2_1()),
             disturbance: Signal::default(),
             noise: SensorNoise::default(),
             safe_state: SafeState::Zero,

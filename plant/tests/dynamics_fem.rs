@@ -162,7 +162,10 @@ fn electrostrictive_force_and_its_tangent() {
         let fd = (rod.electrostrictive_force(bias + h) - rod.electrostrictive_force(bias - h))
             / (2.0 * h);
         assert!((rod.force_slope(bias) - fd).abs() < 1e-6 * fd.abs());
-        assert_eq!(rod.linearized_force(bias, bias), rod.electrostrictive_force(bias));
+        assert_eq!(
+            rod.linearized_force(bias, bias),
+            rod.electrostrictive_force(bias)
+        );
         let gap = rod.linearized_force(bias + dp, bias) - rod.electrostrictive_force(bias + dp);
         // The remainder is exactly −A h2 dP².
         assert!((gap + rod.area * rod.electrostrictive_coefficient * dp * dp).abs() < 1e-9);

@@ -203,6 +203,7 @@ fn sensor_noise_is_seeded_and_runs_are_bit_identical() {
 #[test]
 fn u_is_hidden_when_not_measurable() {
     let cfg = PlantConfig {
+        input: InputPath::LinearGain,
         u_measurable: false,
         ..PlantConfig::default()
     };

@@ -1,0 +1,204 @@
+//! Control laws of the seed and the HEM inverse filter, behind one interface.
+//!
+//! - [`ControlLaw`]: a step from a sensor sample (and the reference) to a command, with the
+//!   desired output y_m it tracks; `export_state`/`import_state` of everything it adapts or
+//!   filters (the live swap needs it); `apply_parameters` for the estimator's Galerkin
+//!   coefficients, taken at a sample boundary.
+//! - [`mrac`]: modified MRAC, eqs. (4.4)–(4.12), with d̂ and the switching σ-modification.
+//! - [`l1`]: L1 adaptive control, eqs. (5.5)–(5.9), with the projection of Def. 5.15
+//!   ([`projection`]), the filters of [`filter`] and the design check of [`design`].
+//! - [`pi`]: PI through the inverse filter (ch. 6.3).
+//! - [`backstepping`]: adaptive backstepping (7.9)–(7.11) with the HEM and no inverse.
+//! - [`open_loop`]: the field is the reference, or the reference through the inverse filter.
+//! - [`inverse`]: u_d → Ĥ⁻¹ → v with its own model state and the saturation clamp of §6.1.2.
+//!
+//! Nothing here does I/O; `step` does not allocate (everything is sized in [`build`]).
+//!
+//! ```
+//! use controllers::{build, ControllerConfig, Observation};
+//! use plant::signal::Signal;
+//! let cfg: ControllerConfig = toml::from_str(r#"kind = "open_loop""#).unwrap();
+//! cfg.validate().unwrap();
+//! let r = Signal::Constant { value: 1.0e5 };
+//! let mut law = build(&cfg, 1e-3, &r).unwrap();
+//! let cmd = law.step(&Observation { seq: 0, t: 0.0, r: 1.0e5, y: 0.0, ydot: 0.0, u_measured: f64::NAN });
+//! assert_eq!(cmd.v, 1.0e5);
+//! ```
+
+pub mod backstepping;
+pub mod config;
+pub mod design;
+pub mod filter;
+pub mod inverse;
+pub mod l1;
+pub mod lti;
+pub mod mrac;
+pub mod open_loop;
+pub mod pi;
+pub mod projection;
+mod state;
+
+pub use config::{
+    BacksteppingConfig, ControllerConfig, FilterConfig, InverseConfig, L1Config, MracConfig,
+    OpenLoopConfig, OpenLoopInput, ParameterSet, PiConfig,
+};
+pub use design::DesignReport;
+pub use filter::FilterKind;
+
+use plant::signal::Signal;
+use plant::ParamError;
+use serde::{Deserialize, Serialize};
+
+/// One sensor sample as the controller sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    pub seq: u64,
+    /// plant time (s)
+    pub t: f64,
+    /// reference r(t)
+    pub r: f64,
+    /// measured position and velocity
+    pub y: f64,
+    pub ydot: f64,
+    /// measured actuator output u, NaN if not measurable
+    pub u_measured: f64,
+}
+
+/// What the controller answers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Command {
+    /// field to the actuator (V/m)
+    pub v: f64,
+    /// the desired actuator output before the inverse filter
+    pub u_d: f64,
+    /// the desired output y_m the law is tracking
+    pub ym: f64,
+    /// inversion-error/disturbance estimate (d̂, σ̂) or NaN
+    pub sigma: f64,
+}
+
+/// `controller.kind`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    Mrac,
+    L1,
+    Pi,
+    Backstepping,
+    OpenLoop,
+}
+
+impl ControllerKind {
+    /// The TOML name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Mrac => "mrac",
+            ControllerKind::L1 => "l1",
+            ControllerKind::Pi => "pi",
+            ControllerKind::Backstepping => "backstepping",
+            ControllerKind::OpenLoop => "open_loop",
+        }
+    }
+
+    /// Tag written as the first value of an exported state, so a state is never imported into
+    /// a law of another kind.
+    pub(crate) fn state_tag(self) -> f64 {
+        match self {
+            ControllerKind::Mrac => 1.0,
+            ControllerKind::L1 => 2.0,
+            ControllerKind::Pi => 3.0,
+            ControllerKind::Backstepping => 4.0,
+            ControllerKind::OpenLoop => 5.0,
+        }
+    }
+}
+
+impl std::fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// An exported state that does not fit this controller.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum StateError {
+    #[error("state has {got} values, this {kind} controller needs {expected}")]
+    Length {
+        kind: ControllerKind,
+        expected: usize,
+        got: usize,
+    },
+    #[error("state belongs to another controller kind (tag {got}), this one is {kind}")]
+    Kind { kind: ControllerKind, got: f64 },
+    #[error("state value {index} is {value}, every value must be finite")]
+    NonFinite { index: usize, value: f64 },
+    #[error("inverse-filter model state rejected: {0}")]
+    Model(String),
+}
+
+/// A parameter update the controller cannot take.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ParamUpdateError {
+    #[error("this {0} controller has no Galerkin actuator model to update")]
+    NoModel(ControllerKind),
+    #[error("{got} coefficients given, the model has {expected}")]
+    Length { expected: usize, got: usize },
+    #[error("coefficient {index} is {value}: coefficients must be finite and >= 0")]
+    Invalid { index: usize, value: f64 },
+    #[error("the model rejected the coefficients: {0}")]
+    Model(String),
+}
+
+/// One interface for every control law.
+pub trait ControlLaw: Send {
+    fn kind(&self) -> ControllerKind;
+    /// One control period: sample in, command out (including the inverse filter). A sample
+    /// with a non-finite r, y or ẏ changes no state and repeats the previous command.
+    fn step(&mut self, obs: &Observation) -> Command;
+    /// Back to the state right after `build`.
+    fn reset(&mut self);
+    /// Number of values `export_state` writes.
+    fn state_len(&self) -> usize;
+    /// Writes the whole state (adaptive estimates, filter and predictor states, the inverse
+    /// filter's model state and coefficients) into `out[..state_len()]`.
+    fn export_state(&self, out: &mut [f64]);
+    /// Loads a state exported by a controller built from the same config; the next `step`
+    /// then gives bit-identically what the exporting controller would have given.
+    fn import_state(&mut self, state: &[f64]) -> Result<(), StateError>;
+    /// New Galerkin density coefficients for the actuator model (from the estimator).
+    fn apply_parameters(&mut self, coefficients: &[f64]) -> Result<(), ParamUpdateError>;
+}
+
+/// Builds the configured law for sample period `period_s`; `reference` is the `[reference]`
+/// signal (L1's delay compensation reads r(t + t₀) from it, backstepping its derivatives).
+pub fn build(
+    cfg: &ControllerConfig,
+    period_s: f64,
+    reference: &Signal,
+) -> Result<Box<dyn ControlLaw>, ParamError> {
+    if !(period_s.is_finite() && period_s > 0.0) {
+        return Err(ParamError {
+            key: "group.rate_hz".into(),
+            value: format!("period {period_s} s"),
+            fix: "the control period must be finite and > 0".into(),
+        });
+    }
+    cfg.validate()?;
+    Ok(match cfg.kind {
+        ControllerKind::Mrac => Box::new(mrac::Mrac::new(cfg, period_s)?),
+        ControllerKind::L1 => Box::new(l1::L1::new(cfg, period_s, reference)?),
+        ControllerKind::Pi => Box::new(pi::Pi::new(cfg, period_s)?),
+        ControllerKind::Backstepping => {
+            Box::new(backstepping::Backstepping::new(cfg, period_s, reference)?)
+        }
+        ControllerKind::OpenLoop => Box::new(open_loop::OpenLoop::new(cfg, period_s)?),
+    })
+}
+
+/// The L1 design check of the config's `[controller.l1]` table (`None` unless kind = "l1").
+pub fn design_check(cfg: &ControllerConfig) -> Option<DesignReport> {
+    if cfg.kind != ControllerKind::L1 {
+        return None;
+    }
+    Some(l1::design_report(&cfg.l1))
+}

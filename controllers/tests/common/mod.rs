@@ -1,0 +1,226 @@
+//! Runs a `configs/*.toml` scenario in-process and deterministically: the plant simulator
+//! and the control law in one loop, in lockstep order (sample k → command k → the plant
+//! integrates period k with it). Loading the scenario through the libraries' own serde
+//! structs also checks the file.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use controllers::{build, ControlLaw, ControllerConfig, Observation};
+use plant::signal::Signal;
+use plant::simulator::{PlantConfig, PlantSimulator};
+
+/// The tables of a scenario the loop needs.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub rate_hz: f64,
+    pub duration_s: f64,
+    pub plant: PlantConfig,
+    pub controller: ControllerConfig,
+    pub reference: Signal,
+}
+
+pub fn config_path(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("configs")
+        .join(format!("{name}.toml"))
+}
+
+fn table<T: serde::de::DeserializeOwned>(root: &toml::Table, key: &str, file: &str) -> T {
+    let v = root
+        .get(key)
+        .unwrap_or_else(|| panic!("{file}: missing [{key}]"))
+        .clone();
+    v.try_into()
+        .unwrap_or_else(|e| panic!("{file}: [{key}] does not parse: {e}"))
+}
+
+/// Loads and validates `configs/<name>.toml`.
+pub fn load(name: &str) -> Scenario {
+    let path = config_path(name);
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    let root: toml::Table = toml::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    let group = root
+        .get("group")
+        .and_then(|g| g.as_table())
+        .unwrap_or_else(|| panic!("{name}: missing [group]"));
+    let num = |k: &str| -> f64 {
+        let v = group
+            .get(k)
+            .unwrap_or_else(|| panic!("{name}: missing group.{k}"));
+        v.as_float()
+            .or_else(|| v.as_integer().map(|i| i as f64))
+            .unwrap_or_else(|| panic!("{name}: group.{k} is not a number"))
+    };
+    let s = Scenario {
+        name: name.to_string(),
+        rate_hz: num("rate_hz"),
+        duration_s: num("duration_s"),
+        plant: table(&root, "plant", name),
+        controller: table(&root, "controller", name),
+        reference: table(&root, "reference", name),
+    };
+    s.plant
+        .validate()
+        .unwrap_or_else(|e| panic!("{name}: plant: {}", e.prefixed("plant")));
+    s.controller
+        .validate()
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    s.reference
+        .validate("reference")
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    s
+}
+
+/// One row per period.
+#[derive(Clone, Debug, Default)]
+pub struct Trace {
+    pub dt: f64,
+    pub t: Vec<f64>,
+    pub r: Vec<f64>,
+    pub ym: Vec<f64>,
+    pub y: Vec<f64>,
+    pub ydot: Vec<f64>,
+    pub u_d: Vec<f64>,
+    pub v: Vec<f64>,
+    pub u: Vec<f64>,
+    pub sigma: Vec<f64>,
+}
+
+impl Trace {
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// Index of the first sample at or after time t.
+    pub fn index_at(&self, t: f64) -> usize {
+        self.t.iter().position(|&x| x >= t - 1e-12).unwrap_or(self.len())
+    }
+
+    /// RMS of a[i] − b[i] over [t0, t1).
+    pub fn rms_diff(&self, a: &[f64], b: &[f64], t0: f64, t1: f64) -> f64 {
+        let (i0, i1) = (self.index_at(t0), self.index_at(t1));
+        let n = (i1 - i0).max(1) as f64;
+        ((i0..i1).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>() / n).sqrt()
+    }
+
+    /// max |a[i] − b[i]| over [t0, t1).
+    pub fn max_diff(&self, a: &[f64], b: &[f64], t0: f64, t1: f64) -> f64 {
+        let (i0, i1) = (self.index_at(t0), self.index_at(t1));
+        (i0..i1).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max)
+    }
+
+    /// max |a[i]| over [t0, t1).
+    pub fn max_abs(&self, a: &[f64], t0: f64, t1: f64) -> f64 {
+        let (i0, i1) = (self.index_at(t0), self.index_at(t1));
+        (i0..i1).map(|i| a[i].abs()).fold(0.0, f64::max)
+    }
+
+    /// Tracking error y − ym over the last quarter, RMS.
+    pub fn rms_last_quarter(&self) -> f64 {
+        let t_end = self.t[self.len() - 1] + self.dt;
+        self.rms_diff(&self.y, &self.ym, 0.75 * t_end, t_end)
+    }
+
+    /// u − u_d (inversion error where u is measured).
+    pub fn inversion_error_max(&self, t0: f64, t1: f64) -> f64 {
+        self.max_diff(&self.u, &self.u_d, t0, t1)
+    }
+
+    /// Amplitude and phase φ of the least-squares fit s(t) ≈ A cos(ωt − φ) + c over [t0, t1)
+    /// (the normal equations of [cos ωt, sin ωt, 1], so a window that is not a whole number of
+    /// periods is no bias).
+    pub fn sinusoid_fit(&self, s: &[f64], omega: f64, t0: f64, t1: f64) -> (f64, f64) {
+        let (i0, i1) = (self.index_at(t0), self.index_at(t1));
+        let mut m = [[0.0f64; 3]; 3];
+        let mut rhs = [0.0f64; 3];
+        for i in i0..i1 {
+            let basis = [(omega * self.t[i]).cos(), (omega * self.t[i]).sin(), 1.0];
+            for a in 0..3 {
+                rhs[a] += basis[a] * s[i];
+                for b in 0..3 {
+                    m[a][b] += basis[a] * basis[b];
+                }
+            }
+        }
+        // Cramer's rule on the 3×3 system
+        let det3 = |m: &[[f64; 3]; 3]| {
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        };
+        let d = det3(&m);
+        let solve = |col: usize| {
+            let mut mm = m;
+            for r in 0..3 {
+                mm[r][col] = rhs[r];
+            }
+            det3(&mm) / d
+        };
+        let (a, b) = (solve(0), solve(1));
+        // a cos + b sin = A cos(ωt − φ) with A = √(a² + b²), φ = atan2(b, a)
+        ((a * a + b * b).sqrt(), b.atan2(a))
+    }
+
+    /// The delay d (s, in [0, 2π/ω)) by which `lagging` follows `leading` at frequency ω over
+    /// [t0, t1): the difference of their fitted phases over ω.
+    pub fn lag_at(&self, leading: &[f64], lagging: &[f64], omega: f64, t0: f64, t1: f64) -> f64 {
+        let mut d = self.sinusoid_fit(lagging, omega, t0, t1).1 - self.sinusoid_fit(leading, omega, t0, t1).1;
+        while d < 0.0 {
+            d += std::f64::consts::TAU;
+        }
+        while d >= std::f64::consts::TAU {
+            d -= std::f64::consts::TAU;
+        }
+        d / omega
+    }
+}
+
+/// Runs the scenario for `duration` (default the file's) with the law built from `controller`.
+pub fn run_with(s: &Scenario, controller: &ControllerConfig, duration: Option<f64>) -> Trace {
+    let dt = 1.0 / s.rate_hz;
+    let mut law = build(controller, dt, &s.reference).unwrap_or_else(|e| panic!("{}: {e}", s.name));
+    run_law(s, law.as_mut(), duration)
+}
+
+/// Runs the scenario as configured.
+pub fn run(s: &Scenario, duration: Option<f64>) -> Trace {
+    run_with(s, &s.controller, duration)
+}
+
+/// Runs a given law in the scenario's plant.
+pub fn run_law(s: &Scenario, law: &mut dyn ControlLaw, duration: Option<f64>) -> Trace {
+    let dt = 1.0 / s.rate_hz;
+    let mut sim = PlantSimulator::new(&s.plant, dt).unwrap_or_else(|e| panic!("{}: {e}", s.name));
+    let n = (duration.unwrap_or(s.duration_s) * s.rate_hz).round() as usize;
+    let mut tr = Trace {
+        dt,
+        ..Default::default()
+    };
+    let mut m = sim.measurement();
+    for seq in 0..n {
+        let r = s.reference.value(m.t);
+        let cmd = law.step(&Observation {
+            seq: seq as u64,
+            t: m.t,
+            r,
+            y: m.y,
+            ydot: m.ydot,
+            u_measured: m.u_measured,
+        });
+        tr.t.push(m.t);
+        tr.r.push(r);
+        tr.ym.push(cmd.ym);
+        tr.y.push(m.y);
+        tr.ydot.push(m.ydot);
+        tr.u_d.push(cmd.u_d);
+        tr.v.push(cmd.v);
+        tr.sigma.push(cmd.sigma);
+        m = sim.step(Some(cmd.v));
+        // u is the actuator output produced by this period's field
+        tr.u.push(m.u);
+    }
+    tr
+}

@@ -206,6 +206,11 @@ impl BoundaryKernel {
         p
     }
 
+    /// (P, dP/dE) at e without changing the state.
+    pub fn evaluate_with_derivative(&mut self, e: f64) -> (f64, f64) {
+        self.trial(e)
+    }
+
     /// Trial evaluation into the scratch state: (P, dP/dE) at e.
     fn trial(&mut self, e: f64) -> (f64, f64) {
         let mut d = self.slope;

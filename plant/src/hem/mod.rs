@@ -306,6 +306,28 @@ impl Hem {
         }
     }
 
+    /// (P, dP/dE) of the one-step map at `field`, the state unchanged (scratch buffers are
+    /// used, hence `&mut`). Relaxation-free kernels: the derivative between jumps (grid) or
+    /// the one-sided derivative in the direction from the current field (boundary).
+    pub fn evaluate_with_derivative(
+        &mut self,
+        field: f64,
+        dt: f64,
+    ) -> Result<(f64, f64), HemError> {
+        if !field.is_finite() {
+            return Err(HemError::NonFinite {
+                what: "field",
+                value: field,
+            });
+        }
+        self.check_dt(dt)?;
+        Ok(match &mut self.engine {
+            Engine::Grid(k) => (k.evaluate(field), k.slope()),
+            Engine::Boundary(k) => k.evaluate_with_derivative(field),
+            Engine::Thermal(k) => k.evaluate_with_derivative(field, dt),
+        })
+    }
+
     /// (P at −E_max, P at +E_max) reachable in one step from the current state: the
     /// saturation bounds ±û_sat of §6.1.2.
     pub fn saturation_bounds(&self, dt: f64) -> Result<(f64, f64), HemError> {

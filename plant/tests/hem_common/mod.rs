@@ -36,10 +36,13 @@ pub fn sweep(from: f64, to: f64, steps: usize) -> impl Iterator<Item = f64> {
     (1..=steps).map(move |k| from + (to - from) * k as f64 / steps as f64)
 }
 
+/// (field, polarization) samples of one branch.
+pub type Branch = Vec<(f64, f64)>;
+
 /// Drives `h` along the major loop from −E_max; returns (ascending, descending) branches.
 /// Each branch starts with a second step at its end field, so the two are mirror images
 /// for the thermal kernel too.
-pub fn major_loop(h: &mut Hem, steps: usize) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+pub fn major_loop(h: &mut Hem, steps: usize) -> (Branch, Branch) {
     if h.field() != -E_MAX {
         h.forward(-E_MAX, DT).unwrap();
     }

@@ -77,8 +77,8 @@ pub enum DensityParams {
     Galerkin {
         /// Ē_c, V/m: μ_c = ln Ē_c of (2.15).
         coercive_mean: f64,
-        /// c of (2.11): the central coercive basis width is σ_c = √2·c, so a single basis
-        /// function is the (2.11) lognormal.
+        /// c of (2.11): the central coercive basis width is σ_c = √2·c, the log-width of
+        /// (2.11) (the basis (2.15) carries the lognormal's 1/E_c, (2.11) does not).
         coercive_shape: f64,
         /// b, V²/m²: the central interaction basis width is σ_I = √b.
         interaction_variance: f64,

@@ -1,11 +1,14 @@
 //! The plant simulator: the `[plant]` table, and the per-period step the plant node runs.
 //!
 //! Each period the simulator validates the command (a field v, V/m; or a force for
-//! `input = "force"`), applies it through the input path (the HEM actuator u = [H(v)](t) of
-//! §2 and, for the rods, the force (3.6) of its polarization; a linear gain; or the force
-//! itself), integrates the structure over `substeps` steps with the load f_d(t), and returns
-//! the tip measurement with seeded sensor noise. Everything after [`PlantSimulator::new`] is
-//! allocation-free and deterministic.
+//! `input = "force"`), holds it over the period (zero-order hold, as the B(v_k) of the §3.1.2
+//! steps), applies it through the input path (the HEM actuator u = [H(v)](t) = g(P) of §2,
+//! whose output map g is the force (3.6) for the rods; a linear gain; or the force itself),
+//! integrates the structure over `substeps` steps with the load f_d(t) sampled at every
+//! substep, and returns the tip measurement with seeded sensor noise. A relaxation-free HEM
+//! kernel is evaluated once per period (its output only depends on the held field); the
+//! thermal kernel relaxes in time and is advanced every substep. Everything after
+//! [`PlantSimulator::new`] is allocation-free and deterministic.
 //!
 //! Command handling (the plant node is the receiver that validates, ARCHITECTURE.md):
 //! - NaN/±Inf: rejected and counted (`rejected_nan`); the period counts as silent.
@@ -43,7 +46,7 @@ use crate::dynamics::rod::RodParams;
 use crate::dynamics::second_order::SecondOrderConfig;
 use crate::dynamics::{DiscretePlant, Integrator, LinearSystem};
 use crate::error::ParamError;
-use crate::hem::{ActuatorParams, OutputMap};
+use crate::hem::{ActuatorParams, KernelKind, OutputMap};
 use crate::signal::Signal;
 
 /// Which structure the actuator drives.
@@ -426,6 +429,8 @@ pub struct PlantSimulator {
     silent_periods: u32,
     safe_ramp_s: f64,
     u_measurable: bool,
+    /// Thermal kernel: the HEM is advanced every substep (it relaxes within a period).
+    actuator_per_substep: bool,
     k: u64,
     field: f64,
     u: f64,
@@ -485,6 +490,11 @@ impl PlantSimulator {
             InputPath::LinearGain => (Drive::Linear { gain: cfg.gain }, f64::INFINITY),
             InputPath::Force => (Drive::Force, f64::INFINITY),
         };
+        let actuator_per_substep = cfg.input == InputPath::Hem
+            && cfg
+                .actuator
+                .as_ref()
+                .is_some_and(|a| a.kernel == KernelKind::Thermal);
         let mut sim = Self {
             period: period_s,
             substeps: cfg.substeps,
@@ -499,6 +509,7 @@ impl PlantSimulator {
             silent_periods: cfg.silent_periods,
             safe_ramp_s: cfg.safe_ramp_s,
             u_measurable: cfg.u_measurable,
+            actuator_per_substep,
             k: 0,
             field: 0.0,
             u: 0.0,
@@ -582,18 +593,25 @@ impl PlantSimulator {
     fn integrate_period(&mut self) {
         let t0 = self.k as f64 * self.period;
         let mut load_now = self.disturbance.value(t0);
+        // The field is held over the period. A relaxation-free kernel answers it at once, so
+        // one evaluation covers the period; the thermal kernel relaxes in time and is
+        // advanced substep by substep.
+        if !self.actuator_per_substep {
+            self.u = self.drive_output(self.field, self.period);
+        }
         for j in 0..self.substeps {
             let t1 = t0 + (j + 1) as f64 * self.dt;
             let load_next = self.disturbance.value(t1);
-            self.u = self.drive_output(self.field);
+            if self.actuator_per_substep {
+                self.u = self.drive_output(self.field, self.dt);
+            }
             self.plant.step(self.u, load_now, load_next);
             load_now = load_next;
         }
     }
 
-    /// u for the field held over one substep (advances the HEM state by Δt).
-    fn drive_output(&mut self, field: f64) -> f64 {
-        let dt = self.dt;
+    /// u for the field held over `dt` (advances the HEM state by dt).
+    fn drive_output(&mut self, field: f64, dt: f64) -> f64 {
         match &mut self.drive {
             Drive::Hem(actuator) => match actuator.forward(field, dt) {
                 Ok(out) => out,

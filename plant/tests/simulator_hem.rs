@@ -32,20 +32,17 @@ fn ch4_hem_config() -> PlantConfig {
 }
 
 #[test]
-fn u_is_the_actuator_output_substep_by_substep() {
+fn u_is_the_actuator_output_period_by_period() {
     let cfg = ch4_hem_config();
     let period = 1e-3;
     let mut sim = PlantSimulator::new(&cfg, period).unwrap();
     let mut reference = HysteresisActuator::new(cfg.actuator.as_ref().unwrap()).unwrap();
     assert_eq!(sim.command_max(), reference.field_max());
-    let dt = period / 5.0;
     for k in 0..3000 {
         let v = 1.5e6 * (k as f64 * 2e-3).sin();
         let m = sim.step(Some(v));
-        let mut u = 0.0;
-        for _ in 0..5 {
-            u = reference.forward(v, dt).unwrap();
-        }
+        // A relaxation-free kernel is evaluated once per period (the field is held).
+        let u = reference.forward(v, period).unwrap();
         assert_eq!(m.u.to_bits(), u.to_bits(), "period {k}");
         assert_eq!(m.polarization, reference.hem().polarization());
         assert_eq!(m.field_applied, v);
@@ -172,4 +169,36 @@ fn default_config_is_the_table_2_1_actuator() {
     assert_eq!(*p, ActuatorParams::table_2_1());
     assert_eq!(p.kernel, KernelKind::RelaxationFree);
     assert!(matches!(p.output, OutputMap::Polarization { .. }));
+}
+
+#[test]
+fn thermal_kernel_is_advanced_every_substep() {
+    // The thermal kernel relaxes while the field is held, so the plant steps it with the
+    // integration step Δt, not once per period.
+    let text = actuator_table("model = \"second_order\"\ninput = \"hem\"\nsubsteps = 4")
+        .replace("kernel = \"boundary\"", "kernel = \"thermal\"")
+        + "\n[actuator.output]\nkind = \"polarization\"\nscale = 2000.0\n\
+           [actuator.thermal]\ntemperature = 300.0\nvolume = 1e-19\nrelaxation_time = 1e-3\n";
+    let cfg: PlantConfig = toml::from_str(&text).unwrap();
+    cfg.validate().unwrap();
+    let period = 1e-3;
+    let mut sim = PlantSimulator::new(&cfg, period).unwrap();
+    let mut reference = HysteresisActuator::new(cfg.actuator.as_ref().unwrap()).unwrap();
+    let mut coarse = HysteresisActuator::new(cfg.actuator.as_ref().unwrap()).unwrap();
+    let mut differs = false;
+    for k in 0..400 {
+        let v = 1.2e6 * (k as f64 * 0.02).sin();
+        let m = sim.step(Some(v));
+        let mut u = 0.0;
+        for _ in 0..4 {
+            u = reference.forward(v, period / 4.0).unwrap();
+        }
+        let u_coarse = coarse.forward(v, period).unwrap();
+        assert_eq!(m.u.to_bits(), u.to_bits(), "period {k}");
+        differs |= u_coarse != u;
+    }
+    assert!(
+        differs,
+        "the thermal kernel should depend on the step it is advanced with"
+    );
 }

@@ -13,6 +13,12 @@
 //!   distributed load q = F_d / L has the resultant F_d (the clamp takes the share h/(2L) of
 //!   node 0), so the two agree in total force.
 //!
+//! Time stepping: Kelvin–Voigt damping (C_D ∝ K) makes the upper modes overdamped, with real
+//! eigenvalues up to ≈ −c_D ω_N²/Y^P, far beyond 1/Δt. Implicit Euler (L-stable) kills them in
+//! a step; the trapezoid maps them close to −1, so a step in the input leaves a slowly
+//! decaying, sign-alternating residue (visible in ẇ) unless Δt is small — keep more substeps
+//! for the FE rod than for the lumped one.
+//!
 //! ```
 //! use plant::dynamics::{fem::{FemRod, LoadDistribution}, rod::RodParams};
 //! let rod = RodParams::default();

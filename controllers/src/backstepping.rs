@@ -280,7 +280,10 @@ impl ControlLaw for Backstepping {
                 let prev = self.model.last();
                 let u_n = -self.b * (prev.model_output - self.lambda * prev.field);
                 let v_r = w + u_n;
-                ((self.phi_hat * v_r).clamp(-self.field_max, self.field_max), v_r)
+                (
+                    (self.phi_hat * v_r).clamp(-self.field_max, self.field_max),
+                    v_r,
+                )
             }
         };
         let u_model = self.model.follow(v);
@@ -301,7 +304,9 @@ impl ControlLaw for Backstepping {
                 *c = (*c + g * r).max(0.0);
             }
             // the coefficients are finite and ≥ 0, so the model takes them
-            let _ = self.model.apply_parameters(ControllerKind::Backstepping, &self.coefficients);
+            let _ = self
+                .model
+                .apply_parameters(ControllerKind::Backstepping, &self.coefficients);
         }
         self.last = Command {
             v,

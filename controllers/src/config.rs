@@ -23,7 +23,11 @@ use serde::{Deserialize, Serialize};
 use crate::filter::FilterKind;
 use crate::ControllerKind;
 
-fn err(key: impl Into<String>, value: impl std::fmt::Display, fix: impl Into<String>) -> ParamError {
+fn err(
+    key: impl Into<String>,
+    value: impl std::fmt::Display,
+    fix: impl Into<String>,
+) -> ParamError {
     ParamError::new(key, value, fix)
 }
 
@@ -220,7 +224,10 @@ impl MracConfig {
         for (i, g) in self.adaptation_gain.components().iter().enumerate() {
             positive(&format!("{key}.adaptation_gain[{i}]"), *g)?;
         }
-        positive(&format!("{key}.reference_stiffness"), self.reference_stiffness)?;
+        positive(
+            &format!("{key}.reference_stiffness"),
+            self.reference_stiffness,
+        )?;
         positive(&format!("{key}.reference_damping"), self.reference_damping)?;
         positive(&format!("{key}.reference_gain"), self.reference_gain)?;
         positive(&format!("{key}.norm_bound"), self.norm_bound)?;
@@ -364,7 +371,10 @@ impl L1Config {
         }
         // (A_m, b) controllable: det [b, A_m b] ≠ 0
         let b = self.b();
-        let amb = [am[0][0] * b[0] + am[0][1] * b[1], am[1][0] * b[0] + am[1][1] * b[1]];
+        let amb = [
+            am[0][0] * b[0] + am[0][1] * b[1],
+            am[1][0] * b[0] + am[1][1] * b[1],
+        ];
         if (b[0] * amb[1] - b[1] * amb[0]).abs() < 1e-12 {
             return Err(err(
                 format!("{key}.reference_matrix"),

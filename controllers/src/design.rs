@@ -193,7 +193,7 @@ fn integrate_abs(
             };
             prev[i] = cur;
         }
-        if steps % 256 == 0 {
+        if steps.is_multiple_of(256) {
             let mut v = 0.0;
             for i in 0..n {
                 for j in 0..n {
@@ -331,7 +331,10 @@ mod tests {
         let (v, acc) = g_l1_norm(&am, &[1.0, 0.0], FilterKind::FirstOrder, k, 1e-7).unwrap();
         let ts = k.ln() / (k - 1.0);
         let want = 2.0 * ((-ts).exp() - (-k * ts).exp()) / (k - 1.0);
-        assert!((v - want).abs() < 1e-6 * want + acc, "{v} vs {want} (acc {acc})");
+        assert!(
+            (v - want).abs() < 1e-6 * want + acc,
+            "{v} vs {want} (acc {acc})"
+        );
     }
 
     #[test]

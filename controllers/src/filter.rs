@@ -46,11 +46,7 @@ pub fn realization(kind: FilterKind, k: f64) -> (Vec<Vec<f64>>, Vec<f64>, Vec<f6
     match kind {
         FilterKind::FirstOrder => (vec![vec![-k]], vec![k], vec![1.0]),
         FilterKind::ThirdOrder => (
-            vec![
-                vec![-k, 0.0, 0.0],
-                vec![k, -k, 0.0],
-                vec![0.0, k, -k],
-            ],
+            vec![vec![-k, 0.0, 0.0], vec![k, -k, 0.0], vec![0.0, k, -k]],
             vec![k, 0.0, 0.0],
             vec![0.0, 3.0, -2.0],
         ),

@@ -246,7 +246,8 @@ impl InverseFilter {
                 .actuator
                 .hem_mut()
                 .set_galerkin_coefficients(&self.initial_coefficients);
-            self.coefficients.copy_from_slice(&self.initial_coefficients);
+            self.coefficients
+                .copy_from_slice(&self.initial_coefficients);
         }
         let _ = self.actuator.hem_mut().import_state(&self.initial_state);
         self.last = InverseOutput {

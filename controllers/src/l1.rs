@@ -111,7 +111,10 @@ impl L1 {
                 fix: "A_mᵀP + PA_m = −I has no solution: A_m must be Hurwitz".into(),
             }
         })?;
-        let pb = [p[0][0] * b[0] + p[0][1] * b[1], p[1][0] * b[0] + p[1][1] * b[1]];
+        let pb = [
+            p[0][0] * b[0] + p[0][1] * b[1],
+            p[1][0] * b[0] + p[1][1] * b[1],
+        ];
         let sigma_set =
             Projection::<1>::new_box([-c.sigma_bound], [c.sigma_bound], c.projection_tolerance);
         Ok(L1 {
@@ -250,7 +253,8 @@ impl ControlLaw for L1 {
         let sigma = r.get();
         let z = r.take(self.filter.order());
         let last = [r.get(), r.get(), r.get()];
-        self.inverse.import_state(r.take(self.inverse.state_len()))?;
+        self.inverse
+            .import_state(r.take(self.inverse.state_len()))?;
         self.filter.set_state(z);
         self.x_hat = x_hat;
         self.theta = theta;

@@ -25,6 +25,9 @@
 //! assert_eq!(cmd.v, 1.0e5);
 //! ```
 
+// Index loops mirror the equations' subscripts (Σ_j a_ij x_j) in the small fixed-size algebra.
+#![allow(clippy::needless_range_loop)]
+
 pub mod backstepping;
 pub mod config;
 pub mod design;

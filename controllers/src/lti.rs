@@ -27,7 +27,9 @@ pub fn zoh(a: &[Vec<f64>], b: &[f64], dt: f64) -> (Vec<Vec<f64>>, Vec<f64>) {
         m[(i, n)] = b[i] * dt;
     }
     let e = m.exp();
-    let phi = (0..n).map(|i| (0..n).map(|j| e[(i, j)]).collect()).collect();
+    let phi = (0..n)
+        .map(|i| (0..n).map(|j| e[(i, j)]).collect())
+        .collect();
     let gamma = (0..n).map(|i| e[(i, n)]).collect();
     (phi, gamma)
 }
@@ -37,7 +39,9 @@ pub fn expm(a: &[Vec<f64>], t: f64) -> Vec<Vec<f64>> {
     let n = a.len();
     let m = DMatrix::<f64>::from_fn(n, n, |i, j| a[i][j] * t);
     let e = m.exp();
-    (0..n).map(|i| (0..n).map(|j| e[(i, j)]).collect()).collect()
+    (0..n)
+        .map(|i| (0..n).map(|j| e[(i, j)]).collect())
+        .collect()
 }
 
 /// Solves Aᵀ P + P A = −Q for symmetric P by the Kronecker form

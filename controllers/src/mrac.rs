@@ -106,7 +106,7 @@ impl ControlLaw for Mrac {
         let phi = [obs.r, obs.y, obs.ydot, -1.0]; // Φ of (4.5), erratum 3
         let ym = self.xm[0];
         let edot = obs.ydot - self.xm[1]; // bᵀe with b = [0, 1]
-        // (4.4): u_d = Θ̂ᵀΦ
+                                          // (4.4): u_d = Θ̂ᵀΦ
         let u_d: f64 = (0..4).map(|i| self.theta[i] * phi[i]).sum();
         let out = self.inverse.invert(u_d);
         // (4.11)–(4.12): switching σ-modification on ‖Θ̂‖₂
@@ -122,7 +122,8 @@ impl ControlLaw for Mrac {
         // reference model (4.2)/(4.18), exact ZOH
         let xm = self.xm;
         for i in 0..2 {
-            self.xm[i] = self.phi_m[i][0] * xm[0] + self.phi_m[i][1] * xm[1] + self.gamma_m[i] * obs.r;
+            self.xm[i] =
+                self.phi_m[i][0] * xm[0] + self.phi_m[i][1] * xm[1] + self.gamma_m[i] * obs.r;
         }
         self.last = Command {
             v: out.field,
@@ -167,7 +168,8 @@ impl ControlLaw for Mrac {
         let xm = [r.get(), r.get()];
         let theta = [r.get(), r.get(), r.get(), r.get()];
         let last = [r.get(), r.get(), r.get()];
-        self.inverse.import_state(r.take(self.inverse.state_len()))?;
+        self.inverse
+            .import_state(r.take(self.inverse.state_len()))?;
         self.xm = xm;
         self.theta = theta;
         self.last = Command {

@@ -126,7 +126,8 @@ impl ControlLaw for Pi {
         let mut r = Reader::new(s);
         let integral = r.get();
         let last = [r.get(), r.get(), r.get()];
-        self.inverse.import_state(r.take(self.inverse.state_len()))?;
+        self.inverse
+            .import_state(r.take(self.inverse.state_len()))?;
         self.integral = integral;
         self.last = Command {
             v: last[0],

@@ -273,7 +273,10 @@ mod tests {
         let theta = [2.0, 0.0];
         let mut out = [0.0; 2];
         p.project(&theta, &[1.0, 1.0], &mut out);
-        assert!(out[0].abs() < 1e-12 && (out[1] - 1.0).abs() < 1e-12, "{out:?}");
+        assert!(
+            out[0].abs() < 1e-12 && (out[1] - 1.0).abs() < 1e-12,
+            "{out:?}"
+        );
     }
 
     #[test]

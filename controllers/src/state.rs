@@ -57,7 +57,11 @@ impl<'a> Reader<'a> {
 }
 
 /// Length, kind tag and finiteness.
-pub(crate) fn check(state: &[f64], kind: ControllerKind, expected: usize) -> Result<(), StateError> {
+pub(crate) fn check(
+    state: &[f64],
+    kind: ControllerKind,
+    expected: usize,
+) -> Result<(), StateError> {
     if state.len() != expected {
         return Err(StateError::Length {
             kind,

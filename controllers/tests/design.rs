@@ -25,7 +25,9 @@ fn ag_threshold_for_theta_10_10() {
     }
     // the characteristic polynomial itself
     let c = design::char_poly3(&design::ag_matrix(&AM_CH5, &B, &[10.0, 10.0], 100.0));
-    assert!((c[2] - 93.0).abs() < 1e-9 && (c[1] - 295.0).abs() < 1e-9 && (c[0] - 500.0).abs() < 1e-9);
+    assert!(
+        (c[2] - 93.0).abs() < 1e-9 && (c[1] - 295.0).abs() < 1e-9 && (c[0] - 500.0).abs() < 1e-9
+    );
     // cross-check Routh against the eigenvalues
     for k in [8.0, 9.0, 9.1, 20.0, 100.0] {
         let g = design::ag_matrix(&AM_CH5, &B, &[10.0, 10.0], k);
@@ -73,7 +75,11 @@ fn l1_third_order_design_numbers() {
     // the k at which ‖G‖_L1 = 0.0191 (the seed's number), by bisection on the monotone norm
     let am = cfg.l1.reference_matrix;
     let b = cfg.l1.b();
-    let norm = |k: f64| g_l1_norm(&am, &b, FilterKind::ThirdOrder, k, 1e-6).unwrap().0;
+    let norm = |k: f64| {
+        g_l1_norm(&am, &b, FilterKind::ThirdOrder, k, 1e-6)
+            .unwrap()
+            .0
+    };
     let (mut lo, mut hi) = (50.0, 200.0);
     assert!(norm(lo) > 0.0191 && norm(hi) < 0.0191);
     while hi - lo > 0.01 {
@@ -84,7 +90,10 @@ fn l1_third_order_design_numbers() {
             hi = mid
         }
     }
-    println!("FIGURE l1_third_order design | (k not given) | ||G||_L1 = 0.0191 at k = {:.2} |", 0.5 * (lo + hi));
+    println!(
+        "FIGURE l1_third_order design | (k not given) | ||G||_L1 = 0.0191 at k = {:.2} |",
+        0.5 * (lo + hi)
+    );
     // and ‖G‖·L < 1 needs k above about the same value
     assert!(norm(0.5 * (lo + hi)) * 50.0 < 1.0);
 }
@@ -97,7 +106,10 @@ fn violating_design_is_refused() {
     cfg.l1.filter.bandwidth = 20.0;
     let err = cfg.validate().unwrap_err();
     assert_eq!(err.key, "controller.l1.filter.bandwidth");
-    assert!(err.fix.contains("||G||_L1 = ") && err.fix.contains("L = 50"), "{err}");
+    assert!(
+        err.fix.contains("||G||_L1 = ") && err.fix.contains("L = 50"),
+        "{err}"
+    );
     let rep = design_check(&cfg).unwrap();
     assert!(!rep.pass && rep.product > 1.0);
     let reference = plant::signal::Signal::Constant { value: 0.0 };
@@ -122,7 +134,10 @@ fn l1_norm_matches_closed_form() {
         let (v, acc) = g_l1_norm(&am, &[1.0, 0.0], FilterKind::FirstOrder, k, 1e-7).unwrap();
         let ts = k.ln() / (k - 1.0);
         let want = 2.0 * ((-ts).exp() - (-k * ts).exp()) / (k - 1.0);
-        assert!((v - want).abs() <= 1e-6 * want, "k={k}: {v} vs {want} (acc {acc})");
+        assert!(
+            (v - want).abs() <= 1e-6 * want,
+            "k={k}: {v} vs {want} (acc {acc})"
+        );
         assert!(acc < 1e-6 * want);
     }
 }
@@ -130,7 +145,15 @@ fn l1_norm_matches_closed_form() {
 /// The closed loop's lag at 1 rad/s for §5.5.1 (the seed reports about 0.62 s).
 #[test]
 fn closed_loop_lag_at_one_rad_per_second() {
-    let t = design::reference_system_response(&AM_CH5, &B, &[10.0, 10.0], FilterKind::FirstOrder, 100.0, 5.0, 1.0);
+    let t = design::reference_system_response(
+        &AM_CH5,
+        &B,
+        &[10.0, 10.0],
+        FilterKind::FirstOrder,
+        100.0,
+        5.0,
+        1.0,
+    );
     let lag = -t.arg();
     // reference model alone: 5/(5 − 1 + 3j): phase −atan(3/4)
     let model_lag = (3.0f64 / 4.0).atan();

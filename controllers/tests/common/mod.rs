@@ -2,7 +2,7 @@
 //! and the control law in one loop, in lockstep order (sample k → command k → the plant
 //! integrates period k with it). Loading the scenario through the libraries' own serde
 //! structs also checks the file.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::needless_range_loop)]
 
 use std::path::PathBuf;
 
@@ -96,7 +96,10 @@ impl Trace {
 
     /// Index of the first sample at or after time t.
     pub fn index_at(&self, t: f64) -> usize {
-        self.t.iter().position(|&x| x >= t - 1e-12).unwrap_or(self.len())
+        self.t
+            .iter()
+            .position(|&x| x >= t - 1e-12)
+            .unwrap_or(self.len())
     }
 
     /// RMS of a[i] − b[i] over [t0, t1).
@@ -133,49 +136,71 @@ impl Trace {
     /// (the normal equations of [cos ωt, sin ωt, 1], so a window that is not a whole number of
     /// periods is no bias).
     pub fn sinusoid_fit(&self, s: &[f64], omega: f64, t0: f64, t1: f64) -> (f64, f64) {
+        self.multisine_fit(s, &[omega], t0, t1)[0]
+    }
+
+    /// Least-squares fit of s(t) ≈ Σ_k A_k cos(ω_k t − φ_k) + c over [t0, t1); (A_k, φ_k).
+    pub fn multisine_fit(&self, s: &[f64], omegas: &[f64], t0: f64, t1: f64) -> Vec<(f64, f64)> {
         let (i0, i1) = (self.index_at(t0), self.index_at(t1));
-        let mut m = [[0.0f64; 3]; 3];
-        let mut rhs = [0.0f64; 3];
+        let n = 2 * omegas.len() + 1;
+        let mut m = vec![vec![0.0f64; n + 1]; n];
+        let mut basis = vec![0.0; n];
         for i in i0..i1 {
-            let basis = [(omega * self.t[i]).cos(), (omega * self.t[i]).sin(), 1.0];
-            for a in 0..3 {
-                rhs[a] += basis[a] * s[i];
-                for b in 0..3 {
+            for (k, w) in omegas.iter().enumerate() {
+                basis[2 * k] = (w * self.t[i]).cos();
+                basis[2 * k + 1] = (w * self.t[i]).sin();
+            }
+            basis[n - 1] = 1.0;
+            for a in 0..n {
+                m[a][n] += basis[a] * s[i];
+                for b in 0..n {
                     m[a][b] += basis[a] * basis[b];
                 }
             }
         }
-        // Cramer's rule on the 3×3 system
-        let det3 = |m: &[[f64; 3]; 3]| {
-            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-        };
-        let d = det3(&m);
-        let solve = |col: usize| {
-            let mut mm = m;
-            for r in 0..3 {
-                mm[r][col] = rhs[r];
+        // Gaussian elimination with partial pivoting
+        for c in 0..n {
+            let p = (c..n)
+                .max_by(|&a, &b| m[a][c].abs().total_cmp(&m[b][c].abs()))
+                .unwrap();
+            m.swap(c, p);
+            for r in 0..n {
+                if r != c {
+                    let f = m[r][c] / m[c][c];
+                    for k in c..=n {
+                        m[r][k] -= f * m[c][k];
+                    }
+                }
             }
-            det3(&mm) / d
-        };
-        let (a, b) = (solve(0), solve(1));
+        }
+        let x: Vec<f64> = (0..n).map(|r| m[r][n] / m[r][r]).collect();
         // a cos + b sin = A cos(ωt − φ) with A = √(a² + b²), φ = atan2(b, a)
-        ((a * a + b * b).sqrt(), b.atan2(a))
+        (0..omegas.len())
+            .map(|k| {
+                let (a, b) = (x[2 * k], x[2 * k + 1]);
+                ((a * a + b * b).sqrt(), b.atan2(a))
+            })
+            .collect()
     }
 
     /// The delay d (s, in [0, 2π/ω)) by which `lagging` follows `leading` at frequency ω over
     /// [t0, t1): the difference of their fitted phases over ω.
     pub fn lag_at(&self, leading: &[f64], lagging: &[f64], omega: f64, t0: f64, t1: f64) -> f64 {
-        let mut d = self.sinusoid_fit(lagging, omega, t0, t1).1 - self.sinusoid_fit(leading, omega, t0, t1).1;
-        while d < 0.0 {
-            d += std::f64::consts::TAU;
-        }
-        while d >= std::f64::consts::TAU {
-            d -= std::f64::consts::TAU;
-        }
-        d / omega
+        let d = self.sinusoid_fit(lagging, omega, t0, t1).1
+            - self.sinusoid_fit(leading, omega, t0, t1).1;
+        wrap_lag(d, omega)
     }
+}
+
+/// A phase difference as a delay in [0, 2π/ω).
+pub fn wrap_lag(mut d: f64, omega: f64) -> f64 {
+    while d < 0.0 {
+        d += std::f64::consts::TAU;
+    }
+    while d >= std::f64::consts::TAU {
+        d -= std::f64::consts::TAU;
+    }
+    d / omega
 }
 
 /// Runs the scenario for `duration` (default the file's) with the law built from `controller`.
@@ -223,4 +248,60 @@ pub fn run_law(s: &Scenario, law: &mut dyn ControlLaw, duration: Option<f64>) ->
         tr.u.push(m.u);
     }
     tr
+}
+
+/// Runs a concrete law and calls `each(law)` after every step (to watch its estimates).
+pub fn run_watch<L: ControlLaw>(
+    s: &Scenario,
+    law: &mut L,
+    duration: Option<f64>,
+    mut each: impl FnMut(&L),
+) -> Trace {
+    let dt = 1.0 / s.rate_hz;
+    let mut sim = PlantSimulator::new(&s.plant, dt).unwrap_or_else(|e| panic!("{}: {e}", s.name));
+    let n = (duration.unwrap_or(s.duration_s) * s.rate_hz).round() as usize;
+    let mut tr = Trace {
+        dt,
+        ..Default::default()
+    };
+    let mut m = sim.measurement();
+    for seq in 0..n {
+        let r = s.reference.value(m.t);
+        let cmd = law.step(&Observation {
+            seq: seq as u64,
+            t: m.t,
+            r,
+            y: m.y,
+            ydot: m.ydot,
+            u_measured: m.u_measured,
+        });
+        each(law);
+        tr.t.push(m.t);
+        tr.r.push(r);
+        tr.ym.push(cmd.ym);
+        tr.y.push(m.y);
+        tr.ydot.push(m.ydot);
+        tr.u_d.push(cmd.u_d);
+        tr.v.push(cmd.v);
+        tr.sigma.push(cmd.sigma);
+        m = sim.step(Some(cmd.v));
+        tr.u.push(m.u);
+    }
+    tr
+}
+
+/// Prints one row of the closing table: scenario | seed's statement | our figure | why.
+pub fn figure(scenario: &str, seed: &str, ours: &str, why: &str) {
+    println!("FIGURE {scenario} | {seed} | {ours} | {why}");
+}
+
+/// The last time |a − b| exceeded `level` (0 if never): after it the error stays below.
+pub fn settle_time(tr: &Trace, a: &[f64], b: &[f64], level: f64) -> f64 {
+    let mut last = None;
+    for i in 0..tr.len() {
+        if (a[i] - b[i]).abs() > level {
+            last = Some(i);
+        }
+    }
+    last.map_or(0.0, |i| tr.t[i] + tr.dt)
 }

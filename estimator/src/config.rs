@@ -94,6 +94,12 @@ fn default_gain() -> f64 {
 fn default_apply_delay() -> u64 {
     2
 }
+fn default_regularization() -> f64 {
+    0.0
+}
+fn default_max_step() -> f64 {
+    0.05
+}
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -116,10 +122,18 @@ pub struct EstimatorConfig {
     pub apply_delay: u64,
     #[serde(default)]
     pub estimate: EstimateKind,
-    /// δ ≥ 0 added to φᵀφ in (6.8), in (output unit)²: limits the step when the regressor is
-    /// tiny and the error is noise.
-    #[serde(default)]
+    /// ρ ≥ 0: δ = ρ·|φ_sat|² is added to φᵀφ in (6.8), where φ_sat is the regressor at positive
+    /// saturation (so ρ is scale-free). It bounds the step where the regressor is small but the
+    /// error is not (unmodelled dynamics, a finer true grid, noise). 0 is the seed's (6.8);
+    /// it slows learning wherever |φ|² ≪ δ, so `max_step` is usually the better guard.
+    #[serde(default = "default_regularization")]
     pub regularization: f64,
+    /// Largest length |ΔΘ̂| of one step, as a fraction of Σ|Θ̂(0)| (the coefficient scale).
+    /// A longer step of (6.8) is shortened along its own direction, which is the same as a
+    /// smaller γ for that sample, so ε still decreases (Theorem 6.1); it only binds when
+    /// |e|/|φ| is large, i.e. when the model cannot explain the sample (mismatch, noise).
+    #[serde(default = "default_max_step")]
+    pub max_step: f64,
     /// |e| at or below this (output unit) causes no update: a dead zone against sensor noise.
     #[serde(default)]
     pub dead_zone: f64,
@@ -143,7 +157,8 @@ impl Default for EstimatorConfig {
             publish_every: 1,
             apply_delay: default_apply_delay(),
             estimate: EstimateKind::Coefficients,
-            regularization: 0.0,
+            regularization: default_regularization(),
+            max_step: default_max_step(),
             dead_zone: 0.0,
             bounds: BoundsConfig::default(),
             initial_coefficients: None,
@@ -221,7 +236,15 @@ impl EstimatorConfig {
             return Err(ParamError::new(
                 "regularization",
                 self.regularization,
-                "δ added to φᵀφ must be finite and ≥ 0 (0 is the seed's (6.8))",
+                "ρ (δ = ρ·|φ_sat|² added to φᵀφ) must be finite and ≥ 0; 0 (the default) is the seed's (6.8)",
+            ));
+        }
+        if !(self.max_step.is_finite() && self.max_step > 0.0) {
+            return Err(ParamError::new(
+                "max_step",
+                self.max_step,
+                "the step cap is a fraction of the coefficient scale: finite and > 0 (0.05 caps \
+                 a step at 5 % of Σ|Θ̂(0)|; a large value such as 1e9 disables it)",
             ));
         }
         if !(self.dead_zone.is_finite() && self.dead_zone >= 0.0) {
@@ -378,6 +401,7 @@ mod tests {
             ("apply_delay = 0", "apply_delay"),
             ("regularization = -1.0", "regularization"),
             ("dead_zone = -1.0", "dead_zone"),
+            ("max_step = 0.0", "max_step"),
         ];
         for (src, key) in cases {
             let e = parse(src).validate_at("estimator").unwrap_err();

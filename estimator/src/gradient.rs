@@ -57,6 +57,32 @@ pub fn normalized_gradient_step(
     true
 }
 
+/// [`normalized_gradient_step`] with the step length capped at `max_step`: a longer step is
+/// shortened along its own direction, i.e. taken with the gain αγ, α = max_step/|ΔΘ| < 1, so
+/// ε still falls by αγ(2 − αγ)e²/φᵀφ ≥ 0. Returns the factor α applied (1 = uncapped), or
+/// `None` when the sample carries no information (no update).
+pub fn capped_gradient_step(
+    theta: &mut [f64],
+    phi: &[f64],
+    e: f64,
+    gain: f64,
+    regularization: f64,
+    max_step: f64,
+) -> Option<f64> {
+    let norm: f64 = phi.iter().map(|p| p * p).sum::<f64>() + regularization;
+    if !(norm.is_finite() && norm > 0.0 && e.is_finite()) {
+        return None;
+    }
+    // |ΔΘ| = |γ e| |φ| / (φᵀφ + δ)
+    let length = (gain * e).abs() * (norm - regularization).max(0.0).sqrt() / norm;
+    let alpha = if length > max_step {
+        max_step / length
+    } else {
+        1.0
+    };
+    normalized_gradient_step(theta, phi, e, alpha * gain, regularization).then_some(alpha)
+}
+
 /// Inner product Θᵀφ: the linear prediction of the output from coefficients and regressor.
 pub fn linear_prediction(theta: &[f64], phi: &[f64]) -> f64 {
     theta.iter().zip(phi).map(|(t, p)| t * p).sum()
@@ -170,6 +196,26 @@ mod tests {
                 "gain {gain}: {eps1} vs {predicted}"
             );
         }
+    }
+
+    #[test]
+    fn capped_step_is_a_smaller_gain() {
+        let truth = [0.2, 0.5];
+        let phi = [1e-3, 2e-3];
+        let mut theta = [3.0, 1.0];
+        let e = (theta[0] - truth[0]) * phi[0] + (theta[1] - truth[1]) * phi[1];
+        let eps0 = parameter_error_sq(&theta, &truth);
+        let before = theta;
+        let alpha = capped_gradient_step(&mut theta, &phi, e, 1.0, 0.0, 0.1).unwrap();
+        assert!(alpha < 1.0);
+        let step = ((theta[0] - before[0]).powi(2) + (theta[1] - before[1]).powi(2)).sqrt();
+        assert!((step - 0.1).abs() < 1e-12, "{step}");
+        assert!(parameter_error_sq(&theta, &truth) < eps0);
+        let mut t2 = before;
+        assert_eq!(
+            capped_gradient_step(&mut t2, &phi, e, 1.0, 0.0, 1e9),
+            Some(1.0)
+        );
     }
 
     #[test]

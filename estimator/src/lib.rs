@@ -10,8 +10,15 @@
 //! 1. drives it with the field v the plant applied, giving û = g(P̂) with the current Θ̂;
 //! 2. reads the regressor φ = ∂û/∂Θ = g'(P̂)·`galerkin_regressor` (∂P̂/∂Θ);
 //! 3. forms the a-priori prediction error e = û − u against the measured output u (6.7);
-//! 4. steps Θ̂ ← Π[Θ̂ − γ e φ/(φᵀφ + δ)] (6.8, see [`gradient`] for the reading of the printed
-//!    formula) with Π the projection on the configured box (lower bounds ≥ 0: positivity, §2.2);
+//! 4. steps Θ̂ ← Π[Θ̂ − αγ e φ/(φᵀφ + δ)] (6.8, see [`gradient`] for the reading of the printed
+//!    formula) with Π the projection on the configured box (lower bounds ≥ 0: positivity, §2.2),
+//!    δ = ρ|φ_sat|² (ρ = `regularization`, 0 by default: the seed's form) and α ≤ 1 the factor
+//!    that caps the step length at `max_step`·Σ|Θ̂(0)|. Capping is a smaller gain αγ ∈ (0, γ]
+//!    for that one sample, so Theorem 6.1's decrease of ε is kept; it binds only when |e|/|φ|
+//!    is large, which an exact model never produces (|e| ≤ |Θ̃||φ|) but a model that cannot
+//!    represent the actuator does near the field where φ is small: there, without a cap, one
+//!    sample can throw every coefficient onto a bound (observed with a 4×2 model of an 8×2
+//!    actuator in closed loop: the L1 loop then saturated for good);
 //! 5. every `publish_every` updates publishes a new version, which the controller's inverse
 //!    filter applies with `ControlLaw::apply_parameters` `apply_delay` samples later.
 //!

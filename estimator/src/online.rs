@@ -48,7 +48,7 @@ use plant::hem::DensityParams;
 use plant::{ActuatorParams, InitialState, ParamError};
 
 use crate::config::{EstimateKind, EstimatorConfig};
-use crate::gradient::{linear_prediction, normalized_gradient_step, Bounds};
+use crate::gradient::{capped_gradient_step, linear_prediction, Bounds};
 use crate::output::OutputLaw;
 
 /// What happened so far; all counts are since construction (or [`Estimator::reset`]).
@@ -70,6 +70,8 @@ pub struct EstimatorCounters {
     pub no_excitation: u64,
     /// Updates after which the projection moved at least one coefficient.
     pub projected: u64,
+    /// Updates whose length `max_step` capped.
+    pub capped: u64,
 }
 
 /// P_R and η estimated jointly online, with the unit-mass coefficients (estimate = "joint").
@@ -80,6 +82,7 @@ pub struct JointEstimate {
 }
 
 /// The second model of the joint estimate and the reversible masses it needs.
+#[derive(Clone)]
 struct Joint {
     /// Same model with η/2: the difference of the two regressors is the reversible part.
     twin: HysteresisActuator,
@@ -88,6 +91,7 @@ struct Joint {
     masses: Vec<f64>,
 }
 
+#[derive(Clone)]
 pub struct Estimator {
     enabled: bool,
     gain: f64,
@@ -95,6 +99,8 @@ pub struct Estimator {
     publish_every: u64,
     apply_delay: u64,
     regularization: f64,
+    /// Absolute step cap: max_step·Σ|Θ̂(0)|.
+    max_step: f64,
     dead_zone: f64,
     kind: EstimateKind,
     model: HysteresisActuator,
@@ -116,6 +122,8 @@ pub struct Estimator {
     counters: EstimatorCounters,
     last_error: f64,
     last_prediction: f64,
+    /// |φ_sat|², the scale of the regularization.
+    regressor_sat_sq: f64,
 }
 
 fn with_coefficients(p: &ActuatorParams, c: &[f64]) -> ActuatorParams {
@@ -134,6 +142,16 @@ fn initial_coefficients(p: &ActuatorParams, n: usize) -> Vec<f64> {
         } => c.clone(),
         // the plant's default: all equal with unit total mass
         _ => vec![1.0 / n as f64; n],
+    }
+}
+
+/// Σ|Θ̂(0)|, or 1 for an all-zero start: the scale `max_step` is relative to.
+fn coefficient_scale(c: &[f64]) -> f64 {
+    let s: f64 = c.iter().map(|x| x.abs()).sum();
+    if s > 0.0 {
+        s
+    } else {
+        1.0
     }
 }
 
@@ -196,13 +214,15 @@ impl Estimator {
         };
         let mut initial_state = vec![0.0; model.hem().state_len()];
         model.hem().export_state(&mut initial_state);
-        Ok(Self {
+        let field_max = model.field_max();
+        let mut est = Self {
             enabled: cfg.enabled,
             gain: cfg.gain,
             every_n: u64::from(cfg.every_n),
             publish_every: u64::from(cfg.publish_every),
             apply_delay: cfg.apply_delay,
             regularization: cfg.regularization,
+            max_step: cfg.max_step * coefficient_scale(&c0),
             dead_zone: cfg.dead_zone,
             kind: cfg.estimate,
             law,
@@ -221,7 +241,15 @@ impl Estimator {
             counters: EstimatorCounters::default(),
             last_error: f64::NAN,
             last_prediction: f64::NAN,
-        })
+            regressor_sat_sq: 0.0,
+        };
+        // |φ_sat|²: the regressor after driving a copy into positive saturation (a long
+        // period, so the thermal kernel gets there too)
+        let mut probe = est.clone();
+        probe.predict(field_max, 1.0);
+        est.regressor_sat_sq = probe.phi.iter().map(|p| p * p).sum();
+        est.regularization = cfg.regularization * est.regressor_sat_sq;
+        Ok(est)
     }
 
     /// The twin model (η/2) and the reversible masses m_a, from two probe fields.
@@ -315,15 +343,20 @@ impl Estimator {
             self.counters.dead_zone += 1;
             return None;
         }
-        if !normalized_gradient_step(
+        match capped_gradient_step(
             &mut self.theta,
             &self.phi,
             e,
             self.gain,
             self.regularization,
+            self.max_step,
         ) {
-            self.counters.no_excitation += 1;
-            return None;
+            None => {
+                self.counters.no_excitation += 1;
+                return None;
+            }
+            Some(alpha) if alpha < 1.0 => self.counters.capped += 1,
+            Some(_) => {}
         }
         if self.bounds.project(&mut self.theta) > 0 {
             self.counters.projected += 1;
@@ -485,6 +518,11 @@ impl Estimator {
     /// The last prediction û (output units).
     pub fn last_prediction(&self) -> f64 {
         self.last_prediction
+    }
+
+    /// δ added to φᵀφ (output unit²): ρ·|φ_sat|².
+    pub fn regularization(&self) -> f64 {
+        self.regularization
     }
 
     /// Version of the last published vector (0 = none published yet).

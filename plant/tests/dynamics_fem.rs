@@ -173,3 +173,52 @@ fn electrostrictive_force_and_its_tangent() {
     // At P̄ = P^τ the linearized force is A·h1·(P − P^τ).
     assert!((rod.linearized_force(pt + dp, pt) - 5.07e-4 * 1.0e6 * dp).abs() < 1e-12);
 }
+
+#[test]
+fn kelvin_voigt_damping_overdamps_every_fe_mode() {
+    // Modal KV damping is ζ_n = c_D ω_n / (2 Y^P): every mode with ω_n > 2Y^P/c_D = 32 432 rad/s
+    // is overdamped, and the FE rod's first mode (40 404 rad/s) already is. The slow roots
+    // −ω_n/(2ζ_n) all crowd at −Y^P/c_D; the "first resonance" is therefore the undamped
+    // natural frequency. (The lumped rod, with its larger m = ρAL + m_L, keeps ζ = 0.839.)
+    let rod = RodParams::default();
+    let corner = rod.youngs_modulus / rod.kelvin_voigt_damping;
+    for n in [4, 16, 64] {
+        let sys = FemRod::new(&rod, n, LoadDistribution::Distributed)
+            .unwrap()
+            .system();
+        let eig = sys.eigenvalues();
+        let slowest = eig.iter().map(|e| e.0).fold(f64::NEG_INFINITY, f64::max);
+        println!(
+            "N = {n:2}: slowest eigenvalue {slowest:.1} 1/s (−Y^P/c_D = {:.1})",
+            -corner
+        );
+        assert!((slowest + corner).abs() < 0.01 * corner);
+        for (re, im) in &eig {
+            assert!(
+                *re < 0.0 && im.abs() < 1e-3 * re.abs(),
+                "N = {n}: ({re}, {im})"
+            );
+        }
+    }
+    // Without damping, A's eigenvalues are ±iω_k with ω_k the generalized eigenvalues of (K, M).
+    let undamped = RodParams {
+        kelvin_voigt_damping: 0.0,
+        load_damping: 0.0,
+        ..RodParams::default()
+    };
+    let fe = FemRod::new(&undamped, 8, LoadDistribution::Distributed).unwrap();
+    let mut im: Vec<f64> = fe
+        .system()
+        .eigenvalues()
+        .iter()
+        .filter(|e| e.1 > 0.0)
+        .map(|e| e.1)
+        .collect();
+    im.sort_by(|a, b| a.total_cmp(b));
+    let w = fe.natural_frequencies();
+    assert_eq!(im.len(), w.len());
+    for (a, b) in im.iter().zip(&w) {
+        // The nonsymmetric eigensolver on A is good to ~1e-6 here; the symmetric one is exact.
+        assert!((a - b).abs() < 1e-5 * b, "{a} vs {b}");
+    }
+}

@@ -123,7 +123,7 @@ impl DiscretePlant {
             Integrator::ImplicitEuler => 1.0,
         };
         let lhs = &eye - &sys.a * (theta * dt);
-        let lu = lhs.lu();
+        let lu = lhs.clone().lu();
         let singular = || ParamError {
             key: "substeps".into(),
             value: format!("step {dt} s"),
@@ -135,7 +135,10 @@ impl DiscretePlant {
         };
         // V/Δt = (I − θΔtA)⁻¹: the one inverse every gain below is built from.
         let inv = lu.try_inverse().ok_or_else(singular)?;
-        if !inv.iter().all(|v| v.is_finite()) {
+        // Exact singularity is rare in floating point; near it the step amplifies rounding
+        // without bound, so an ill-conditioned I − θΔtA (1-norm condition > 1e12) is refused too.
+        let condition = norm1(&lhs) * norm1(&inv);
+        if !inv.iter().all(|v| v.is_finite()) || condition.is_nan() || condition >= 1e12 {
             return Err(singular());
         }
         let (propagator, input_gain, load_now, load_next) = match integrator {
@@ -224,6 +227,13 @@ impl DiscretePlant {
     pub fn propagator(&self) -> &DMatrix<f64> {
         &self.propagator
     }
+}
+
+/// Largest absolute column sum.
+fn norm1(m: &DMatrix<f64>) -> f64 {
+    m.column_iter()
+        .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max)
 }
 
 pub(crate) fn positive(key: &str, v: f64, what: &str) -> Result<(), ParamError> {

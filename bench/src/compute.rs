@@ -24,7 +24,8 @@ use controllers::config::InverseMethodName;
 use controllers::{ControllerConfig, ControllerKind, InverseConfig, Observation};
 use plant::hem::params::{KernelKind, ThermalParams};
 use plant::signal::Signal;
-use plant::{ActuatorParams, PlantConfig, PlantSimulator};
+use plant::simulator::{PlantConfig, PlantSimulator};
+use plant::ActuatorParams;
 
 use crate::hist::Distribution;
 use crate::rt;
@@ -68,12 +69,17 @@ fn describe(cfg: &ControllerConfig) -> (String, String, String) {
     match &cfg.inverse {
         Some(inv) => {
             let q = &inv.model.quadrature;
+            let coercive = q.coercive_intervals * q.points_per_interval;
             (
-                format!(
-                    "{}x{}",
-                    q.coercive_intervals * q.points_per_interval,
-                    q.interaction_intervals * q.points_per_interval
-                ),
+                if inv.model.kernel == KernelKind::Boundary {
+                    // The interaction integral is the closed-form normal CDF: no grid on that axis.
+                    format!("{coercive}xcdf")
+                } else {
+                    format!(
+                        "{coercive}x{}",
+                        q.interaction_intervals * q.points_per_interval
+                    )
+                },
                 inv.model.kernel.name().to_string(),
                 method_name(inv.method).to_string(),
             )
@@ -83,9 +89,10 @@ fn describe(cfg: &ControllerConfig) -> (String, String, String) {
 }
 
 /// The variants (8×8 and 32×32; relaxation-free and thermal; exact — Newton for the
-/// thermal kernel, which has no exact inverse — and the seed's step inverse), each an L1 law
-/// built from `base` with only the inverse filter's model and method changed, then the
-/// controller exactly as configured.
+/// thermal kernel, which has no exact inverse — and the seed's step inverse), the same for the
+/// semi-analytic boundary kernel (8 and 32 coercive nodes), each an L1 law built from `base`
+/// with only the inverse filter's model and method changed, then the controller exactly as
+/// configured.
 ///
 /// The inverse filter's model comes from `base.inverse`, or else from the plant's actuator.
 pub fn variants(
@@ -118,7 +125,11 @@ pub fn variants(
         .unwrap_or(DEFAULT_FIELD_STEP_OF_FIELD_MAX * model.field_max);
     let mut out = Vec::new();
     for points in QUADRATURE_POINTS {
-        for kernel in [KernelKind::RelaxationFree, KernelKind::Thermal] {
+        for kernel in [
+            KernelKind::RelaxationFree,
+            KernelKind::Boundary,
+            KernelKind::Thermal,
+        ] {
             for step in [false, true] {
                 let mut m = model.clone();
                 m.kernel = kernel;

@@ -14,12 +14,16 @@
 //! starts no process.
 //!
 //! ```no_run
-//! use bench::ipc::{Initiator, PingPongConfig, WakeMode, new_tag};
+//! use bench::ipc::{measure_with_peer, PingPongConfig, WakeMode, new_tag};
 //! let tag = new_tag();
-//! let mut init = Initiator::open(&tag, WakeMode::Event).unwrap();
-//! // ... start `hysteron bench-peer --tag <tag> --mode event` here ...
-//! let r = init.run(&PingPongConfig { rate_hz: Some(1000.0), duration_s: 1.0, core: Some(0), fifo: true }).unwrap();
-//! println!("{:?}", r.one_way.summary());
+//! let cfg = PingPongConfig { rate_hz: Some(1000.0), duration_s: 1.0, core: Some(0), fifo: true };
+//! let (result, peer) = measure_with_peer(&tag, WakeMode::Event, &cfg, || {
+//!     Ok(std::process::Command::new("hysteron")
+//!         .args(["bench-peer", "--role", "ping-pong", "--tag", &tag, "--mode", "event"])
+//!         .spawn()?)
+//! });
+//! println!("{:?}", result.unwrap().one_way.summary());
+//! peer.unwrap().wait().unwrap();
 //! ```
 
 use std::time::Duration;
@@ -45,8 +49,12 @@ pub struct Ping {
     pub peer_received_ns: u64,
     /// Responder's CLOCK_MONOTONIC at its send.
     pub peer_sent_ns: u64,
+    /// The initiator's period deadline this ping belongs to (zero when not paced): what the
+    /// hybrid wake-up anchors its next expected arrival on, as the runtime's controller does
+    /// with the sensor sample's deadline.
+    pub deadline_ns: u64,
     /// Filler up to 64 bytes, so the copy into shared memory is the size that matters.
-    pub filler: [u64; 4],
+    pub filler: [u64; 3],
 }
 
 const _: () = assert!(core::mem::size_of::<Ping>() == 64);
@@ -311,12 +319,13 @@ impl Initiator {
         let end = start + (cfg.duration_s * 1e9) as u64;
         let mut seq = 1u64;
         loop {
+            let mut deadline_ns = 0;
             if let Some(p) = period_ns {
-                let deadline = start + (seq - 1) * p;
-                if deadline >= end {
+                deadline_ns = start + (seq - 1) * p;
+                if deadline_ns >= end {
                     break;
                 }
-                rt::sleep_until_ns(deadline);
+                rt::sleep_until_ns(deadline_ns);
             } else if rt::monotonic_ns() >= end {
                 break;
             }
@@ -324,6 +333,7 @@ impl Initiator {
             ports.send(Ping {
                 seq,
                 sent_ns: sent,
+                deadline_ns,
                 ..Ping::default()
             })?;
             // Stale pongs (from a ping counted as lost) are skipped by their sequence number.
@@ -370,6 +380,43 @@ impl Initiator {
             rt: rt_outcome,
         })
     }
+}
+
+/// Opens the initiator on a fresh thread, starts the peer process with `start_peer` from there
+/// (before the thread pins itself, so the peer inherits an unpinned affinity and the caller's
+/// thread keeps its own), measures, and hands the peer back for the caller to reap. The peer is
+/// `None` only when it could not be started.
+pub fn measure_with_peer<P, F>(
+    tag: &str,
+    mode: WakeMode,
+    cfg: &PingPongConfig,
+    start_peer: F,
+) -> (Result<PingPongResult>, Option<P>)
+where
+    P: Send,
+    F: FnOnce() -> Result<P> + Send,
+{
+    std::thread::scope(|scope| {
+        let handle = std::thread::Builder::new()
+            .name("bench-ipc".into())
+            .spawn_scoped(scope, move || {
+                let mut initiator = match Initiator::open(tag, mode) {
+                    Ok(i) => i,
+                    Err(e) => return (Err(e), None),
+                };
+                let peer = match start_peer() {
+                    Ok(p) => p,
+                    Err(e) => return (Err(e), None),
+                };
+                (initiator.run(cfg), Some(peer))
+            });
+        match handle {
+            Ok(h) => h
+                .join()
+                .unwrap_or_else(|_| (Err(anyhow!("the ping-pong thread panicked")), None)),
+            Err(e) => (Err(anyhow!("spawning the ping-pong thread: {e}")), None),
+        }
+    })
 }
 
 /// Pings with sequence 0 every 10 ms until one comes back: the responder is up and connected.
@@ -425,10 +472,12 @@ pub fn run_responder(
             peer_sent_ns: rt::monotonic_ns(),
             ..ping
         })?;
-        // Pings after the handshake come on the initiator's period grid.
-        expected = match (ping.seq, period_ns) {
+        // Pings after the handshake come on the initiator's period grid: the next one is due
+        // one period after this one's deadline (not after its send time, which carries this
+        // period's wake-up lateness into the next sleep).
+        expected = match (ping.deadline_ns, period_ns) {
             (0, _) | (_, None) => None,
-            (_, Some(p)) => Some(ping.sent_ns + p),
+            (d, Some(p)) => Some(d + p),
         };
     }
 }
@@ -439,22 +488,21 @@ mod tests {
 
     fn ping_pong_in_threads(mode: WakeMode, rate: Option<f64>) -> PingPongResult {
         let tag = format!("test-{}-{}", mode.as_str(), new_tag());
-        let mut init = Initiator::open(&tag, mode).unwrap();
+        let cfg = PingPongConfig {
+            rate_hz: rate,
+            duration_s: 0.2,
+            core: None,
+            fifo: false,
+        };
         let t = tag.clone();
-        let peer = std::thread::spawn(move || {
-            let period = rate.map(|r| (1e9 / r) as u64);
-            run_responder(&t, mode, period, None, false, Duration::from_secs(10)).unwrap()
+        let (r, peer) = measure_with_peer(&tag, mode, &cfg, move || {
+            Ok(std::thread::spawn(move || {
+                let period = rate.map(|r| (1e9 / r) as u64);
+                run_responder(&t, mode, period, None, false, Duration::from_secs(10)).unwrap()
+            }))
         });
-        let r = init
-            .run(&PingPongConfig {
-                rate_hz: rate,
-                duration_s: 0.2,
-                core: None,
-                fifo: false,
-            })
-            .unwrap();
-        peer.join().unwrap();
-        r
+        peer.unwrap().join().unwrap();
+        r.unwrap()
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! The crate starts no process: the `hysteron` binary spawns the ping-pong peer and the loop's
 //! launcher and hands their results here.
 
+pub mod compute;
 pub mod cpu;
 pub mod hgrm;
 pub mod hist;

@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context, Result};
 use bench::compute::{self, ComputeRun};
 use bench::cpu::TreeSampler;
-use bench::ipc::{self, Initiator, PingPongConfig, PingPongResult, WakeMode};
+use bench::ipc::{self, PingPongConfig, PingPongResult, WakeMode};
 use bench::machine::MachineInfo;
 use bench::report::{self, BenchResults, ComputeResult, LoopOutcome, LoopResult};
 use bench::timer::{self, TimerConfig};
@@ -155,13 +155,17 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
     };
     for r in &rates {
         if !(r.is_finite() && *r > 0.0 && *r <= 100_000.0) {
-            eprintln!("invalid --rate {r}: give a rate in Hz, 0 < rate <= 100000 (e.g. --rate 1000)");
+            eprintln!(
+                "invalid --rate {r}: give a rate in Hz, 0 < rate <= 100000 (e.g. --rate 1000)"
+            );
             return Ok(2);
         }
     }
-    let duration_s = args
-        .duration
-        .unwrap_or(if args.long { LONG_DURATION_S } else { DEFAULT_DURATION_S });
+    let duration_s = args.duration.unwrap_or(if args.long {
+        LONG_DURATION_S
+    } else {
+        DEFAULT_DURATION_S
+    });
     if !(duration_s.is_finite() && duration_s > 0.0) {
         eprintln!("invalid --duration {duration_s}: give seconds > 0 (e.g. --duration 3)");
         return Ok(2);
@@ -263,7 +267,9 @@ fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
     let variants = match compute::variants(&cfg.controller, cfg.plant.actuator.as_ref()) {
         Ok(v) => v,
         Err(e) => {
-            results.warnings.push(format!("compute not measured: {e:#}"));
+            results
+                .warnings
+                .push(format!("compute not measured: {e:#}"));
             return;
         }
     };
@@ -271,9 +277,9 @@ fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
     // The plant process on the other core, stepping the real simulator at the first rate.
     let load = start_plant_load(cfg, plan, rate);
     if let Err(e) = &load {
-        results
-            .warnings
-            .push(format!("compute timed without the plant load on the other core: {e:#}"));
+        results.warnings.push(format!(
+            "compute timed without the plant load on the other core: {e:#}"
+        ));
     }
     let run = ComputeRun {
         period_s: 1.0 / rate,
@@ -422,10 +428,15 @@ fn ping_pong(
     duration_s: f64,
 ) -> Result<PingPongResult> {
     let tag = ipc::new_tag();
-    let mut initiator = Initiator::open(&tag, mode)?;
     let mut cmd = Command::new(&plan.exe);
-    cmd.arg("bench-peer")
-        .args(["--role", "ping-pong", "--tag", &tag, "--mode", mode.as_str()]);
+    cmd.arg("bench-peer").args([
+        "--role",
+        "ping-pong",
+        "--tag",
+        &tag,
+        "--mode",
+        mode.as_str(),
+    ]);
     if let WakeMode::Hybrid { lead_ns, spin_ns } = mode {
         cmd.args([
             "--lead-us",
@@ -446,19 +457,21 @@ fn ping_pong(
     if plan.mlockall {
         cmd.arg("--mlockall");
     }
-    let child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .spawn()
-        .context("starting `hysteron bench-peer --role ping-pong`")?;
-    let result = initiator.run(&PingPongConfig {
+    cmd.stdin(Stdio::null()).stdout(Stdio::null());
+    let cfg = PingPongConfig {
         rate_hz: rate,
         duration_s,
         core: plan.plant_core,
         fifo: plan.fifo,
+    };
+    let (result, child) = ipc::measure_with_peer(&tag, mode, &cfg, move || {
+        cmd.spawn()
+            .context("starting `hysteron bench-peer --role ping-pong`")
     });
     // The responder leaves on the stop sample; give it a moment, then make sure.
-    stop_child(child, Duration::from_secs(3));
+    if let Some(child) = child {
+        stop_child(child, Duration::from_secs(3));
+    }
     result
 }
 
@@ -650,9 +663,12 @@ fn judge(plan: &Plan, results: &mut BenchResults) {
         });
     let mut verdicts = Vec::new();
     for &rate in &plan.rates {
-        let ipc = results
-            .ipc_at(rate, plan.wake.as_str())
-            .map(|p| (p.round_trip.summary().p999, format!("{} round trip at {rate} Hz", p.mode.as_str())));
+        let ipc = results.ipc_at(rate, plan.wake.as_str()).map(|p| {
+            (
+                p.round_trip.summary().p999,
+                format!("{} round trip at {rate} Hz", p.mode.as_str()),
+            )
+        });
         let lp = results
             .loops
             .iter()

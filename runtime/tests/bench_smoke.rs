@@ -21,7 +21,9 @@ fn array<'a>(v: &'a Value, key: &str) -> &'a Vec<Value> {
 
 fn numbers(v: &Value, keys: &[&str], what: &str) {
     for k in keys {
-        let x = v.get(*k).unwrap_or_else(|| panic!("{what}: missing `{k}` in {v}"));
+        let x = v
+            .get(*k)
+            .unwrap_or_else(|| panic!("{what}: missing `{k}` in {v}"));
         assert!(x.is_number(), "{what}: `{k}` is not a number: {x}");
     }
 }
@@ -78,14 +80,19 @@ fn smoke_bench_writes_every_report_in_the_issues_shape() {
     assert!(compute.len() >= 8, "eight variants and the configured one");
     for c in compute {
         for k in ["name", "quadrature", "kernel", "inverse"] {
-            assert!(c.get(k).is_some_and(|v| v.is_string()), "compute `{k}` in {c}");
+            assert!(
+                c.get(k).is_some_and(|v| v.is_string()),
+                "compute `{k}` in {c}"
+            );
         }
         numbers(c, &["p50", "p99", "p999", "max", "n"], "compute_us[]");
     }
     for q in ["8x8", "32x32"] {
         for kernel in ["relaxation_free", "thermal"] {
             assert!(
-                compute.iter().any(|c| c["quadrature"] == q && c["kernel"] == kernel),
+                compute
+                    .iter()
+                    .any(|c| c["quadrature"] == q && c["kernel"] == kernel),
                 "a {q} {kernel} variant"
             );
         }
@@ -94,9 +101,17 @@ fn smoke_bench_writes_every_report_in_the_issues_shape() {
     assert!(compute.iter().any(|c| c["inverse"] == "exact"));
 
     let loops = array(&json, "loop");
-    assert_eq!(loops.len(), 1, "one loop per rate; stdout:\n{stdout}\nstderr:\n{stderr}");
+    assert_eq!(
+        loops.len(),
+        1,
+        "one loop per rate; stdout:\n{stdout}\nstderr:\n{stderr}"
+    );
     let l = &loops[0];
-    numbers(l, &["rate_hz", "period_us", "cycles", "misses", "miss_rate"], "loop[]");
+    numbers(
+        l,
+        &["rate_hz", "period_us", "cycles", "misses", "miss_rate"],
+        "loop[]",
+    );
     numbers(
         &Value::Object(object(l, "latency_us", "loop[]").clone()),
         &["p50", "p99", "p999", "p9999", "max"],
@@ -112,7 +127,11 @@ fn smoke_bench_writes_every_report_in_the_issues_shape() {
 
     let timers = array(&json, "baseline_timer");
     assert_eq!(timers.len(), 1);
-    numbers(&timers[0], &["rate_hz", "overruns", "overrun_rate"], "baseline_timer[]");
+    numbers(
+        &timers[0],
+        &["rate_hz", "overruns", "overrun_rate"],
+        "baseline_timer[]",
+    );
     numbers(
         &timers[0]["wake_latency_us"],
         &["p50", "p99", "p999", "p9999", "max"],
@@ -138,7 +157,11 @@ fn smoke_bench_writes_every_report_in_the_issues_shape() {
     assert!(verdict[0]["reason"].as_str().is_some_and(|r| !r.is_empty()));
     numbers(&verdict[0], &["rate_hz"], "verdict[]");
     let pass = verdict[0]["pass"].as_bool().unwrap();
-    assert_eq!(code, Some(if pass { 0 } else { 1 }), "exit code follows the verdict");
+    assert_eq!(
+        code,
+        Some(if pass { 0 } else { 1 }),
+        "exit code follows the verdict"
+    );
 
     let machine = object(&json, "machine", "root");
     assert!(machine["cores"].is_number());
@@ -147,10 +170,21 @@ fn smoke_bench_writes_every_report_in_the_issues_shape() {
     assert!(machine["mlockall"].is_boolean());
 
     let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
-    for section in ["## Verdict", "## Compute", "## Loop", "## Baseline: absolute-deadline timer", "## Baseline: raw iceoryx2"] {
+    for section in [
+        "## Verdict",
+        "## Compute",
+        "## Loop",
+        "## Baseline: absolute-deadline timer",
+        "## Baseline: raw iceoryx2",
+    ] {
         assert!(md.contains(section), "bench.md lacks {section}");
     }
-    for png in ["histogram-1000hz.png", "percentiles-1000hz.png", "histogram-compute.png", "percentiles-compute.png"] {
+    for png in [
+        "histogram-1000hz.png",
+        "percentiles-1000hz.png",
+        "histogram-compute.png",
+        "percentiles-compute.png",
+    ] {
         check_png(&out.join(png));
         assert!(md.contains(png), "bench.md does not show {png}");
     }
@@ -161,7 +195,11 @@ fn smoke_bench_writes_every_report_in_the_issues_shape() {
         .filter(|p| p.extension().is_some_and(|x| x == "hgrm"))
         .collect();
     // compute variants + loop latency and jitter + timer + ipc one-way and round trip.
-    assert!(hgrm.len() >= compute.len() + 3 + 4, "{} .hgrm files", hgrm.len());
+    assert!(
+        hgrm.len() >= compute.len() + 3 + 4,
+        "{} .hgrm files",
+        hgrm.len()
+    );
     for h in &hgrm {
         check_hgrm(h);
     }

@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use controllers::{build, ControllerConfig, Observation};
+use controllers::{build, ControllerConfig, ControllerKind, Observation, OpenLoopInput};
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use plant::signal::Signal;
 use plant::simulator::{PlantConfig, PlantSimulator};
@@ -61,11 +61,9 @@ fn observations(s: &Loaded, n: usize) -> Vec<Observation> {
     out
 }
 
-fn bench_law(c: &mut Criterion, name: &str, kind: Option<&str>) {
+fn bench_law(c: &mut Criterion, name: &str, edit: impl Fn(&mut ControllerConfig)) {
     let mut s = load(name);
-    if let Some(k) = kind {
-        s.controller.kind = toml::Value::String(k.into()).try_into().expect("kind");
-    }
+    edit(&mut s.controller);
     let obs = observations(&s, 2000);
     let dt = 1.0 / s.rate_hz;
     let label = format!("step/{}/{}", s.controller.kind, name);
@@ -90,12 +88,21 @@ fn bench_law(c: &mut Criterion, name: &str, kind: Option<&str>) {
 }
 
 fn benches(c: &mut Criterion) {
-    bench_law(c, "mrac_sine", None);
-    bench_law(c, "l1_cos", None);
-    bench_law(c, "l1_third_order", None);
-    bench_law(c, "backstepping", None);
-    bench_law(c, "mrac_sine", Some("pi"));
-    bench_law(c, "mrac_sine", Some("open_loop"));
+    bench_law(c, "mrac_sine", |_| ());
+    bench_law(c, "l1_cos", |_| ());
+    bench_law(c, "l1_third_order", |_| ());
+    bench_law(c, "backstepping", |_| ());
+    // PI with gains that settle on the ch. 4 plant (tests/inverse.rs), through the inverse
+    bench_law(c, "mrac_sine", |k| {
+        k.kind = ControllerKind::Pi;
+        k.pi.proportional_gain = 0.5;
+        k.pi.integral_gain = 4.0;
+    });
+    // open loop through the inverse filter (u_d = r)
+    bench_law(c, "mrac_sine", |k| {
+        k.kind = ControllerKind::OpenLoop;
+        k.open_loop.input = OpenLoopInput::Inverse;
+    });
 }
 
 criterion_group!(step, benches);

@@ -1,0 +1,89 @@
+//! `step` does not allocate: a counting global allocator around every law's steps.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use controllers::{build, ControllerKind, Observation, OpenLoopInput};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn no_law_allocates_in_step() {
+    let mut cases = Vec::new();
+    for name in ["mrac_sine", "l1_cos", "l1_third_order", "backstepping"] {
+        cases.push(common::load(name));
+    }
+    let mut pi = common::load("mrac_sine");
+    pi.controller.kind = ControllerKind::Pi;
+    cases.push(pi);
+    let mut ol = common::load("mrac_sine");
+    ol.controller.kind = ControllerKind::OpenLoop;
+    ol.controller.open_loop.input = OpenLoopInput::Inverse;
+    cases.push(ol);
+    let mut bs = common::load("backstepping");
+    bs.controller.backstepping.algebraic_loop = controllers::config::AlgebraicLoop::PreviousInput;
+    cases.push(bs);
+    for s in &cases {
+        let dt = 1.0 / s.rate_hz;
+        let mut law = build(&s.controller, dt, &s.reference).unwrap();
+        let mut state = vec![0.0; law.state_len()];
+        ALLOCS.store(0, Ordering::SeqCst);
+        COUNTING.store(true, Ordering::SeqCst);
+        for k in 0..2000u64 {
+            let t = k as f64 * dt;
+            let r = s.reference.value(t);
+            let c = law.step(&Observation {
+                seq: k,
+                t,
+                r,
+                y: 0.5 * (t).sin(),
+                ydot: 0.5 * (t).cos(),
+                u_measured: f64::NAN,
+            });
+            std::hint::black_box(c);
+            if k == 1000 {
+                law.export_state(&mut state);
+                law.import_state(&state).unwrap();
+            }
+        }
+        COUNTING.store(false, Ordering::SeqCst);
+        let n = ALLOCS.load(Ordering::SeqCst);
+        assert_eq!(
+            n, 0,
+            "{} ({:?}) allocated {n} times in 2000 steps",
+            s.name, s.controller.kind
+        );
+    }
+    // the counter does see an allocation
+    ALLOCS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    std::hint::black_box(vec![1u8; 16]);
+    COUNTING.store(false, Ordering::SeqCst);
+    assert!(ALLOCS.load(Ordering::SeqCst) >= 1);
+}

@@ -38,8 +38,15 @@ fn field_at(k: usize) -> f64 {
 fn export_import_mid_trajectory_continues_bit_identically() {
     for p in all_models() {
         let mut a = Hem::new(&p).unwrap();
+        let method = InverseMethod::default_for(p.kernel);
         for k in 0..137 {
-            a.forward(field_at(k), DT).unwrap();
+            // forward steps and runs of inversions (the thermal Newton warm start builds up)
+            if k % 5 == 0 {
+                a.forward(field_at(k), DT).unwrap();
+            } else {
+                a.inverse(0.03 * (k as f64 * 0.05).sin(), DT, method)
+                    .unwrap();
+            }
         }
         let mut s = vec![0.0; a.state_len()];
         a.export_state(&mut s);
@@ -56,7 +63,7 @@ fn export_import_mid_trajectory_continues_bit_identically() {
         );
         let method = InverseMethod::default_for(p.kernel);
         for k in 137..400 {
-            let (pa, pb) = if k % 3 == 0 {
+            let (pa, pb) = if k % 5 != 0 {
                 let t = 0.6 * 0.048 * (k as f64 * 0.07).sin();
                 let ia = a.inverse(t, DT, method).unwrap();
                 let ib = b.inverse(t, DT, method).unwrap();
@@ -97,9 +104,10 @@ fn state_sizes_are_cells_or_nodes_plus_the_field() {
             .state_len(),
         16 + 1
     );
+    // + the Newton warm start: derivative, history length, 3 polarizations, 3 fields
     assert_eq!(
         Hem::new(&thermal(4, 3, 1e-5, 1e-6)).unwrap().state_len(),
-        12 * 12 + 1
+        12 * 12 + 9
     );
 }
 
@@ -345,7 +353,7 @@ fn toml_tables_parse_with_the_issue_key_names_and_reject_unknown_keys() {
     let p: ActuatorParams = toml::from_str(src).unwrap();
     p.validate().unwrap();
     let h = Hem::new(&p).unwrap();
-    assert_eq!(h.state_len(), 24 * 18 + 1);
+    assert_eq!(h.state_len(), 24 * 18 + 9);
     // serde round trip
     let back: ActuatorParams = toml::from_str(&toml::to_string(&p).unwrap()).unwrap();
     assert_eq!(back, p);

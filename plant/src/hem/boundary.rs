@@ -17,8 +17,7 @@ use super::error::HemError;
 use super::params::{ActuatorParams, InitialState};
 use super::quadrature::composite_gauss_legendre;
 use super::special::erf_and_gauss;
-use super::state::initial_boundary;
-use super::state::poling_field;
+use super::state::{initial_boundary, poling_field, sum4, Sum4};
 use crate::hem::density::{lognormal_row_weights, GalerkinBasis, GalerkinTables};
 
 const TWO_OVER_SQRT_PI: f64 = std::f64::consts::FRAC_2_SQRT_PI;
@@ -38,16 +37,18 @@ pub struct BoundaryKernel {
     beta: Vec<f64>,
     /// −P_R Σ_b θ̃_ib erf(β_i k_b).
     row: Vec<f64>,
-    /// dP_i/dE and d²P_i/dE² while the boundary moves with the field (attached).
+    /// dP_i/dE while the boundary moves with the field (attached).
     d1: Vec<f64>,
-    d2: Vec<f64>,
+    /// e^{−(β_i k_b)²} per node and component: with it the Taylor series of erf about the
+    /// current boundary is a Hermite recurrence (the inverse's predictor).
+    gauss: Vec<f64>,
     field: f64,
     pol: f64,
     // Scratch for the inverse: the trial state of the last evaluation.
     t_beta: Vec<f64>,
     t_row: Vec<f64>,
     t_d1: Vec<f64>,
-    t_d2: Vec<f64>,
+    t_gauss: Vec<f64>,
 }
 
 impl BoundaryKernel {
@@ -57,7 +58,7 @@ impl BoundaryKernel {
         let (ec, wc) =
             composite_gauss_legendre(lo, hi, q.coercive_intervals, q.points_per_interval);
         let nc = ec.len();
-        let (inv_width, comp, galerkin) =
+        let (inv_width, comp, galerkin): (Vec<f64>, Vec<f64>, _) =
             if let Some((sigma, w)) = lognormal_row_weights(&p.density, &ec, &wc) {
                 (vec![1.0 / (sigma * std::f64::consts::SQRT_2)], w, None)
             } else {
@@ -76,6 +77,7 @@ impl BoundaryKernel {
                     .collect();
                 (kw, comp, Some(t))
             };
+        let nb = inv_width.len();
         let mut k = BoundaryKernel {
             ec,
             wc,
@@ -88,15 +90,14 @@ impl BoundaryKernel {
             beta: vec![0.0; nc],
             row: vec![0.0; nc],
             d1: vec![0.0; nc],
-            d2: vec![0.0; nc],
+            gauss: vec![0.0; nc * nb],
             field: 0.0,
             pol: 0.0,
             t_beta: vec![0.0; nc],
             t_row: vec![0.0; nc],
             t_d1: vec![0.0; nc],
-            t_d2: vec![0.0; nc],
+            t_gauss: vec![0.0; nc * nb],
         };
-        let nb = k.inv_width.len();
         let row_w: Vec<f64> = k.comp.chunks(nb).map(|c| c.iter().sum()).collect();
         let poling = poling_field(p, &k.ec, &row_w);
         k.set_initial(p.initial_state, poling);
@@ -133,34 +134,33 @@ impl BoundaryKernel {
 
     pub fn refresh(&mut self) {
         self.slope = self.comp.iter().sum::<f64>() * self.inv_eta;
+        let nb = self.inv_width.len();
         for i in 0..self.ec.len() {
-            let (r, a, b) = self.row_terms(i, self.beta[i]);
+            let mut g = std::mem::take(&mut self.gauss);
+            let (r, a) = self.row_terms(i, self.beta[i], &mut g[i * nb..(i + 1) * nb]);
+            self.gauss = g;
             self.row[i] = r;
             self.d1[i] = a;
-            self.d2[i] = b;
         }
         self.pol = total(self.slope, self.field, &self.row);
     }
 
-    /// (relay polarization, its first and second E-derivative while attached) of node i
-    /// with boundary β.
+    /// (relay polarization, its E-derivative while attached) of node i with boundary β;
+    /// writes e^{−(βk_b)²} per component into `gauss`.
     #[inline]
-    fn row_terms(&self, i: usize, beta: f64) -> (f64, f64, f64) {
+    fn row_terms(&self, i: usize, beta: f64, gauss: &mut [f64]) -> (f64, f64) {
         let nb = self.inv_width.len();
         let mut r = 0.0;
         let mut d1 = 0.0;
-        let mut d2 = 0.0;
-        for b in 0..nb {
-            let k = self.inv_width[b];
-            let th = self.comp[i * nb + b];
+        let comps = self.inv_width.iter().zip(&self.comp[i * nb..(i + 1) * nb]);
+        for ((&k, &th), gb) in comps.zip(gauss.iter_mut()) {
             let (e, g) = erf_and_gauss(beta * k);
+            *gb = g;
             r -= th * e;
-            // d/dE of −erf(βk) with dβ/dE = −1, and its derivative.
-            let dd = th * TWO_OVER_SQRT_PI * k * g;
-            d1 += dd;
-            d2 += dd * 2.0 * beta * k * k;
+            // d/dE of −erf(βk) with dβ/dE = −1
+            d1 += th * TWO_OVER_SQRT_PI * k * g;
         }
-        (self.remanence * r, self.remanence * d1, self.remanence * d2)
+        (self.remanence * r, self.remanence * d1)
     }
 
     pub fn polarization(&self) -> f64 {
@@ -181,11 +181,13 @@ impl BoundaryKernel {
         for i in 0..self.ec.len() {
             let b = self.moved(i, e);
             if b != self.beta[i] {
-                let (r, a, c) = self.row_terms(i, b);
+                let nb = self.inv_width.len();
+                let mut g = std::mem::take(&mut self.gauss);
+                let (r, a) = self.row_terms(i, b, &mut g[i * nb..(i + 1) * nb]);
+                self.gauss = g;
                 self.beta[i] = b;
                 self.row[i] = r;
                 self.d1[i] = a;
-                self.d2[i] = c;
             }
         }
         self.field = e;
@@ -194,16 +196,22 @@ impl BoundaryKernel {
     }
 
     pub fn evaluate(&self, e: f64) -> f64 {
-        let mut p = self.slope * e;
+        let mut p = Sum4::default();
         for i in 0..self.ec.len() {
             let b = self.moved(i, e);
-            p += if b != self.beta[i] {
-                self.row_terms(i, b).0
+            p.add(if b != self.beta[i] {
+                // the relay term of row_terms, same operations in the same order
+                let nb = self.inv_width.len();
+                let mut r = 0.0;
+                for (k, th) in self.inv_width.iter().zip(&self.comp[i * nb..(i + 1) * nb]) {
+                    r -= th * erf_and_gauss(b * k).0;
+                }
+                self.remanence * r
             } else {
                 self.row[i]
-            };
+            });
         }
-        p
+        self.slope * e + p.total()
     }
 
     /// (P, dP/dE) at e without changing the state.
@@ -213,22 +221,25 @@ impl BoundaryKernel {
 
     /// Trial evaluation into the scratch state: (P, dP/dE) at e.
     fn trial(&mut self, e: f64) -> (f64, f64) {
+        let nb = self.inv_width.len();
         let mut d = self.slope;
+        let mut tg = std::mem::take(&mut self.t_gauss);
         for i in 0..self.ec.len() {
             let b = self.moved(i, e);
             self.t_beta[i] = b;
+            let gs = &mut tg[i * nb..(i + 1) * nb];
             if b != self.beta[i] {
-                let (r, a, c) = self.row_terms(i, b);
+                let (r, a) = self.row_terms(i, b, gs);
                 self.t_row[i] = r;
                 self.t_d1[i] = a;
-                self.t_d2[i] = c;
                 d += a;
             } else {
                 self.t_row[i] = self.row[i];
                 self.t_d1[i] = self.d1[i];
-                self.t_d2[i] = self.d2[i];
+                gs.copy_from_slice(&self.gauss[i * nb..(i + 1) * nb]);
             }
         }
+        self.t_gauss = tg;
         (total(self.slope, e, &self.t_row), d)
     }
 
@@ -236,9 +247,89 @@ impl BoundaryKernel {
         std::mem::swap(&mut self.beta, &mut self.t_beta);
         std::mem::swap(&mut self.row, &mut self.t_row);
         std::mem::swap(&mut self.d1, &mut self.t_d1);
-        std::mem::swap(&mut self.d2, &mut self.t_d2);
+        std::mem::swap(&mut self.gauss, &mut self.t_gauss);
         self.field = e;
         self.pol = p;
+    }
+
+    /// Predicts the field step δ that solves f0 + P(e0 + δ) − P(e0) = 0 from the Taylor series
+    /// of every attached node's erf about its current boundary: with u = βk,
+    /// erf(k(β − δ)) = erf(u) − (2/√π)e^{−u²} Σ_n H_{n−1}(u)(kδ)^n/n!, so the series of P in δ
+    /// has coefficients a_n = Σ P_R θ (2/√π) e^{−u²} H_{n−1}(u) k^n/n! (Hermite recurrence).
+    /// The order grows with |kδ| so that the truncation stays below rounding for
+    /// control-rate steps; the exact evaluation that follows checks it.
+    fn predict(&self, up: bool, f0: f64, d1: f64) -> f64 {
+        const MAX_ORDER: usize = 12;
+        let delta0 = -f0 / d1;
+        let kmax = self.inv_width.iter().fold(0.0f64, |m, &k| m.max(k));
+        let t = (kmax * delta0).abs();
+        if t == 0.0 {
+            return delta0;
+        }
+        let mut order = 1;
+        let mut term = t;
+        while order < MAX_ORDER && term * 30.0 > 1e-17 {
+            order += 1;
+            term *= t / order as f64;
+        }
+        if order == 1 {
+            return delta0;
+        }
+        let mut a = [0.0f64; MAX_ORDER + 1];
+        a[1] = self.slope;
+        let nb = self.inv_width.len();
+        let e0 = self.field;
+        for i in 0..self.ec.len() {
+            let c = self.ec[i];
+            let attached = if up {
+                self.beta[i] == c - e0
+            } else {
+                self.beta[i] == -c - e0
+            };
+            if !attached {
+                continue;
+            }
+            let beta = self.beta[i];
+            for b in 0..nb {
+                let k = self.inv_width[b];
+                let u = beta * k;
+                let mut coef = self.remanence
+                    * self.comp[i * nb + b]
+                    * TWO_OVER_SQRT_PI
+                    * self.gauss[i * nb + b];
+                let (mut h_prev, mut h) = (0.0, 1.0); // H_{n−2}, H_{n−1}
+                for (n, an) in a.iter_mut().enumerate().take(order + 1).skip(1) {
+                    coef *= k / n as f64;
+                    *an += coef * h;
+                    let h_next = 2.0 * u * h - 2.0 * (n as f64 - 1.0) * h_prev;
+                    h_prev = h;
+                    h = h_next;
+                }
+            }
+        }
+        // Newton on the polynomial, from the first-order step.
+        let mut delta = delta0;
+        for _ in 0..12 {
+            let (mut f, mut df) = (0.0, 0.0);
+            for n in (1..=order).rev() {
+                df = df * delta + n as f64 * a[n];
+                f = f * delta + a[n];
+            }
+            f = f0 + f * delta;
+            if df.is_nan() || df <= 0.0 {
+                return delta0;
+            }
+            let step = f / df;
+            delta -= step;
+            if step.abs() <= 1e-16 * delta.abs() {
+                break;
+            }
+        }
+        if delta.is_finite() && (delta > 0.0) == up {
+            delta
+        } else {
+            delta0
+        }
     }
 
     /// Exact inverse along the monotone path from the current field, committed. Returns
@@ -250,8 +341,8 @@ impl BoundaryKernel {
             return (e0, false);
         }
         let up = f0 < 0.0;
-        // Derivatives at e0 in the direction of travel: only attached nodes move at once.
-        let (mut d1, mut d2) = (self.slope, 0.0);
+        // Slope at e0 in the direction of travel: only attached nodes move at once.
+        let mut d1 = self.slope;
         for i in 0..self.ec.len() {
             let c = self.ec[i];
             let attached = if up {
@@ -261,16 +352,9 @@ impl BoundaryKernel {
             };
             if attached {
                 d1 += self.d1[i];
-                d2 += self.d2[i];
             }
         }
-        // Second-order Taylor guess: f0 + d1·δ + d2·δ²/2 = 0, the root nearest 0.
-        let disc = d1 * d1 - 2.0 * d2 * f0;
-        let delta = if disc > 0.0 {
-            -2.0 * f0 / (d1 + disc.sqrt())
-        } else {
-            -f0 / d1
-        };
+        let delta = self.predict(up, f0, d1);
         let (mut lo, mut hi) = if up { (e0, e_max) } else { (-e_max, e0) };
         // f is known at the current field, unknown at the far end (E_max) until evaluated.
         let (mut lo_done, mut hi_done) = (up, !up);
@@ -384,9 +468,5 @@ impl BoundaryKernel {
 
 #[inline]
 fn total(slope: f64, e: f64, row: &[f64]) -> f64 {
-    let mut p = slope * e;
-    for r in row {
-        p += r;
-    }
-    p
+    slope * e + sum4(row)
 }

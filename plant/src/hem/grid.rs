@@ -15,7 +15,7 @@
 
 use super::error::HemError;
 use super::params::{ActuatorParams, InitialState};
-use super::state::{initial_fraction, next_above, next_below, poling_field, Grid};
+use super::state::{initial_fraction, next_above, next_below, poling_field, sum4, Grid, Sum4};
 
 #[derive(Clone, Debug)]
 pub struct GridKernel {
@@ -32,16 +32,29 @@ pub struct GridKernel {
     upper: Vec<u32>,
     /// Cells j < lower[i] of row i are fully down.
     lower: Vec<u32>,
-    /// P_R Σ_j w_ij (2x_ij − 1), recomputed in full for a row that changed, so the total is a
-    /// function of the state alone (export/import continues bit-identically).
+    /// P_R Σ_j w_ij (2x_ij − 1) of each row, a function of (lower, upper, x) alone so that an
+    /// imported state continues bit-identically: with the prefix sums Σ_{j<l} w and suffix
+    /// sums Σ_{j≥u} w it is P_R(suffix(u) − prefix(l) + Σ_{l≤j<u} w(2x − 1)), O(1) for the
+    /// binary rows every relay history produces.
     row: Vec<f64>,
+    prefix: Vec<f64>,
+    suffix: Vec<f64>,
     slope: f64,
     offset: f64,
     field: f64,
     pol: f64,
     heap: Vec<(f64, u32)>,
     ptr: Vec<u32>,
+    /// Next up-switching field of each row (+∞ if the row is all up) and next down-switching
+    /// field (−∞ if all down), cached contiguously so `forward` and the inverse scan them.
+    next_up: Vec<f64>,
+    next_down: Vec<f64>,
+    scan: Vec<f64>,
 }
+
+/// The exact inverse scans the rows' next switching fields for the smallest, event by event;
+/// a control-rate step crosses a few. Beyond this many events the heap walk takes over.
+const SCAN_EVENTS: usize = 8;
 
 impl GridKernel {
     pub fn new(p: &ActuatorParams) -> GridKernel {
@@ -65,12 +78,17 @@ impl GridKernel {
             upper: vec![0; nc],
             lower: vec![0; nc],
             row: vec![0.0; nc],
+            prefix: vec![0.0; nc * (ni + 1)],
+            suffix: vec![0.0; nc * (ni + 1)],
             slope: 0.0,
             offset: 0.0,
             field: 0.0,
             pol: 0.0,
             heap: Vec::with_capacity(nc),
             ptr: vec![0; nc],
+            next_up: vec![0.0; nc],
+            next_down: vec![0.0; nc],
+            scan: vec![0.0; nc],
         };
         let row_w: Vec<f64> = (0..nc)
             .map(|i| k.grid.w[i * ni..(i + 1) * ni].iter().sum())
@@ -104,6 +122,16 @@ impl GridKernel {
             .sum::<f64>()
             * self.inv_eta;
         for i in 0..self.grid.nc() {
+            let w = &self.grid.w[i * ni..(i + 1) * ni];
+            let b = i * (ni + 1);
+            self.prefix[b] = 0.0;
+            for (j, &wj) in w.iter().enumerate() {
+                self.prefix[b + j + 1] = self.prefix[b + j] + wj;
+            }
+            self.suffix[b + ni] = 0.0;
+            for (j, &wj) in w.iter().enumerate().rev() {
+                self.suffix[b + j] = self.suffix[b + j + 1] + wj;
+            }
             let r = &self.x[i * ni..(i + 1) * ni];
             self.upper[i] = r.iter().rposition(|&x| x < 1.0).map_or(0, |j| j as u32 + 1);
             self.lower[i] = r
@@ -111,6 +139,7 @@ impl GridKernel {
                 .position(|&x| x > 0.0)
                 .map_or(ni as u32, |j| j as u32);
             self.recompute_row(i);
+            self.update_next(i);
         }
         self.pol = self.total(self.field);
     }
@@ -118,11 +147,11 @@ impl GridKernel {
     #[inline]
     fn recompute_row(&mut self, i: usize) {
         let ni = self.grid.ni();
-        let w = &self.grid.w[i * ni..(i + 1) * ni];
-        let x = &self.x[i * ni..(i + 1) * ni];
-        let mut s = 0.0;
-        for (w, x) in w.iter().zip(x) {
-            s += w * (2.0 * x - 1.0);
+        let (l, u) = (self.lower[i] as usize, self.upper[i] as usize);
+        let b = i * (ni + 1);
+        let mut s = self.suffix[b + u] - self.prefix[b + l];
+        for j in l..u {
+            s += self.grid.w[i * ni + j] * (2.0 * self.x[i * ni + j] - 1.0);
         }
         self.row[i] = self.remanence * s;
     }
@@ -130,11 +159,7 @@ impl GridKernel {
     /// (2.10) with (2.3): P = Σ w_ij [(E + E_Ij)/η + P_R(2x_ij − 1)].
     #[inline]
     fn total(&self, e: f64) -> f64 {
-        let mut p = self.slope * e + self.offset;
-        for r in &self.row {
-            p += r;
-        }
-        p
+        (self.slope * e + self.offset) + sum4(&self.row)
     }
 
     pub fn polarization(&self) -> f64 {
@@ -154,34 +179,26 @@ impl GridKernel {
         2.0 * self.remanence * self.grid.w.iter().fold(0.0f64, |m, &w| m.max(w))
     }
 
-    pub fn forward(&mut self, e: f64) -> f64 {
+    #[inline]
+    fn update_next(&mut self, i: usize) {
         let ni = self.grid.ni();
+        let (u, l) = (self.upper[i] as usize, self.lower[i] as usize);
+        self.next_up[i] = if u > 0 {
+            self.up_field[i * ni + u - 1]
+        } else {
+            f64::INFINITY
+        };
+        self.next_down[i] = if l < ni {
+            self.down_field[i * ni + l]
+        } else {
+            f64::NEG_INFINITY
+        };
+    }
+
+    pub fn forward(&mut self, e: f64) -> f64 {
         for i in 0..self.grid.nc() {
-            let base = i * ni;
-            let mut u = self.upper[i] as usize;
-            let mut l = self.lower[i] as usize;
-            let mut changed = false;
-            while u > 0 && self.up_field[base + u - 1] <= e {
-                u -= 1;
-                self.x[base + u] = 1.0;
-                changed = true;
-            }
-            if changed {
-                l = l.min(u);
-            }
-            let mut down = false;
-            while l < ni && self.down_field[base + l] >= e {
-                self.x[base + l] = 0.0;
-                l += 1;
-                down = true;
-            }
-            if down {
-                u = u.max(l);
-            }
-            if changed || down {
-                self.upper[i] = u as u32;
-                self.lower[i] = l as u32;
-                self.recompute_row(i);
+            if self.next_up[i] <= e || self.next_down[i] >= e {
+                self.switch_row(i, e);
             }
         }
         self.field = e;
@@ -189,39 +206,154 @@ impl GridKernel {
         self.pol
     }
 
-    /// P after `forward(e)` without changing the state: the full cell-by-cell evaluation the
-    /// seed's step inverse repeats at every trial field.
+    /// Applies the relay rule at field e to row i (some relay of it switches).
+    fn switch_row(&mut self, i: usize, e: f64) {
+        let ni = self.grid.ni();
+        let base = i * ni;
+        let mut u = self.upper[i] as usize;
+        let mut l = self.lower[i] as usize;
+        let mut up = false;
+        while u > 0 && self.up_field[base + u - 1] <= e {
+            u -= 1;
+            self.x[base + u] = 1.0;
+            up = true;
+        }
+        if up {
+            l = l.min(u);
+        }
+        let mut down = false;
+        while l < ni && self.down_field[base + l] >= e {
+            self.x[base + l] = 0.0;
+            l += 1;
+            down = true;
+        }
+        if down {
+            u = u.max(l);
+        }
+        self.upper[i] = u as u32;
+        self.lower[i] = l as u32;
+        self.recompute_row(i);
+        self.update_next(i);
+    }
+
+    /// P after `forward(e)` without changing the state: the full cell-by-cell evaluation of
+    /// (2.10) that the seed's step inverse repeats at every trial field (O(N_c·N_I)). Each
+    /// row's sum is formed as in `recompute_row`, so the result equals `forward(e)` bit for bit.
     pub fn evaluate(&self, e: f64) -> f64 {
         let ni = self.grid.ni();
-        let mut p = self.slope * e + self.offset;
+        let mut p = Sum4::default();
         for i in 0..self.grid.nc() {
             let b = i * ni;
-            let mut s = 0.0;
+            let (mut l, mut u) = (ni, 0);
             for j in 0..ni {
-                let x = if self.up_field[b + j] <= e {
-                    1.0
-                } else if self.down_field[b + j] >= e {
-                    0.0
-                } else {
-                    self.x[b + j]
-                };
-                s += self.grid.w[b + j] * (2.0 * x - 1.0);
+                let x = self.switched(b + j, e);
+                if x > 0.0 && l == ni {
+                    l = j;
+                }
+                if x < 1.0 {
+                    u = j + 1;
+                }
             }
-            p += self.remanence * s;
+            let pb = i * (ni + 1);
+            let mut s = self.suffix[pb + u] - self.prefix[pb + l];
+            for j in l..u {
+                s += self.grid.w[b + j] * (2.0 * self.switched(b + j, e) - 1.0);
+            }
+            p.add(self.remanence * s);
         }
-        p
+        (self.slope * e + self.offset) + p.total()
+    }
+
+    /// x₊ of cell k after the relay rule (2.3) at field e.
+    #[inline(always)]
+    fn switched(&self, k: usize, e: f64) -> f64 {
+        if self.up_field[k] <= e {
+            1.0
+        } else if self.down_field[k] >= e {
+            0.0
+        } else {
+            self.x[k]
+        }
     }
 
     /// The field that takes P to `target` along the monotone path from the current field,
     /// clamped to ±e_max; `true` when clamped. Does not change the state.
     pub fn solve_exact(&mut self, target: f64, e_max: f64) -> (f64, bool) {
         if target > self.pol {
-            self.solve_up(target, e_max)
+            self.scan_solve(target, e_max, true)
+                .unwrap_or_else(|| self.solve_up(target, e_max))
         } else if target < self.pol {
-            self.solve_down(target, e_max)
+            self.scan_solve(target, e_max, false)
+                .unwrap_or_else(|| self.solve_down(target, e_max))
         } else {
             (self.field.clamp(-e_max, e_max), self.field.abs() > e_max)
         }
+    }
+
+    /// The exact solve when few relays switch: P is linear with slope s between jumps; find
+    /// the next switching field by scanning the rows' cached next fields, jump, repeat.
+    /// `None` after SCAN_EVENTS events (the heap walk then takes over).
+    fn scan_solve(&mut self, target: f64, e_max: f64, up: bool) -> Option<(f64, bool)> {
+        let ni = self.grid.ni();
+        let s = self.slope;
+        let sign = if up { 1.0 } else { -1.0 };
+        // ξ = sign·E and q = sign·P increase along the path
+        if up {
+            self.scan.copy_from_slice(&self.next_up);
+            self.ptr.copy_from_slice(&self.upper);
+        } else {
+            for (d, n) in self.scan.iter_mut().zip(&self.next_down) {
+                *d = -n;
+            }
+            self.ptr.copy_from_slice(&self.lower);
+        }
+        let mut xi = sign * self.field;
+        let mut q = sign * self.pol;
+        let qt = sign * target;
+        for _ in 0..SCAN_EVENTS {
+            let (next, i) = argmin(&self.scan);
+            if next > xi {
+                // all relays at xi have switched: the target lay inside that jump?
+                if q >= qt {
+                    return Some((sign * xi, false));
+                }
+                let stop = next.min(e_max);
+                let q_stop = q + s * (stop - xi);
+                if q_stop >= qt {
+                    let mut sol = xi + (qt - q) / s;
+                    if sol >= next {
+                        sol = next_below(next);
+                    }
+                    return Some((sign * sol.clamp(xi.min(stop), stop), false));
+                }
+                if next > e_max {
+                    return Some((sign * e_max, true));
+                }
+                xi = next;
+                q = q_stop;
+            }
+            let p = self.ptr[i] as usize;
+            if up {
+                let k = i * ni + p - 1;
+                q += 2.0 * self.remanence * self.grid.w[k] * (1.0 - self.x[k]);
+                self.ptr[i] = (p - 1) as u32;
+                self.scan[i] = if p > 1 {
+                    self.up_field[k - 1]
+                } else {
+                    f64::INFINITY
+                };
+            } else {
+                let k = i * ni + p;
+                q += 2.0 * self.remanence * self.grid.w[k] * self.x[k];
+                self.ptr[i] = (p + 1) as u32;
+                self.scan[i] = if p + 1 < ni {
+                    -self.down_field[k + 1]
+                } else {
+                    f64::INFINITY
+                };
+            }
+        }
+        None
     }
 
     fn solve_up(&mut self, target: f64, e_max: f64) -> (f64, bool) {
@@ -434,4 +566,22 @@ fn pop_top(h: &mut Vec<(f64, u32)>) {
         h[0] = last;
         sift_down(h, 0);
     }
+}
+
+/// (smallest value, its first index): four independent min chains, then the index.
+#[inline]
+fn argmin(v: &[f64]) -> (f64, usize) {
+    let mut m = [f64::INFINITY; 4];
+    let chunks = v.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..4 {
+            m[l] = if c[l] < m[l] { c[l] } else { m[l] };
+        }
+    }
+    for (l, &r) in rest.iter().enumerate() {
+        m[l] = if r < m[l] { r } else { m[l] };
+    }
+    let min = m[0].min(m[1]).min(m[2].min(m[3]));
+    (min, v.iter().position(|&x| x == min).unwrap_or(0))
 }

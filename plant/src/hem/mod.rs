@@ -160,7 +160,6 @@ pub struct Hem {
     field_max: f64,
     p_scale: f64,
     newton_tol: f64,
-    slope_hint: f64,
     remanence: f64,
     inv_eta: f64,
     params: ActuatorParams,
@@ -184,7 +183,6 @@ impl Hem {
             field_max: p.field_max,
             p_scale: 0.0,
             newton_tol: p.newton_tolerance,
-            slope_hint: 0.0,
             remanence: p.remanence,
             inv_eta: 1.0 / p.reciprocal_slope,
             params: p.clone(),
@@ -369,13 +367,9 @@ impl Hem {
             (InverseMethod::Exact, Engine::Boundary(k)) => {
                 k.inverse_exact(target, e_max, BOUNDARY_TOLERANCE * self.p_scale)
             }
-            (InverseMethod::Newton, Engine::Thermal(k)) => k.inverse_newton(
-                target,
-                dt,
-                e_max,
-                self.newton_tol * self.p_scale,
-                &mut self.slope_hint,
-            ),
+            (InverseMethod::Newton, Engine::Thermal(k)) => {
+                k.inverse_newton(target, dt, e_max, self.newton_tol * self.p_scale)
+            }
             (InverseMethod::Exact, Engine::Thermal(_)) => {
                 return Err(HemError::UnsupportedMethod {
                     method: "exact",
@@ -451,7 +445,9 @@ impl Hem {
     }
 
     /// Number of f64 in an exported state: the per-cell dipole fractions (grid, thermal) or the
-    /// per-node boundaries (boundary kernel), then the field.
+    /// per-node boundaries (boundary kernel), then the field; the thermal kernel appends its
+    /// Newton warm start (last derivative, up to three previous solutions), so that an imported
+    /// model also inverts bit-identically.
     pub fn state_len(&self) -> usize {
         match &self.engine {
             Engine::Grid(k) => k.state_len(),
@@ -584,25 +580,30 @@ impl Hem {
         );
         match &self.engine {
             Engine::Boundary(k) => k.galerkin_regressor(out),
-            Engine::Grid(_) | Engine::Thermal(_) => {
-                let (nc, ni) = (t.nc, t.ni);
-                for v in out[..na * nb].iter_mut() {
-                    *v = 0.0;
-                }
-                for i in 0..nc {
-                    for j in 0..ni {
-                        let kern = match &self.engine {
-                            Engine::Grid(k) => k.cell_kernel(i, j),
-                            Engine::Thermal(k) => k.cell_kernel(i, j),
-                            Engine::Boundary(_) => unreachable!("handled above"),
-                        };
-                        for a in 0..na {
-                            let f = t.phi[a * nc + i] * kern;
-                            for b in 0..nb {
-                                out[a * nb + b] += f * t.psi[b * ni + j];
-                            }
-                        }
-                    }
+            Engine::Grid(k) => grid_regressor(t, out, |i, j| k.cell_kernel(i, j)),
+            Engine::Thermal(k) => grid_regressor(t, out, |i, j| k.cell_kernel(i, j)),
+        }
+    }
+}
+
+/// dP/dΘ_ab = Σ_ij Φ_a,i Ψ_b,j k_ij with k_ij the kernel polarization of cell (i, j).
+fn grid_regressor(
+    t: &density::GalerkinTables,
+    out: &mut [f64],
+    kernel: impl Fn(usize, usize) -> f64,
+) {
+    let (na, nb) = (t.n_coercive(), t.n_interaction());
+    let (nc, ni) = (t.nc, t.ni);
+    for v in out[..na * nb].iter_mut() {
+        *v = 0.0;
+    }
+    for i in 0..nc {
+        for j in 0..ni {
+            let kern = kernel(i, j);
+            for a in 0..na {
+                let f = t.phi[a * nc + i] * kern;
+                for b in 0..nb {
+                    out[a * nb + b] += f * t.psi[b * ni + j];
                 }
             }
         }

@@ -109,16 +109,15 @@ fn erfcx_large(y: f64) -> f64 {
     (FRAC_1_SQRT_PI - r) / y
 }
 
-/// e^{−y²} computed as e^{−a²}·e^{−(y−a)(y+a)} with a = y rounded to 1/16, as Cody does, so the
-/// rounding of y² does not cost relative accuracy for large y.
+/// e^{−y²}. A single exponential: the rounding of y² (≤ 16·ε relative for y ≤ 4, where the
+/// result is used) costs at most 2e-15 relative, well inside the kernels' tolerances, and
+/// halves the cost of Cody's split e^{−a²}·e^{−(y−a)(y+a)}.
 #[inline]
 fn exp_neg_sq(y: f64) -> f64 {
-    let a = (y * 16.0).trunc() / 16.0;
-    let del = (y - a) * (y + a);
-    (-a * a).exp() * (-del).exp()
+    (-y * y).exp()
 }
 
-/// e^{+y²}, split the same way.
+/// e^{+y²}, split as Cody does: here the relative error of y² would be amplified by y² ≤ 709.
 #[inline]
 fn exp_sq(y: f64) -> f64 {
     let a = (y * 16.0).trunc() / 16.0;

@@ -134,3 +134,43 @@ pub fn next_below(x: f64) -> f64 {
 pub fn next_above(x: f64) -> f64 {
     -next_below(-x)
 }
+
+/// Four-lane sum: lane k % 4 accumulates v[k] in order, then (l0 + l1) + (l2 + l3). A fixed
+/// order, so the total is a function of the values alone (bit-exact continuation after an
+/// import), with a quarter of the latency of one dependent chain.
+#[derive(Clone, Copy, Default)]
+pub struct Sum4 {
+    lanes: [f64; 4],
+    n: usize,
+}
+
+impl Sum4 {
+    #[inline(always)]
+    pub fn add(&mut self, v: f64) {
+        self.lanes[self.n & 3] += v;
+        self.n += 1;
+    }
+
+    #[inline(always)]
+    pub fn total(&self) -> f64 {
+        (self.lanes[0] + self.lanes[1]) + (self.lanes[2] + self.lanes[3])
+    }
+}
+
+/// [`Sum4`] of a slice.
+#[inline]
+pub fn sum4(v: &[f64]) -> f64 {
+    let mut l = [0.0f64; 4];
+    let chunks = v.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        l[0] += c[0];
+        l[1] += c[1];
+        l[2] += c[2];
+        l[3] += c[3];
+    }
+    for (k, r) in rest.iter().enumerate() {
+        l[k] += r;
+    }
+    (l[0] + l[1]) + (l[2] + l[3])
+}

@@ -187,7 +187,7 @@ impl Gain4 {
 }
 
 fn default_mrac_gain() -> Gain4 {
-    Gain4::Scalar(4.0)
+    Gain4::Scalar(2.0)
 }
 fn default_mrac_stiffness() -> f64 {
     10.0
@@ -543,7 +543,8 @@ fn default_gamma_a() -> f64 {
     1.0
 }
 fn default_gamma_phi() -> f64 {
-    1.0e-3
+    // φ = 1/(bλ) is O(1e5) V/m per unit for the Table 2.1 actuator with u = 2000·P, so γ₂ is large
+    1.0e4
 }
 
 impl Default for BacksteppingConfig {

@@ -120,3 +120,50 @@ fn mrac_step() {
         "{e_end}"
     );
 }
+
+/// The switching σ-modification (4.12): with no tracking error to adapt on, an estimate above
+/// ‖Θ*‖_max leaks back to the bound and stops there; below it nothing moves.
+#[test]
+fn switching_sigma_modification() {
+    use controllers::{ControlLaw, Observation};
+    let mut cfg = load("mrac_sine").controller;
+    cfg.mrac.initial_estimates = [16.0, -8.0, 4.0, 2.0]; // ‖Θ̂(0)‖ = 18.4 > 15
+    cfg.mrac.leakage = 1.0;
+    let dt = 1e-3;
+    let mut law = Mrac::new(&cfg, dt).unwrap();
+    // r = 0 and y = ẏ = 0 keep the reference model at rest and ė = 0: only F(t) acts
+    let zero = Observation {
+        seq: 0,
+        t: 0.0,
+        r: 0.0,
+        y: 0.0,
+        ydot: 0.0,
+        u_measured: f64::NAN,
+    };
+    for k in 0..20_000 {
+        law.step(&Observation {
+            seq: k,
+            t: k as f64 * dt,
+            ..zero
+        });
+    }
+    let n = norm(&law.estimates());
+    // Euler with Γζ₀Δt = 2e-3 per step overshoots the switching surface by at most that fraction
+    assert!(n <= 15.0 && n > 15.0 * (1.0 - 3e-3), "||Θ̂|| = {n}");
+    let dir = law.estimates();
+    assert!(
+        (dir[0] / dir[1] - 16.0 / -8.0).abs() < 1e-9,
+        "the leakage only scales Θ̂"
+    );
+    // inside the bound, no leakage
+    cfg.mrac.initial_estimates = [1.5, -6.9, -0.3, 0.0];
+    let mut law = Mrac::new(&cfg, dt).unwrap();
+    for k in 0..1000 {
+        law.step(&Observation {
+            seq: k,
+            t: k as f64 * dt,
+            ..zero
+        });
+    }
+    assert_eq!(law.estimates(), [1.5, -6.9, -0.3, 0.0]);
+}

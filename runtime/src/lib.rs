@@ -13,6 +13,7 @@ pub mod rt;
 pub mod samples;
 pub mod signals;
 pub mod summary;
+pub mod swap;
 pub mod transport;
 pub mod util;
 pub mod wake;

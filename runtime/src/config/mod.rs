@@ -48,6 +48,9 @@ pub struct RunConfig {
     /// `[record]`.
     #[serde(default)]
     pub record: RecordConfig,
+    /// `[[swap]]`: scheduled live swaps of the controller process (issue 8).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub swap: Vec<crate::swap::config::SwapSpec>,
 }
 
 impl RunConfig {
@@ -187,6 +190,7 @@ pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
     plant::simulator::PlantSimulator::new(&cfg.plant, period).map_err(|e| normalize(e, "plant"))?;
     controllers::build(&cfg.controller, period, &cfg.reference)
         .map_err(|e| normalize(e, "controller"))?;
+    crate::swap::config::validate(cfg)?;
     Ok(())
 }
 

@@ -315,7 +315,8 @@ fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
         }
     }
     if let Ok(child) = load {
-        stop_child(child, Duration::from_secs(2));
+        // It would run for its whole --duration: stop it now.
+        stop_child(child, Duration::ZERO);
     }
 }
 
@@ -388,11 +389,11 @@ fn measure_ipc(plan: &Plan, results: &mut BenchResults) {
             )),
         }
     }
-    let mut modes = vec![WakeMode::Event, WakeMode::Poll];
-    if matches!(plan.wake, WakeMode::Hybrid { .. }) {
-        modes.push(plan.wake);
-    }
     for &rate in &plan.rates {
+        let mut modes = vec![WakeMode::Event, WakeMode::Poll];
+        if matches!(plan.wake, WakeMode::Hybrid { .. }) {
+            modes.push(plan.wake_at(rate));
+        }
         for &mode in &modes {
             match ping_pong(plan, mode, Some(rate), plan.duration_s) {
                 Ok(p) => {
@@ -554,6 +555,17 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
     for s in &args.sets {
         cmd.arg("--set").arg(s);
     }
+    let wake = plan.wake_at(rate);
+    if let (WakeMode::Hybrid { lead_ns, spin_ns }, true) = (wake, wake != plan.wake) {
+        cmd.args([
+            "--set",
+            &format!("group.wake.lead_us={}", lead_ns as f64 / 1e3),
+        ])
+        .args([
+            "--set",
+            &format!("group.wake.spin_us={}", spin_ns as f64 / 1e3),
+        ]);
+    }
     cmd.args(["--set", &format!("group.rate_hz={rate}")])
         .args(["--set", "group.mode=\"realtime\""])
         .args([
@@ -605,29 +617,41 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
         cpu,
         run_dir: dir,
         samples_lost: summary.and_then(|s| s.samples_lost),
-        wake_mode: match plan.wake_kind {
-            WakeKind::Hybrid => format!(
-                "hybrid (sleep to {} µs before the sample, spin up to {} µs, then block)",
-                plan.wake_lead_us(),
-                plan.wake_spin_us()
+        wake_mode: match (plan.wake_kind, wake) {
+            (WakeKind::Hybrid, WakeMode::Hybrid { lead_ns, spin_ns }) => format!(
+                "hybrid (sleep to {} µs before the sample, spin up to {} µs, then block{})",
+                lead_ns as f64 / 1e3,
+                spin_ns as f64 / 1e3,
+                if wake != plan.wake {
+                    "; the configured window was shrunk to fit the period"
+                } else {
+                    ""
+                }
             ),
-            WakeKind::Event => "event (blocking iceoryx2 listener)".into(),
-            WakeKind::Busy => "busy (spinning on the subscriber)".into(),
+            (WakeKind::Event, _) => "event (blocking iceoryx2 listener)".into(),
+            (_, _) => "busy (spinning on the subscriber)".into(),
         },
     })
 }
 
+/// Largest hybrid spin window and lead, as fractions of the period: a window configured for
+/// 1 kHz (100 µs) is a whole period at 10 kHz, which the config check rightly refuses.
+const MAX_SPIN_OF_PERIOD: f64 = 0.5;
+const MAX_LEAD_OF_PERIOD: f64 = 0.3;
+
 impl Plan {
-    fn wake_lead_us(&self) -> f64 {
+    /// The wake-up mode at `rate`: the configured one, with a hybrid window that does not fit
+    /// the period shrunk to fit (and reported).
+    fn wake_at(&self, rate: f64) -> WakeMode {
         match self.wake {
-            WakeMode::Hybrid { lead_ns, .. } => lead_ns as f64 / 1e3,
-            _ => 0.0,
-        }
-    }
-    fn wake_spin_us(&self) -> f64 {
-        match self.wake {
-            WakeMode::Hybrid { spin_ns, .. } => spin_ns as f64 / 1e3,
-            _ => 0.0,
+            WakeMode::Hybrid { lead_ns, spin_ns } => {
+                let period_ns = 1e9 / rate;
+                WakeMode::Hybrid {
+                    lead_ns: lead_ns.min((MAX_LEAD_OF_PERIOD * period_ns) as u64),
+                    spin_ns: spin_ns.min((MAX_SPIN_OF_PERIOD * period_ns) as u64),
+                }
+            }
+            other => other,
         }
     }
 }

@@ -26,7 +26,8 @@ fn register_font() {
     });
 }
 
-const COLORS: [RGBColor; 9] = [
+/// Sixteen distinguishable colours (Tableau 10 and the darker halves of Paired).
+const COLORS: [RGBColor; 16] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -35,8 +36,43 @@ const COLORS: [RGBColor; 9] = [
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
+    RGBColor(0, 0, 0),
+    RGBColor(106, 61, 154),
+    RGBColor(177, 89, 40),
+    RGBColor(51, 160, 44),
+    RGBColor(31, 70, 120),
+    RGBColor(251, 154, 153),
 ];
+
+const WIDTH: u32 = 1240;
+const HEIGHT: u32 = 640;
+/// Width of the legend column right of the chart.
+const LEGEND_WIDTH: u32 = 330;
+
+/// The legend in its own column, so it never hides a curve.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    names: &[&str],
+) -> Result<()> {
+    for (i, name) in names.iter().enumerate() {
+        let y = 60 + 24 * i as i32;
+        let color = COLORS[i % COLORS.len()];
+        area.draw(&PathElement::new(
+            vec![(8, y), (36, y)],
+            color.stroke_width(3),
+        ))
+        .map_err(e)?;
+        area.draw(&Text::new(
+            name.to_string(),
+            (44, y - 8),
+            ("sans-serif", 15).into_font().color(&BLACK),
+        ))
+        .map_err(e)?;
+    }
+    Ok(())
+}
 
 /// Bins per decade of the latency axis.
 const BINS_PER_DECADE: f64 = 40.0;
@@ -114,12 +150,13 @@ pub fn histogram_png(path: &Path, title: &str, series: &[(&str, &Distribution)])
         .flat_map(|b| b.iter().map(|(_, c)| *c))
         .max()
         .unwrap_or(1) as f64;
-    let root = BitMapBackend::new(path, (1000, 620)).into_drawing_area();
+    let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
     root.fill(&WHITE).map_err(e)?;
-    let mut chart = ChartBuilder::on(&root)
+    let (plot_area, legend_area) = root.split_horizontally(WIDTH - LEGEND_WIDTH);
+    let mut chart = ChartBuilder::on(&plot_area)
         .caption(title, ("sans-serif", 22))
         .margin(12)
-        .margin_right(40)
+        .margin_right(30)
         .x_label_area_size(45)
         .y_label_area_size(70)
         .build_cartesian_2d(
@@ -136,7 +173,7 @@ pub fn histogram_png(path: &Path, title: &str, series: &[(&str, &Distribution)])
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(e)?;
-    for (i, ((name, _), bins)) in series.iter().zip(binned.iter()).enumerate() {
+    for (i, (_, bins)) in series.iter().zip(binned.iter()).enumerate() {
         let color = COLORS[i % COLORS.len()];
         // A step outline, like OSADL's plots: flat over each bin, vertical between bins.
         // Between bins that are not neighbours the outline drops to the axis floor.
@@ -163,20 +200,10 @@ pub fn histogram_png(path: &Path, title: &str, series: &[(&str, &Distribution)])
         }
         chart
             .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-            .map_err(e)?
-            .label(name.to_string())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
+            .map_err(e)?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(e)?;
+    let names: Vec<&str> = series.iter().map(|(n, _)| *n).collect();
+    draw_legend(&legend_area, &names)?;
     root.present().map_err(e)?;
     Ok(true)
 }
@@ -219,12 +246,13 @@ pub fn percentile_png(path: &Path, title: &str, series: &[(&str, &Distribution)]
             * 1.05,
     )
     .max(y_lo * 10.0);
-    let root = BitMapBackend::new(path, (1000, 620)).into_drawing_area();
+    let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
     root.fill(&WHITE).map_err(e)?;
-    let mut chart = ChartBuilder::on(&root)
+    let (plot_area, legend_area) = root.split_horizontally(WIDTH - LEGEND_WIDTH);
+    let mut chart = ChartBuilder::on(&plot_area)
         .caption(title, ("sans-serif", 22))
         .margin(12)
-        .margin_right(40)
+        .margin_right(30)
         .x_label_area_size(45)
         .y_label_area_size(70)
         .build_cartesian_2d((1f64..x_hi).log_scale(), (y_lo..y_hi).log_scale())
@@ -238,24 +266,14 @@ pub fn percentile_png(path: &Path, title: &str, series: &[(&str, &Distribution)]
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(e)?;
-    for (i, ((name, _), pts)) in series.iter().zip(curves).enumerate() {
+    for (i, (_, pts)) in series.iter().zip(curves).enumerate() {
         let color = COLORS[i % COLORS.len()];
         chart
             .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-            .map_err(e)?
-            .label(name.to_string())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
+            .map_err(e)?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(e)?;
+    let names: Vec<&str> = series.iter().map(|(n, _)| *n).collect();
+    draw_legend(&legend_area, &names)?;
     root.present().map_err(e)?;
     Ok(true)
 }

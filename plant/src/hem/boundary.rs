@@ -12,6 +12,16 @@
 //! quadrature: the state shrinks from N_c·N_I relays to N_c numbers, P(E) is continuous and
 //! strictly increasing along a monotone path, and the inverse is a safeguarded Newton
 //! iteration that converges to rounding.
+//!
+//! ```
+//! use plant::{ActuatorParams, Hem, InverseMethod, KernelKind};
+//! let mut p = ActuatorParams::table_2_1();
+//! p.kernel = KernelKind::Boundary;
+//! let mut hem = Hem::new(&p).unwrap();
+//! assert_eq!(hem.state_len(), 8 + 1); // one boundary per coercive node, and the field
+//! let inv = hem.inverse(-0.02, 1e-3, InverseMethod::Exact).unwrap();
+//! assert!(inv.residual.abs() < 1e-15);
+//! ```
 
 use super::error::HemError;
 use super::params::{ActuatorParams, InitialState};

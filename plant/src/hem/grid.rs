@@ -12,6 +12,15 @@
 //! Along a monotone path P(E) is piecewise linear with slope Σw/η and jumps 2P_R·w·(1 − x) at
 //! the switching fields, so the exact inverse is exact to rounding between the jumps; a target
 //! inside a jump returns the switching field and the residual (the "jump floor").
+//!
+//! ```
+//! use plant::{ActuatorParams, Hem, InverseMethod};
+//! let mut hem = Hem::new(&ActuatorParams::table_2_1()).unwrap(); // 8 × 8 relays
+//! let inv = hem.inverse(0.01, 1e-3, InverseMethod::Exact).unwrap();
+//! // exact between jumps; inside a jump the residual is at most the largest jump
+//! assert!(inv.residual.abs() <= hem.jump_floor());
+//! assert_eq!(hem.state_len(), 8 * 8 + 1);
+//! ```
 
 use super::error::HemError;
 use super::params::{ActuatorParams, InitialState};

@@ -10,6 +10,16 @@
 //!
 //! In the boundary picture (one boundary β per coercive node, up above, down below) these are
 //! β = E_c, β = max(min(0, E_c − E_p), −E_c) and β = 0.
+//!
+//! ```
+//! use plant::{ActuatorParams, Hem, InitialState, KernelKind};
+//! let mut p = ActuatorParams::table_2_1();
+//! p.kernel = KernelKind::Boundary;
+//! p.initial_state = InitialState::Demagnetized;
+//! assert!(Hem::new(&p).unwrap().polarization().abs() < 1e-15);
+//! p.initial_state = InitialState::Positive; // poled at 2Ē_c
+//! assert!(Hem::new(&p).unwrap().polarization() > 0.0);
+//! ```
 
 use super::density::{cell_weights, GalerkinBasis, GalerkinTables};
 use super::params::{ActuatorParams, DensityParams, InitialState};

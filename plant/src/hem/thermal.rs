@@ -24,6 +24,26 @@
 //! As β → 0 (kT/V → 0), z₊, z₋ → ∓∞ away from ±E_c: g → 0 below the coercive field (no
 //! switching, ⟨P±⟩ → ±P_R + E_e/η) and the rate is 1/τ (capped) or unbounded (extended)
 //! beyond it, so with dt ≫ τ the kernel tends to the relay (2.3) (§2.1.1, tested).
+//!
+//! ```
+//! use plant::hem::ThermalParams;
+//! use plant::{ActuatorParams, Hem, InverseMethod, KernelKind};
+//! let mut p = ActuatorParams::table_2_1();
+//! p.kernel = KernelKind::Thermal;
+//! p.thermal = Some(ThermalParams {
+//!     temperature: Some(300.0),
+//!     volume: Some(1e-19),
+//!     well_spread: None,
+//!     relaxation_time: 1e-6,
+//!     rate_beyond_coercive: Default::default(),
+//! });
+//! let mut hem = Hem::new(&p).unwrap();
+//! let inv = hem.inverse(0.02, 1e-3, InverseMethod::Newton).unwrap();
+//! assert!(inv.residual.abs() <= p.newton_tolerance * hem.saturation_scale());
+//! // at constant field the dipole fractions keep relaxing (creep)
+//! let next = hem.forward(inv.field, 1e-3).unwrap();
+//! assert!(next != inv.polarization);
+//! ```
 
 use super::error::HemError;
 use super::params::{ActuatorParams, RateBeyondCoercive};

@@ -9,14 +9,18 @@
 //! reaches the kernel's real-time throttle (sched_rt_runtime_us = 95 %) and shows its 50 ms
 //! stall as a "step time".
 //!
-//! ```no_run
-//! # fn cfgs() -> (controllers::ControllerConfig, plant::PlantConfig, plant::signal::Signal) { unimplemented!() }
-//! use bench::compute::{variants, time_variant, ComputeRun};
-//! let (controller, plant, reference) = cfgs();
-//! for v in variants(&controller, plant.actuator.as_ref()).unwrap() {
-//!     let d = time_variant(&v, &plant, &reference, &ComputeRun::quick(1000.0)).unwrap();
-//!     println!("{} p99.9 {:.2} µs", v.name, d.summary().p999);
-//! }
+//! ```
+//! use bench::compute::{time_variant, variants, ComputeRun};
+//! let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/l1_cos.toml");
+//! let table: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+//! let controller: controllers::ControllerConfig = table["controller"].clone().try_into().unwrap();
+//! let plant: plant::simulator::PlantConfig = table["plant"].clone().try_into().unwrap();
+//! let reference: plant::signal::Signal = table["reference"].clone().try_into().unwrap();
+//! let run = ComputeRun { warmup: 10, samples: 50, ..ComputeRun::quick(1000.0) };
+//! let all = variants(&controller, plant.actuator.as_ref()).unwrap();
+//! let d = time_variant(&all[0], &plant, &reference, &run).unwrap();
+//! println!("{} p99.9 {:.2} µs", all[0].name, d.summary().p999);
+//! assert_eq!(d.len(), 50);
 //! ```
 
 use anyhow::{anyhow, bail, Result};

@@ -10,7 +10,7 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use criterion::{criterion_group, BenchmarkId, Criterion};
 use plant::hem::ThermalParams;
 use plant::*;
 
@@ -181,5 +181,104 @@ fn benches(c: &mut Criterion) {
     );
 }
 
+/// Thread CPU time, ns: unlike wall time it does not count the time the thread waits for a
+/// core, so the table below stays meaningful on a loaded 2-core machine.
+fn cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec we pass; the clock id is a valid constant.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Median over 9 trajectory periods of the CPU time per call.
+fn cpu_per_call(mut call: impl FnMut(usize)) -> f64 {
+    for k in 0..N {
+        call(k);
+    }
+    let mut v: Vec<f64> = (0..9)
+        .map(|_| {
+            let t0 = cpu_ns();
+            for k in 0..N {
+                call(k);
+            }
+            (cpu_ns() - t0) as f64 / N as f64
+        })
+        .collect();
+    v.sort_by(f64::total_cmp);
+    v[4]
+}
+
+fn cpu_table() {
+    eprintln!("\nCPU time per call (CLOCK_THREAD_CPUTIME_ID, median of 9 periods of {N} calls):");
+    eprintln!(
+        "{:<16} {:>6} {:>11} {:>11} {:>11} {:>8}",
+        "kernel", "size", "forward", "inverse", "step", "step/inv"
+    );
+    for (kernel, natural, with_step) in [
+        (KernelKind::RelaxationFree, InverseMethod::Exact, true),
+        (KernelKind::Boundary, InverseMethod::Exact, true),
+        (KernelKind::Thermal, InverseMethod::Newton, false),
+    ] {
+        for n in [8, 16, 32, 64] {
+            let p = params(kernel, n);
+            let h0 = Hem::new(&p).unwrap();
+            let f = fields(&h0);
+            let t = targets(&h0);
+            let mut h = h0.clone();
+            let fw = cpu_per_call(|k| {
+                black_box(h.forward(f[k], DT).unwrap());
+            });
+            let mut h = h0.clone();
+            let inv = cpu_per_call(|k| {
+                black_box(h.inverse(t[k], DT, natural).unwrap());
+            });
+            let step = if with_step {
+                let floor = worst_residual(&p, natural);
+                let limit = if kernel == KernelKind::Boundary {
+                    1e-9 * h0.saturation_scale()
+                } else {
+                    1.1 * floor
+                };
+                calibrate_step(&p, limit).map(|field_step| {
+                    let mut h = h0.clone();
+                    cpu_per_call(|k| {
+                        black_box(
+                            h.inverse(t[k], DT, InverseMethod::Step { field_step })
+                                .unwrap(),
+                        );
+                    })
+                })
+            } else {
+                None
+            };
+            let size = if kernel == KernelKind::Boundary {
+                format!("{n}")
+            } else {
+                format!("{n}x{n}")
+            };
+            eprintln!(
+                "{:<16} {:>6} {:>8.0} ns {:>8.0} ns {:>11} {:>8}",
+                kernel.name(),
+                size,
+                fw,
+                inv,
+                step.map_or("-".into(), |s| format!("{s:.0} ns")),
+                step.map_or("-".into(), |s| format!("{:.1}x", s / inv)),
+            );
+        }
+    }
+}
+
 criterion_group!(hem, benches);
-criterion_main!(hem);
+
+fn main() {
+    hem();
+    Criterion::default().configure_from_args().final_summary();
+    // `cargo bench -p plant --bench hem -- <filter>` times a subset; the table only on full runs
+    if !std::env::args().skip(1).any(|a| !a.starts_with('-')) {
+        cpu_table();
+    }
+}

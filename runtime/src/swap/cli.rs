@@ -1,0 +1,221 @@
+//! `hysteron swap [--group NAME] --controller KIND [--set key.path=value]...`: ask the
+//! launcher of a running group to swap its controller process, wait for the outcome.
+//!
+//! Exit codes: 0 the new controller drives and the old one was stopped; 1 the swap was
+//! abandoned or rolled back (the old controller kept or took back the plant) or the run ended
+//! first; 2 the request was refused (invalid kind, override, option); 3 the group is not
+//! running or did not answer.
+
+use super::channel::{self, Services};
+use super::config::{Fault, HandoverMode, SwapSpec};
+use super::messages::{kind, outcome, SwapMsg};
+use crate::clock::now_ns;
+use crate::samples::Sample;
+use controllers::ControllerKind;
+use std::time::{Duration, Instant};
+
+/// Exit code: confirmed.
+pub const EXIT_OK: u8 = 0;
+/// Exit code: abandoned, rolled back or interrupted.
+pub const EXIT_ABANDONED: u8 = 1;
+/// Exit code: refused.
+pub const EXIT_REFUSED: u8 = 2;
+/// Exit code: no such group, no answer.
+pub const EXIT_UNREACHABLE: u8 = 3;
+
+fn parse_kind(s: &str) -> Result<ControllerKind, String> {
+    toml::Value::String(s.to_string())
+        .try_into()
+        .map_err(|_| format!("unknown controller kind {s:?}; use one of: mrac, l1, pi, backstepping, open_loop"))
+}
+
+fn parse_handover(s: &str) -> Result<HandoverMode, String> {
+    toml::Value::String(s.to_string())
+        .try_into()
+        .map_err(|_| format!("unknown handover {s:?}; use one of: auto, import, shadow"))
+}
+
+/// Arguments of `hysteron swap`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SwapArgs {
+    /// Group of the running `hysteron up` (its group.name).
+    #[arg(long, default_value = "default")]
+    pub group: String,
+    /// Kind of the new controller: mrac, l1, pi, backstepping, open_loop.
+    #[arg(long, value_parser = parse_kind)]
+    pub controller: ControllerKind,
+    /// Override a key of the new controller's table, e.g. --set controller.l1.adaptation_gain=2e4.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// auto (import for the same kind, shadow otherwise), import or shadow.
+    #[arg(long, value_parser = parse_handover)]
+    pub handover: Option<HandoverMode>,
+    /// Shadow warm-up, periods (another kind).
+    #[arg(long)]
+    pub shadow_periods: Option<u32>,
+    /// Periods the imported controller's commands are checked before it drives.
+    #[arg(long)]
+    pub verify_periods: Option<u32>,
+    /// Periods the new controller drives before the old process is stopped.
+    #[arg(long)]
+    pub confirm_periods: Option<u32>,
+    /// Deadlines in a row the new controller may miss before it is abandoned.
+    #[arg(long)]
+    pub max_misses: Option<u32>,
+    /// Limit of the whole handover, s.
+    #[arg(long)]
+    pub timeout: Option<f64>,
+    /// Print the swap record as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Test aid: make the new controller fail (crash_at_start:0, nan:N, stall:N).
+    #[arg(long, hide = true)]
+    pub fault: Option<String>,
+}
+
+impl SwapArgs {
+    /// The spec sent to the launcher.
+    pub fn spec(&self) -> Result<SwapSpec, String> {
+        let mut s = SwapSpec::live(self.controller);
+        s.overrides = self.sets.clone();
+        if let Some(h) = self.handover {
+            s.handover = h;
+        }
+        if let Some(v) = self.shadow_periods {
+            s.shadow_periods = v;
+        }
+        if let Some(v) = self.verify_periods {
+            s.verify_periods = v;
+        }
+        if let Some(v) = self.confirm_periods {
+            s.confirm_periods = v;
+        }
+        if let Some(v) = self.max_misses {
+            s.max_misses = v;
+        }
+        if let Some(v) = self.timeout {
+            s.timeout_s = v;
+        }
+        if let Some(f) = &self.fault {
+            s.fault = Some(Fault::decode(f).ok_or_else(|| format!("bad --fault {f:?}"))?);
+        }
+        Ok(s)
+    }
+}
+
+/// Run `hysteron swap`; returns the exit code.
+pub fn run(args: &SwapArgs) -> u8 {
+    crate::transport::quiet_iceoryx();
+    let spec = match args.spec() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("hysteron swap: {e}");
+            return EXIT_REFUSED;
+        }
+    };
+    let text = match toml::to_string(&spec) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("hysteron swap: cannot encode the request: {e}");
+            return EXIT_REFUSED;
+        }
+    };
+    let ep = match channel::endpoint(&args.group, "swap", std::process::id()) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("hysteron swap: {e:#}");
+            return EXIT_UNREACHABLE;
+        }
+    };
+    let ports = Services::open_messages(&ep).and_then(|svc| {
+        let sub = channel::msg_sub(&svc)?;
+        let publ = channel::msg_pub(&svc)?;
+        Ok((svc, sub, publ))
+    });
+    let (_svc, sub, publ) = match ports {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("hysteron swap: {e:#}");
+            return EXIT_UNREACHABLE;
+        }
+    };
+    let request = now_ns() ^ ((std::process::id() as u64) << 40);
+    let mut m = SwapMsg::new(kind::REQUEST);
+    m.request = request;
+    m.set_text(&text);
+    if !channel::send(&publ, &m) {
+        eprintln!("hysteron swap: cannot send the request to group {:?}", args.group);
+        return EXIT_UNREACHABLE;
+    }
+    // The launcher answers within a few ms; the handover itself may take the warm-up, the
+    // confirmation and the time-out.
+    let accept_by = Instant::now() + Duration::from_secs(5);
+    let result_by = Instant::now() + Duration::from_secs_f64(spec.timeout_s + 15.0);
+    let mut accepted = false;
+    loop {
+        while let Ok(Some(r)) = sub.receive() {
+            if !r.layout_ok() || r.request != request {
+                continue;
+            }
+            match r.kind {
+                kind::ACCEPTED => {
+                    accepted = true;
+                    if !args.json {
+                        eprintln!(
+                            "hysteron swap: swap {} started: new {} controller, instance {}",
+                            r.swap_id,
+                            spec.controller.name(),
+                            r.to_id
+                        );
+                    }
+                }
+                kind::RESULT => return report(args, &r),
+                _ => {}
+            }
+        }
+        let now = Instant::now();
+        if (!accepted && now > accept_by) || now > result_by {
+            eprintln!(
+                "hysteron swap: no answer from group {:?} ({}); see `hysteron status`",
+                args.group,
+                if accepted { "the handover did not end in time" } else { "is its launcher running?" }
+            );
+            return EXIT_UNREACHABLE;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn report(args: &SwapArgs, r: &SwapMsg) -> u8 {
+    let label = outcome::label(r.code);
+    if r.code == outcome::REFUSED {
+        eprintln!("hysteron swap: refused: {}", r.text());
+        return EXIT_REFUSED;
+    }
+    let rec: serde_json::Value = serde_json::from_str(r.text()).unwrap_or(serde_json::Value::Null);
+    if args.json {
+        println!("{}", if rec.is_null() { serde_json::json!({"outcome": label, "reason": r.text()}) } else { rec.clone() });
+    }
+    let f = |k: &str| match &rec[k] {
+        serde_json::Value::Null => "–".to_string(),
+        v => v.to_string(),
+    };
+    if r.code == outcome::CONFIRMED {
+        if !args.json {
+            println!(
+                "hysteron swap: {} → {} confirmed: switched at seq {}, handover {} µs, jump {} V/m, misses during {}",
+                f("from"),
+                f("to"),
+                f("at_seq"),
+                f("handover_us"),
+                f("jump"),
+                f("misses_during")
+            );
+        }
+        EXIT_OK
+    } else {
+        let why = rec["reason"].as_str().map(str::to_string).unwrap_or_else(|| r.text().to_string());
+        eprintln!("hysteron swap: {label}: {why}");
+        EXIT_ABANDONED
+    }
+}

@@ -1,0 +1,381 @@
+//! The controller's side of a swap, in every controller process.
+//!
+//! - As the **running** controller: when `BEGIN` names it as `from` with an export, it writes
+//!   its state (`ControlLaw::export_state`) right after the step that answers `BEGIN`'s
+//!   sample and *before* publishing that command, so the whole state is in the candidate's
+//!   queue before the plant can publish the next sample.
+//! - As the **candidate** (started by the launcher with `HYSTERON_SWAP_ID` in its
+//!   environment): it announces itself once its ports and real-time set-up are done, answers
+//!   nothing until `BEGIN`, then either imports the state exported after sample `seq` and
+//!   answers from `seq + 1` (same kind), or answers from `seq` on in shadow. It starts one
+//!   SCHED_FIFO priority below the running controller (which shares its core), so its
+//!   start-up never delays the command that drives the plant, and takes the configured
+//!   priority when the plant confirms the switch.
+//!
+//! Nothing here allocates after [`ControllerSide::new`]; the periodic calls are iceoryx2
+//! receives and, once per swap, the export or import.
+
+use super::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
+use super::config::{Fault, FaultKind};
+use super::messages::{
+    flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
+};
+use crate::config::RunConfig;
+use crate::samples::{Sample, SensorSample};
+use crate::transport::Endpoint;
+use anyhow::Result;
+use controllers::{Command, ControlLaw};
+
+/// Environment of a candidate: its swap id.
+pub const ENV_SWAP_ID: &str = "HYSTERON_SWAP_ID";
+/// Environment of a candidate: the fault to inject ([`Fault::encode`]).
+pub const ENV_FAULT: &str = "HYSTERON_SWAP_FAULT";
+/// Environment of a candidate: the SCHED_FIFO priority to take once confirmed (0: none).
+pub const ENV_LIVE_PRIORITY: &str = "HYSTERON_SWAP_PRIORITY";
+
+/// What the controller loop does with a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Gate {
+    /// Answer it (step the law, publish the command). `parameter_version`: the estimator
+    /// version that came with an imported state.
+    Answer {
+        /// Set after an import.
+        parameter_version: Option<u64>,
+    },
+    /// Do not answer (candidate before its first sample).
+    Skip,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    swap_id: u32,
+    /// BEGIN's sequence and whether the state is imported.
+    begin: Option<(u64, bool)>,
+    imported: bool,
+    failed: bool,
+    chunk_mask: u32,
+    parameter_version: u64,
+}
+
+/// Swap ports and buffers of one controller process.
+pub struct ControllerSide {
+    id: u32,
+    _services: Services,
+    msg_pub: MsgPub,
+    msg_sub: MsgSub,
+    chunk_pub: ChunkPub,
+    chunk_sub: Option<ChunkSub>,
+    state: Vec<f64>,
+    state_len: usize,
+    export: Option<(u32, u64)>,
+    candidate: Option<Candidate>,
+    fault: Option<Fault>,
+    live_priority: i32,
+    answered: u64,
+    /// Exports written (for the node report).
+    pub exports: u64,
+}
+
+fn env_u32(name: &str) -> Option<u32> {
+    std::env::var(name).ok()?.parse().ok()
+}
+
+impl ControllerSide {
+    /// Open the swap ports. Call after the node's own ports exist and before its real-time
+    /// set-up: a candidate locks its memory here at normal priority (the later `mlockall` of
+    /// the set-up then finds nothing left to fault in while it holds the shared core).
+    pub fn new(ep: &Endpoint, cfg: &RunConfig, law: &dyn ControlLaw, instance: u32) -> Result<Self> {
+        let services = Services::new(ep, false)?;
+        let candidate = env_u32(ENV_SWAP_ID).map(|swap_id| Candidate {
+            swap_id,
+            begin: None,
+            imported: false,
+            failed: false,
+            chunk_mask: 0,
+            parameter_version: 0,
+        });
+        let fault = candidate
+            .and_then(|_| std::env::var(ENV_FAULT).ok())
+            .and_then(|s| Fault::decode(&s));
+        if let Some(Fault {
+            kind: FaultKind::CrashAtStart,
+            ..
+        }) = fault
+        {
+            eprintln!("hysteron node controller: injected fault crash_at_start (swap test aid)");
+            std::process::abort();
+        }
+        if candidate.is_some() && cfg.group.scheduling.mlockall {
+            // SAFETY: plain syscall; failure is reported again by the real-time set-up.
+            unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        }
+        let state_len = law.state_len();
+        let chunk_sub = if candidate.is_some() {
+            Some(services.chunk_sub()?)
+        } else {
+            None
+        };
+        Ok(ControllerSide {
+            id: instance,
+            msg_pub: services.msg_pub()?,
+            msg_sub: services.msg_sub()?,
+            chunk_pub: services.chunk_pub()?,
+            chunk_sub,
+            _services: services,
+            state: vec![0.0; state_len.clamp(1, MAX_STATE_VALUES)],
+            state_len,
+            export: None,
+            candidate,
+            fault,
+            live_priority: env_u32(ENV_LIVE_PRIORITY).unwrap_or(0) as i32,
+            answered: 0,
+            exports: 0,
+        })
+    }
+
+    /// True for a process started as a swap candidate that has not been confirmed yet.
+    pub fn is_candidate(&self) -> bool {
+        self.candidate.is_some()
+    }
+
+    /// A candidate tells the plant and the launcher it is ready (call after the real-time
+    /// set-up, before the loop).
+    pub fn announce(&mut self) {
+        if let Some(c) = &self.candidate {
+            let mut m = SwapMsg::new(kind::READY);
+            m.swap_id = c.swap_id;
+            m.to_id = self.id;
+            m.state_len = self.state_len as u64;
+            channel::send(&self.msg_pub, &m);
+        }
+    }
+
+    fn tell(&self, kind: u32, swap_id: u32, seq: u64, text: &str) {
+        let mut m = SwapMsg::new(kind);
+        m.swap_id = swap_id;
+        m.to_id = self.id;
+        m.seq = seq;
+        m.set_text(text);
+        channel::send(&self.msg_pub, &m);
+    }
+
+    fn take_messages(&mut self) {
+        while let Ok(Some(m)) = self.msg_sub.receive() {
+            if !m.layout_ok() {
+                continue;
+            }
+            match m.kind {
+                kind::BEGIN => {
+                    if m.from_id == self.id && m.flags & mflags::EXPORT != 0 {
+                        self.export = Some((m.swap_id, m.seq));
+                    }
+                    if let Some(c) = &mut self.candidate {
+                        if m.to_id == self.id && m.swap_id == c.swap_id {
+                            c.begin = Some((m.seq, m.flags & mflags::EXPORT != 0));
+                            c.chunk_mask = 0;
+                        }
+                    }
+                }
+                kind::DONE => {
+                    if let Some(c) = &mut self.candidate {
+                        if m.swap_id == c.swap_id {
+                            if m.code == outcome::CONFIRMED {
+                                self.candidate = None;
+                                if self.live_priority > 0 {
+                                    let p = libc::sched_param {
+                                        sched_priority: self.live_priority,
+                                    };
+                                    // SAFETY: plain syscall, once, when this process takes over.
+                                    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) };
+                                }
+                            } else {
+                                c.failed = true;
+                            }
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Take chunks of the state exported after `seq`; true once it is whole.
+    fn take_chunks(&mut self, swap_id: u32, seq: u64) -> Result<bool, String> {
+        let Some(sub) = &self.chunk_sub else {
+            return Ok(false);
+        };
+        let Some(c) = self.candidate.as_mut() else {
+            return Ok(false);
+        };
+        let n = self.state_len;
+        let chunks = n.div_ceil(CHUNK_VALUES).max(1);
+        while let Ok(Some(ch)) = sub.receive() {
+            if !ch.layout_ok() || ch.swap_id != swap_id || ch.seq != seq {
+                continue;
+            }
+            if ch.total as usize != n {
+                return Err(format!(
+                    "the running controller exported {} state values, this one has {n} (another \
+                     inverse model or filter order?); swap with handover = \"shadow\"",
+                    ch.total
+                ));
+            }
+            let (off, len) = (ch.offset as usize, ch.len as usize);
+            if off % CHUNK_VALUES != 0 || len > CHUNK_VALUES || off + len > n {
+                continue;
+            }
+            self.state[off..off + len].copy_from_slice(&ch.data[..len]);
+            c.chunk_mask |= 1 << (off / CHUNK_VALUES);
+            c.parameter_version = ch.parameter_version;
+        }
+        Ok(c.chunk_mask == (1u32 << chunks) - 1)
+    }
+
+    /// Before the law steps on sample `s`: take messages, import a state, decide whether to
+    /// answer.
+    pub fn gate(&mut self, law: &mut dyn ControlLaw, s: &SensorSample) -> Gate {
+        self.take_messages();
+        if let Some(Fault {
+            kind: FaultKind::Stall,
+            after_commands,
+        }) = self.fault
+        {
+            if self.answered >= after_commands {
+                return Gate::Skip;
+            }
+        }
+        let Some(c) = self.candidate else {
+            return Gate::Answer {
+                parameter_version: None,
+            };
+        };
+        if c.failed {
+            return Gate::Skip;
+        }
+        let Some((begin, import)) = c.begin else {
+            return Gate::Skip;
+        };
+        if !import {
+            return if s.seq >= begin {
+                Gate::Answer {
+                    parameter_version: None,
+                }
+            } else {
+                Gate::Skip
+            };
+        }
+        if c.imported {
+            return Gate::Answer {
+                parameter_version: None,
+            };
+        }
+        if s.seq <= begin {
+            return Gate::Skip;
+        }
+        if self.state_len > MAX_STATE_VALUES {
+            self.fail(c.swap_id, s.seq, &format!(
+                "this controller's state has {} values, a handover carries at most {MAX_STATE_VALUES}; swap with handover = \"shadow\"",
+                self.state_len
+            ));
+            return Gate::Skip;
+        }
+        let whole = match self.take_chunks(c.swap_id, begin) {
+            Ok(w) => w,
+            Err(why) => {
+                self.fail(c.swap_id, s.seq, &why);
+                return Gate::Skip;
+            }
+        };
+        if !whole || s.seq != begin + 1 {
+            // The state did not come whole before the next sample, or this process missed
+            // that sample: the states would not line up. Ask for a new BEGIN.
+            self.tell(kind::NEED_STATE, c.swap_id, s.seq, "");
+            if let Some(c) = &mut self.candidate {
+                c.begin = None;
+            }
+            return Gate::Skip;
+        }
+        match law.import_state(&self.state[..self.state_len]) {
+            Ok(()) => {
+                let v = c.parameter_version;
+                if let Some(c) = &mut self.candidate {
+                    c.imported = true;
+                }
+                Gate::Answer {
+                    parameter_version: Some(v),
+                }
+            }
+            Err(e) => {
+                self.fail(c.swap_id, s.seq, &format!("the exported state was rejected: {e}"));
+                Gate::Skip
+            }
+        }
+    }
+
+    fn fail(&mut self, swap_id: u32, seq: u64, why: &str) {
+        self.tell(kind::FAILED, swap_id, seq, why);
+        if let Some(c) = &mut self.candidate {
+            c.failed = true;
+        }
+    }
+
+    /// After the law stepped on `s` and before its command is published: export the state
+    /// when asked to (the running controller), inject a fault (a test candidate).
+    pub fn after_step(
+        &mut self,
+        law: &dyn ControlLaw,
+        s: &SensorSample,
+        cmd: &mut Command,
+        parameter_version: u64,
+    ) {
+        if let Some((swap_id, seq)) = self.export {
+            if seq == s.seq {
+                self.export_state(law, swap_id, seq, parameter_version);
+            }
+            if seq <= s.seq {
+                self.export = None;
+            }
+        }
+        if let Some(Fault {
+            kind: FaultKind::Nan,
+            after_commands,
+        }) = self.fault
+        {
+            if self.answered >= after_commands {
+                cmd.v = f64::NAN;
+            }
+        }
+        self.answered += 1;
+    }
+
+    fn export_state(&mut self, law: &dyn ControlLaw, swap_id: u32, seq: u64, parameter_version: u64) {
+        let n = law.state_len();
+        if n > self.state.len() {
+            self.tell(kind::FAILED, swap_id, seq, &format!(
+                "the running controller's state has {n} values, a handover carries at most {MAX_STATE_VALUES}; swap with handover = \"shadow\""
+            ));
+            return;
+        }
+        law.export_state(&mut self.state[..n]);
+        let mut off = 0;
+        while off < n.max(1) {
+            let len = (n - off).min(CHUNK_VALUES);
+            if let Ok(loan) = self.chunk_pub.loan_uninit() {
+                let mut ch = StateChunk {
+                    swap_id,
+                    from_id: self.id,
+                    seq,
+                    parameter_version,
+                    total: n as u32,
+                    offset: off as u32,
+                    len: len as u32,
+                    ..StateChunk::new()
+                };
+                ch.data[..len].copy_from_slice(&self.state[off..off + len]);
+                let _ = loan.write_payload(ch).send();
+            }
+            off += CHUNK_VALUES;
+        }
+        self.exports += 1;
+    }
+}

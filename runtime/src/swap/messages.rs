@@ -1,0 +1,379 @@
+//! The two sample types of the live swap, exchanged over the group's `swap` and `swap_state`
+//! services (see [`super::channel`]).
+//!
+//! - [`SwapMsg`]: every control and status message of the protocol, broadcast to all parties
+//!   of the group (launcher, plant, controllers, `hysteron swap`); each reads what concerns it
+//!   by [`SwapMsg::kind`] and the ids it carries. Rare (a handful per swap), fixed size.
+//! - [`StateChunk`]: a slice of a controller's exported state (`ControlLaw::export_state`),
+//!   published by the running controller right after the step named by `BEGIN` and before its
+//!   command for that step, so the candidate has the whole state before the next sample.
+//!
+//! Both carry a layout hash like every sample of [`crate::samples`]: a node built from another
+//! version of this file is refused when it opens the service.
+//!
+//! ```
+//! use runtime::samples::Sample;
+//! use runtime::swap::messages::{kind, SwapMsg};
+//! let mut m = SwapMsg::new(kind::REQUEST);
+//! m.set_text("controller = \"l1\"");
+//! assert_eq!(m.text(), "controller = \"l1\"");
+//! assert!(m.layout_ok());
+//! ```
+
+use crate::samples::{layout_hash, Sample};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Bytes of free text a [`SwapMsg`] carries (a request's TOML, a result's JSON, a reason).
+pub const TEXT_BYTES: usize = 3072;
+/// Values per [`StateChunk`].
+pub const CHUNK_VALUES: usize = 512;
+/// Chunks one exported state may take; so at most `CHUNK_VALUES * MAX_CHUNKS` values.
+pub const MAX_CHUNKS: usize = 16;
+/// Largest controller state a same-kind handover can carry.
+pub const MAX_STATE_VALUES: usize = CHUNK_VALUES * MAX_CHUNKS;
+
+/// Values of [`SwapMsg::kind`]. Direction in brackets: L launcher, P plant, A running
+/// controller, B candidate controller, C the `hysteron swap` command.
+pub mod kind {
+    /// [C → L] Swap request; `text` = the [`crate::swap::config::SwapSpec`] as TOML.
+    pub const REQUEST: u32 = 1;
+    /// [L → C] The request was taken: `swap_id`, `to_id` of the new process.
+    pub const ACCEPTED: u32 = 2;
+    /// [L → C] Final answer: `code` = [`super::outcome`], `text` = the swap record as JSON or
+    /// the reason the request was refused.
+    pub const RESULT: u32 = 3;
+    /// [L → P] A candidate is being started: ids, handover mode, periods, `seq` = first
+    /// sequence the handover may begin at (scheduled swaps), `index` = scheduled swap + 1.
+    pub const PREPARE: u32 = 4;
+    /// [B → P, L] The candidate has its ports, its real-time set-up and a law of
+    /// `state_len` values; it is reading samples.
+    pub const READY: u32 = 5;
+    /// [P → A, B, L] Handover begins at sample `seq`: with `flags & EXPORT` the running
+    /// controller exports its state after answering `seq` and the candidate answers from
+    /// `seq + 1`; in shadow the candidate answers from `seq`.
+    pub const BEGIN: u32 = 6;
+    /// [B → P] The exported state did not arrive whole before the next sample: begin again.
+    pub const NEED_STATE: u32 = 7;
+    /// [B → P, L] The candidate cannot go on (`code` = [`super::reason`], `text` = why).
+    pub const FAILED: u32 = 8;
+    /// [P → L, B] The new controller drove the plant for the first time at `seq`; `values`
+    /// hold the jump (see [`super::value`]).
+    pub const SWITCHED: u32 = 9;
+    /// [P → L, A, B] The handover ended: `code` = [`super::outcome`], `reason` why when it
+    /// was not confirmed, `values` and `counts` the figures.
+    pub const DONE: u32 = 10;
+    /// [L → P] Give up this swap (candidate died, timed out, run ending).
+    pub const ABORT: u32 = 11;
+}
+
+/// Bits of [`SwapMsg::flags`].
+pub mod flags {
+    /// Same-kind handover: the running controller exports its state.
+    pub const EXPORT: u32 = 1;
+    /// The candidate's config equals the running one: its commands must reproduce the running
+    /// controller's to 1e-9 relative while it warms up.
+    pub const EXPECT_IDENTICAL: u32 = 2;
+}
+
+/// Values of [`SwapMsg::code`] in `RESULT` and `DONE`.
+pub mod outcome {
+    /// The new controller drives the plant; the old one was stopped.
+    pub const CONFIRMED: u32 = 1;
+    /// Abandoned before the switch: the old controller never stopped driving.
+    pub const ABANDONED: u32 = 2;
+    /// Abandoned after the switch: the old controller took over again at once.
+    pub const ROLLED_BACK: u32 = 3;
+    /// The request was refused before anything started (invalid, busy).
+    pub const REFUSED: u32 = 4;
+    /// The run ended before the handover did.
+    pub const INTERRUPTED: u32 = 5;
+
+    /// Label used in summary.json and on the command line.
+    pub fn label(code: u32) -> &'static str {
+        match code {
+            CONFIRMED => "confirmed",
+            ABANDONED => "abandoned",
+            ROLLED_BACK => "rolled_back",
+            REFUSED => "refused",
+            INTERRUPTED => "interrupted",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Values of [`SwapMsg::reason`] (why a handover was not confirmed).
+pub mod reason {
+    /// None (confirmed).
+    pub const NONE: u32 = 0;
+    /// The candidate sent a non-finite command (`counts[SEQ]`, `values[VALUE]`).
+    pub const INVALID_COMMAND: u32 = 1;
+    /// The candidate missed `counts[MISSES]` deadlines in a row.
+    pub const MISSED_DEADLINES: u32 = 2;
+    /// Same config, imported state, yet a command differed (`values[VALUE]` relative).
+    pub const NOT_REPRODUCED: u32 = 3;
+    /// The exported state never arrived whole.
+    pub const STATE_LOST: u32 = 4;
+    /// The candidate reported a failure (its `FAILED` text says what).
+    pub const CANDIDATE_FAILED: u32 = 5;
+    /// The launcher aborted (its record says why).
+    pub const ABORTED: u32 = 6;
+}
+
+/// Indices into [`SwapMsg::values`].
+pub mod value {
+    /// |v_new − v_old| at the first period the new controller drove, V/m.
+    pub const JUMP: usize = 0;
+    /// The same, relative to max(|v_new|, |v_old|).
+    pub const JUMP_REL: usize = 1;
+    /// Largest |v_new − v_old| during the warm-up, V/m.
+    pub const WARM_MAX_DIFF: usize = 2;
+    /// A value that explains the reason (the invalid v, the relative mismatch).
+    pub const VALUE: usize = 3;
+}
+
+/// Indices into [`SwapMsg::counts`].
+pub mod count {
+    /// Loop deadline misses (no valid command applied) from BEGIN to the end.
+    pub const MISSES_DURING: usize = 0;
+    /// Deadlines the candidate missed (its command absent in time), counted whether or not
+    /// the old controller covered them.
+    pub const CANDIDATE_MISSES: usize = 1;
+    /// Periods the old controller's command was applied after the switch (fallback).
+    pub const FALLBACKS: usize = 2;
+    /// Sequence of BEGIN.
+    pub const BEGIN_SEQ: usize = 3;
+    /// Sequence at which the handover ended.
+    pub const END_SEQ: usize = 4;
+    /// CLOCK_MONOTONIC deadline of the switch period, ns (0: no switch).
+    pub const SWITCH_DEADLINE_NS: usize = 5;
+    /// The sequence a reason refers to.
+    pub const SEQ: usize = 6;
+    /// Times BEGIN was issued (a lost state begins again).
+    pub const BEGINS: usize = 7;
+}
+
+/// One message of the swap protocol.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct SwapMsg {
+    /// Layout hash of the writer.
+    pub layout: u64,
+    /// See [`kind`].
+    pub kind: u32,
+    /// Launcher-assigned swap number, from 1.
+    pub swap_id: u32,
+    /// Controller instance being replaced.
+    pub from_id: u32,
+    /// Controller instance taking over.
+    pub to_id: u32,
+    /// See [`flags`].
+    pub flags: u32,
+    /// See [`outcome`].
+    pub code: u32,
+    /// See [`reason`].
+    pub reason: u32,
+    /// Scheduled swap index + 1 (0: live request).
+    pub index: u32,
+    /// Warm-up periods (verification for an import, shadow otherwise).
+    pub warm_periods: u32,
+    /// Periods the new controller must drive before the old one is stopped.
+    pub confirm_periods: u32,
+    /// Deadlines in a row the candidate may miss before it is abandoned.
+    pub max_misses: u32,
+    /// Length of `text` in bytes.
+    pub text_len: u32,
+    /// Sensor sequence the message names.
+    pub seq: u64,
+    /// Request id of `hysteron swap` (0: none).
+    pub request: u64,
+    /// CLOCK_MONOTONIC time the message was written, ns.
+    pub stamp_ns: u64,
+    /// Exported state length (READY).
+    pub state_len: u64,
+    /// Figures, see [`value`].
+    pub values: [f64; 4],
+    /// Counts, see [`count`].
+    pub counts: [u64; 8],
+    /// UTF-8 text, `text_len` bytes.
+    pub text: [u8; TEXT_BYTES],
+}
+
+/// A slice of an exported controller state.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct StateChunk {
+    /// Layout hash of the writer.
+    pub layout: u64,
+    /// The swap this state is for.
+    pub swap_id: u32,
+    /// Controller instance that exported it.
+    pub from_id: u32,
+    /// The state is the one after the step that answered this sequence.
+    pub seq: u64,
+    /// Estimator parameter version in use by the exporter.
+    pub parameter_version: u64,
+    /// Total values of the state.
+    pub total: u32,
+    /// Index of this chunk's first value.
+    pub offset: u32,
+    /// Values in this chunk.
+    pub len: u32,
+    /// Explicit padding.
+    pub reserved: u32,
+    /// The values; only the first `len` are meaningful.
+    pub data: [f64; CHUNK_VALUES],
+}
+
+impl Sample for SwapMsg {
+    const LAYOUT_DESCRIPTOR: &'static str = "SwapMsg{layout:u64;kind:u32;swap_id:u32;from_id:u32;to_id:u32;flags:u32;code:u32;reason:u32;index:u32;warm_periods:u32;confirm_periods:u32;max_misses:u32;text_len:u32;seq:u64;request:u64;stamp_ns:u64;state_len:u64;values:[f64;4];counts:[u64;8];text:[u8;3072];}";
+    const LAYOUT_HASH: u64 = layout_hash(
+        Self::LAYOUT_DESCRIPTOR,
+        core::mem::size_of::<Self>(),
+        core::mem::align_of::<Self>(),
+    );
+    const SERVICE: &'static str = "swap";
+    fn layout(&self) -> u64 {
+        self.layout
+    }
+}
+
+impl Sample for StateChunk {
+    const LAYOUT_DESCRIPTOR: &'static str = "StateChunk{layout:u64;swap_id:u32;from_id:u32;seq:u64;parameter_version:u64;total:u32;offset:u32;len:u32;reserved:u32;data:[f64;512];}";
+    const LAYOUT_HASH: u64 = layout_hash(
+        Self::LAYOUT_DESCRIPTOR,
+        core::mem::size_of::<Self>(),
+        core::mem::align_of::<Self>(),
+    );
+    const SERVICE: &'static str = "swap_state";
+    fn layout(&self) -> u64 {
+        self.layout
+    }
+}
+
+impl SwapMsg {
+    /// An empty message of `kind` with the right layout word.
+    pub fn new(kind: u32) -> Self {
+        SwapMsg {
+            layout: Self::LAYOUT_HASH,
+            kind,
+            swap_id: 0,
+            from_id: 0,
+            to_id: 0,
+            flags: 0,
+            code: 0,
+            reason: reason::NONE,
+            index: 0,
+            warm_periods: 0,
+            confirm_periods: 0,
+            max_misses: 0,
+            text_len: 0,
+            seq: 0,
+            request: 0,
+            stamp_ns: crate::clock::now_ns(),
+            state_len: 0,
+            values: [f64::NAN; 4],
+            counts: [0; 8],
+            text: [0; TEXT_BYTES],
+        }
+    }
+
+    /// Store `s`, cut at [`TEXT_BYTES`] on a character boundary.
+    pub fn set_text(&mut self, s: &str) {
+        let mut n = s.len().min(TEXT_BYTES);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        self.text[..n].copy_from_slice(&s.as_bytes()[..n]);
+        self.text_len = n as u32;
+    }
+
+    /// The text (empty when malformed).
+    pub fn text(&self) -> &str {
+        let n = (self.text_len as usize).min(TEXT_BYTES);
+        std::str::from_utf8(&self.text[..n]).unwrap_or("")
+    }
+}
+
+impl StateChunk {
+    /// An empty chunk with the right layout word.
+    pub fn new() -> Self {
+        StateChunk {
+            layout: Self::LAYOUT_HASH,
+            swap_id: 0,
+            from_id: 0,
+            seq: 0,
+            parameter_version: 0,
+            total: 0,
+            offset: 0,
+            len: 0,
+            reserved: 0,
+            data: [0.0; CHUNK_VALUES],
+        }
+    }
+}
+
+impl Default for StateChunk {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn descriptors_match_the_layout() {
+        // The descriptor is written by hand (the samples macro is private to that module):
+        // check it names every field with its size, so an edit of one without the other fails.
+        let size = |d: &str| -> usize {
+            // Fields end at ';' outside brackets ("[f64;4]" has one inside).
+            let mut fields = Vec::new();
+            let (mut depth, mut start) = (0, d.find('{').unwrap() + 1);
+            for (i, ch) in d.char_indices() {
+                match ch {
+                    '[' => depth += 1,
+                    ']' => depth -= 1,
+                    ';' if depth == 0 => {
+                        fields.push(&d[start..i]);
+                        start = i + 1;
+                    }
+                    _ => {}
+                }
+            }
+            fields
+                .into_iter()
+                .filter_map(|f| f.split_once(':').map(|(_, t)| t))
+                .map(|t| match t {
+                    "u64" | "f64" => 8,
+                    "u32" => 4,
+                    t if t.starts_with('[') => {
+                        let (ty, n) = t[1..t.len() - 1].split_once(';').unwrap();
+                        let n: usize = n.parse().unwrap();
+                        n * match ty {
+                            "u8" => 1,
+                            "u32" => 4,
+                            _ => 8,
+                        }
+                    }
+                    other => panic!("type {other}"),
+                })
+                .sum()
+        };
+        assert_eq!(size(SwapMsg::LAYOUT_DESCRIPTOR), core::mem::size_of::<SwapMsg>());
+        assert_eq!(size(StateChunk::LAYOUT_DESCRIPTOR), core::mem::size_of::<StateChunk>());
+        assert_ne!(SwapMsg::LAYOUT_HASH, StateChunk::LAYOUT_HASH);
+        assert_ne!(SwapMsg::LAYOUT_HASH, crate::samples::ActuatorCommand::LAYOUT_HASH);
+    }
+
+    #[test]
+    fn text_is_cut_on_a_char_boundary() {
+        let mut m = SwapMsg::new(kind::RESULT);
+        let long = "é".repeat(TEXT_BYTES);
+        m.set_text(&long);
+        assert!(m.text_len as usize <= TEXT_BYTES);
+        assert!(m.text().chars().all(|c| c == 'é'));
+        m.text_len = 7; // cuts 'é' in half: malformed reads as empty, never garbage
+        assert_eq!(m.text(), "");
+    }
+}

@@ -1,0 +1,1050 @@
+//! The plant's side of a swap: which controller's command is applied, period by period.
+//!
+//! [`Switchboard`] is the pure state machine (no I/O, no allocation after construction), so
+//! it is tested without processes; [`Handover`] wraps it with the iceoryx2 ports the plant
+//! node uses. Per period k the plant calls, in order:
+//!
+//! 1. [`Handover::before_sample`]`(k)`: take the launcher's and the candidate's messages; when
+//!    the candidate is ready, announce `BEGIN` at k (before sample k is published, so both
+//!    controllers see it when they take sample k); in lockstep, wait at a scheduled swap's
+//!    sequence until its candidate is ready (deterministic begin).
+//! 2. [`Handover::route`] for each command answering k: `true` = the command of the source in
+//!    charge (the plant's usual path applies it), `false` = held here (the candidate before
+//!    the switch, the old controller after it) or dropped (a retired controller).
+//! 3. [`Handover::settled`] wraps the plant's "done waiting" condition: during a handover the
+//!    plant waits (within the same window) for both commands.
+//! 4. [`Handover::resolve`]: judge the candidate's command (valid, on time, and — same config,
+//!    imported state — equal to the running one's to 1e-9 relative), switch at the sample
+//!    boundary k+1 once it has warmed up, fall back to the old controller's command of the
+//!    same period when the new one fails after the switch, and end the handover.
+//!
+//! The loop therefore never lacks a valid command because of a swap: until confirmation the
+//! old controller computes every period and its command is at hand.
+//!
+//! ```
+//! use runtime::swap::plant::{Plan, Switchboard};
+//! let mut sb = Switchboard::new(false, &[]);
+//! sb.prepare(Plan { swap_id: 1, from: 1, to: 2, import: false, expect_identical: false,
+//!     at_seq: 0, index: 0, warm: 2, confirm: 2, max_misses: 3 });
+//! sb.ready(1);
+//! sb.begin_period(10, 0);
+//! assert!(sb.in_handover());
+//! ```
+
+use super::channel::{self, MsgPub, MsgSub, Services};
+use super::messages::{count, flags as mflags, kind, outcome, reason, value, SwapMsg};
+use super::trace_bits;
+use crate::clock::now_ns;
+use crate::config::group::Mode;
+use crate::config::RunConfig;
+use crate::samples::{ActuatorCommand, Sample};
+use crate::transport::Endpoint;
+use anyhow::Result;
+
+/// Relative tolerance of "the command at the switch equals what the old controller would
+/// have sent" (issue 8).
+pub const BUMPLESS_REL_TOL: f64 = 1e-9;
+/// A lost state is asked for again at most this many times.
+const MAX_BEGINS: u64 = 4;
+/// Retired controller ids remembered (their commands are dropped).
+const RETIRED: usize = 32;
+/// Events one period can produce.
+const EVENTS: usize = 4;
+
+/// One handover as the launcher prepared it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Plan {
+    /// Launcher's swap number.
+    pub swap_id: u32,
+    /// Instance being replaced.
+    pub from: u32,
+    /// Instance taking over.
+    pub to: u32,
+    /// Same-kind: the old one exports its state after BEGIN's sample.
+    pub import: bool,
+    /// Identical configs: the candidate's commands must equal the old one's while it warms up.
+    pub expect_identical: bool,
+    /// First sequence the handover may begin at.
+    pub at_seq: u64,
+    /// Scheduled swap index + 1 (0: live).
+    pub index: u32,
+    /// Good periods before the switch.
+    pub warm: u32,
+    /// Good periods after the switch before the old one is stopped.
+    pub confirm: u32,
+    /// Deadlines in a row the candidate may miss.
+    pub max_misses: u32,
+}
+
+impl Plan {
+    /// From a `PREPARE` message.
+    pub fn from_msg(m: &SwapMsg) -> Plan {
+        Plan {
+            swap_id: m.swap_id,
+            from: m.from_id,
+            to: m.to_id,
+            import: m.flags & mflags::EXPORT != 0,
+            expect_identical: m.flags & mflags::EXPECT_IDENTICAL != 0,
+            at_seq: m.seq,
+            index: m.index,
+            warm: m.warm_periods.max(1),
+            confirm: m.confirm_periods.max(1),
+            max_misses: m.max_misses.max(1),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SlotState {
+    Empty,
+    Valid,
+    Invalid,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    state: SlotState,
+    cmd: ActuatorCommand,
+    taken_ns: u64,
+}
+
+impl Slot {
+    fn empty() -> Self {
+        Slot {
+            state: SlotState::Empty,
+            cmd: ActuatorCommand::new(),
+            taken_ns: 0,
+        }
+    }
+    fn filled(&self) -> bool {
+        self.state != SlotState::Empty
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Idle,
+    Prepared {
+        ready: bool,
+    },
+    Warm {
+        begin_seq: u64,
+        answer_from: u64,
+        good: u32,
+        in_row: u32,
+        again: bool,
+    },
+    Confirm {
+        switch_seq: u64,
+        good: u32,
+        in_row: u32,
+        drove: bool,
+    },
+}
+
+/// Something the plant must tell the others.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// `BEGIN` at `seq`.
+    Begin {
+        /// Sequence.
+        seq: u64,
+    },
+    /// The new controller drove for the first time at `seq`.
+    Switched {
+        /// Sequence.
+        seq: u64,
+    },
+    /// The handover ended.
+    Done {
+        /// See [`outcome`].
+        outcome: u32,
+        /// See [`reason`].
+        reason: u32,
+        /// The sequence the reason refers to.
+        seq: u64,
+        /// The value that explains it.
+        value: f64,
+    },
+}
+
+/// Figures of the current (or last) handover.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Figures {
+    /// First BEGIN.
+    pub begin_seq: u64,
+    /// BEGINs issued.
+    pub begins: u64,
+    /// First period the new controller drove.
+    pub switch_seq: Option<u64>,
+    /// Deadline (CLOCK_MONOTONIC ns) of that period.
+    pub switch_deadline_ns: u64,
+    /// |v_new − v_old| then.
+    pub jump: f64,
+    /// Relative to max(|v_new|, |v_old|).
+    pub jump_rel: f64,
+    /// Largest |v_new − v_old| during warm-up.
+    pub warm_max_diff: f64,
+    /// Periods without a valid applied command during the handover.
+    pub misses_during: u64,
+    /// Deadlines the candidate missed.
+    pub candidate_misses: u64,
+    /// Periods the old controller's command was applied after the switch.
+    pub fallbacks: u64,
+    /// Sequence the handover ended at.
+    pub end_seq: u64,
+}
+
+impl Figures {
+    fn new() -> Self {
+        Figures {
+            begin_seq: 0,
+            begins: 0,
+            switch_seq: None,
+            switch_deadline_ns: 0,
+            jump: f64::NAN,
+            jump_rel: f64::NAN,
+            warm_max_diff: 0.0,
+            misses_during: 0,
+            candidate_misses: 0,
+            fallbacks: 0,
+            end_seq: 0,
+        }
+    }
+}
+
+fn rel_diff(a: f64, b: f64) -> (f64, f64) {
+    let d = (a - b).abs();
+    let scale = a.abs().max(b.abs());
+    (d, if scale > 0.0 { d / scale } else { 0.0 })
+}
+
+/// The plant's swap state machine.
+pub struct Switchboard {
+    lockstep: bool,
+    phase: Phase,
+    plan: Plan,
+    active: Option<u32>,
+    retired: [u32; RETIRED],
+    n_retired: usize,
+    from_slot: Slot,
+    to_slot: Slot,
+    k: u64,
+    deadline_ns: u64,
+    figures: Figures,
+    events: [Option<Event>; EVENTS],
+    scheduled: Vec<u64>,
+    next_scheduled: usize,
+}
+
+impl Switchboard {
+    /// `scheduled`: first sequences of the config's `[[swap]]`, in order.
+    pub fn new(lockstep: bool, scheduled: &[u64]) -> Self {
+        Switchboard {
+            lockstep,
+            phase: Phase::Idle,
+            plan: Plan {
+                swap_id: 0,
+                from: 0,
+                to: 0,
+                import: false,
+                expect_identical: false,
+                at_seq: 0,
+                index: 0,
+                warm: 1,
+                confirm: 1,
+                max_misses: 1,
+            },
+            active: None,
+            retired: [0; RETIRED],
+            n_retired: 0,
+            from_slot: Slot::empty(),
+            to_slot: Slot::empty(),
+            k: 0,
+            deadline_ns: 0,
+            figures: Figures::new(),
+            events: [None; EVENTS],
+            scheduled: scheduled.to_vec(),
+            next_scheduled: 0,
+        }
+    }
+
+    /// A handover is under way (BEGIN issued, not ended).
+    pub fn in_handover(&self) -> bool {
+        matches!(self.phase, Phase::Warm { .. } | Phase::Confirm { .. })
+    }
+
+    /// The controller instance whose commands are applied (None: any not retired).
+    pub fn active(&self) -> Option<u32> {
+        self.active
+    }
+
+    /// Figures of the current or last handover.
+    pub fn figures(&self) -> &Figures {
+        &self.figures
+    }
+
+    /// The plan of the current or last handover.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// Events produced since the last call, oldest first.
+    pub fn take_events(&mut self) -> [Option<Event>; EVENTS] {
+        core::mem::replace(&mut self.events, [None; EVENTS])
+    }
+
+    fn push(&mut self, e: Event) {
+        if let Some(slot) = self.events.iter_mut().find(|s| s.is_none()) {
+            *slot = Some(e);
+        }
+    }
+
+    fn retire(&mut self, id: u32) {
+        if !self.is_retired(id) {
+            self.retired[self.n_retired % RETIRED] = id;
+            self.n_retired += 1;
+        }
+    }
+
+    fn is_retired(&self, id: u32) -> bool {
+        self.retired[..self.n_retired.min(RETIRED)].contains(&id)
+    }
+
+    fn matches(&self, swap_id: u32) -> bool {
+        self.phase != Phase::Idle && swap_id == self.plan.swap_id
+    }
+
+    /// `PREPARE`: ignored unless idle (the launcher runs one swap at a time).
+    pub fn prepare(&mut self, plan: Plan) {
+        if self.phase == Phase::Idle {
+            self.plan = plan;
+            self.phase = Phase::Prepared { ready: false };
+            self.figures = Figures::new();
+        }
+    }
+
+    /// `READY` of the candidate.
+    pub fn ready(&mut self, swap_id: u32) {
+        if self.matches(swap_id) {
+            if let Phase::Prepared { ready } = &mut self.phase {
+                *ready = true;
+            }
+        }
+    }
+
+    /// `NEED_STATE`: the exported state was lost; begin again at the next period.
+    pub fn need_state(&mut self, swap_id: u32) {
+        if !self.matches(swap_id) {
+            return;
+        }
+        if let Phase::Warm { good: 0, again, .. } = &mut self.phase {
+            *again = true;
+        }
+    }
+
+    /// `FAILED` or `ABORT`: give up the handover (rolling back if the new one drove).
+    pub fn give_up(&mut self, swap_id: u32, why: u32) {
+        if self.matches(swap_id) {
+            self.abandon(why, self.k, f64::NAN);
+        }
+    }
+
+    /// Take one message addressed to the plant.
+    pub fn on_message(&mut self, m: &SwapMsg) {
+        if !m.layout_ok() {
+            return;
+        }
+        match m.kind {
+            kind::PREPARE => self.prepare(Plan::from_msg(m)),
+            kind::READY => self.ready(m.swap_id),
+            kind::NEED_STATE => self.need_state(m.swap_id),
+            kind::FAILED => self.give_up(m.swap_id, reason::CANDIDATE_FAILED),
+            kind::ABORT => {
+                if self.matches(m.swap_id) {
+                    self.give_up(m.swap_id, reason::ABORTED);
+                } else if m.index as usize > self.next_scheduled {
+                    // A scheduled swap the launcher could not even prepare.
+                    self.next_scheduled = m.index as usize;
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Lockstep: the plant must wait at `k` for a scheduled swap's candidate (so the handover
+    /// begins at the same sequence in every run).
+    pub fn must_wait(&self, k: u64) -> bool {
+        if !self.lockstep {
+            return false;
+        }
+        let Some(&due) = self.scheduled.get(self.next_scheduled) else {
+            return false;
+        };
+        if k < due {
+            return false;
+        }
+        match self.phase {
+            Phase::Idle => true,
+            Phase::Prepared { ready } => !ready || k < self.plan.at_seq,
+            _ => false,
+        }
+    }
+
+    /// Lockstep wait gave up on the next scheduled swap.
+    pub fn skip_scheduled(&mut self) {
+        self.next_scheduled += 1;
+    }
+
+    /// Start of period `k` (before the sample is published): clear the slots, begin when
+    /// the candidate is ready.
+    pub fn begin_period(&mut self, k: u64, deadline_ns: u64) {
+        self.k = k;
+        self.deadline_ns = deadline_ns;
+        self.from_slot = Slot::empty();
+        self.to_slot = Slot::empty();
+        let begin = match self.phase {
+            Phase::Prepared { ready: true } => k >= self.plan.at_seq,
+            Phase::Warm { again: true, .. } => true,
+            _ => false,
+        };
+        if begin {
+            if self.figures.begins >= MAX_BEGINS {
+                self.abandon(reason::STATE_LOST, k, self.figures.begins as f64);
+                return;
+            }
+            if self.figures.begins == 0 {
+                self.figures.begin_seq = k;
+            }
+            self.figures.begins += 1;
+            if self.plan.index as usize > self.next_scheduled {
+                self.next_scheduled = self.plan.index as usize;
+            }
+            self.phase = Phase::Warm {
+                begin_seq: k,
+                answer_from: if self.plan.import { k + 1 } else { k },
+                good: 0,
+                in_row: 0,
+                again: false,
+            };
+            self.push(Event::Begin { seq: k });
+        }
+    }
+
+    fn candidate_expected(&self) -> bool {
+        match self.phase {
+            Phase::Warm { answer_from, .. } => self.k >= answer_from,
+            Phase::Confirm { .. } => true,
+            _ => false,
+        }
+    }
+
+    /// A command answering this period (layout checked, `seq == k`): true = the plant's
+    /// usual path takes it.
+    pub fn route(&mut self, c: &ActuatorCommand, taken_ns: u64) -> bool {
+        let id = c.controller_id;
+        if self.is_retired(id) {
+            return false;
+        }
+        let slot = Slot {
+            state: if c.is_valid() {
+                SlotState::Valid
+            } else {
+                SlotState::Invalid
+            },
+            cmd: *c,
+            taken_ns,
+        };
+        match self.phase {
+            Phase::Idle | Phase::Prepared { .. } => {
+                if self.phase != Phase::Idle && id == self.plan.to {
+                    return false; // the candidate has nothing to answer before BEGIN
+                }
+                self.active = Some(id);
+                true
+            }
+            Phase::Warm { .. } => {
+                if id == self.plan.to {
+                    if self.candidate_expected() {
+                        self.to_slot = slot;
+                    }
+                    false
+                } else if id == self.plan.from {
+                    self.from_slot = slot;
+                    true
+                } else {
+                    false
+                }
+            }
+            Phase::Confirm { .. } => {
+                if id == self.plan.to {
+                    self.to_slot = slot;
+                    true
+                } else {
+                    if id == self.plan.from {
+                        self.from_slot = slot;
+                    }
+                    false
+                }
+            }
+        }
+    }
+
+    /// The plant's wait for this period may end: `base` is its own condition (the command
+    /// it applies is in). During a handover it also waits for the other command: the
+    /// candidate's (it is judged every period) and, after the switch, the old one's (the
+    /// fallback) — in realtime only when the new one's is not valid.
+    pub fn settled(&self, base: bool) -> bool {
+        match self.phase {
+            Phase::Idle | Phase::Prepared { .. } => base,
+            Phase::Warm { .. } => {
+                if self.candidate_expected() {
+                    base && self.to_slot.filled()
+                } else {
+                    base
+                }
+            }
+            Phase::Confirm { .. } => {
+                if self.lockstep {
+                    self.to_slot.filled() && self.from_slot.filled()
+                } else {
+                    self.to_slot.state == SlotState::Valid
+                        || (self.to_slot.filled() && self.from_slot.filled())
+                }
+            }
+        }
+    }
+
+    /// End of the wait: judge, switch, fall back; returns trace flag bits
+    /// ([`trace_bits`]) for this period's row.
+    pub fn resolve(&mut self, chosen: &mut Option<ActuatorCommand>, taken_ns: &mut u64) -> u32 {
+        let k = self.k;
+        let mut bits = 0;
+        match self.phase {
+            Phase::Idle | Phase::Prepared { .. } => return 0,
+            Phase::Warm {
+                begin_seq,
+                answer_from,
+                mut good,
+                mut in_row,
+                again,
+            } => {
+                bits |= trace_bits::HANDOVER;
+                if chosen.is_none() {
+                    self.figures.misses_during += 1;
+                }
+                if k < answer_from {
+                    return bits;
+                }
+                match self.to_slot.state {
+                    SlotState::Valid => {
+                        good += 1;
+                        in_row = 0;
+                        if self.from_slot.state == SlotState::Valid {
+                            let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
+                            self.figures.warm_max_diff = self.figures.warm_max_diff.max(d);
+                            if self.plan.expect_identical && rel > BUMPLESS_REL_TOL {
+                                self.abandon(reason::NOT_REPRODUCED, k, rel);
+                                return bits;
+                            }
+                        }
+                    }
+                    SlotState::Invalid => {
+                        self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                        return bits;
+                    }
+                    SlotState::Empty => {
+                        self.figures.candidate_misses += 1;
+                        in_row += 1;
+                        if in_row >= self.plan.max_misses {
+                            self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                            return bits;
+                        }
+                    }
+                }
+                self.phase = if good >= self.plan.warm {
+                    // The switch is named by sequence: the next sample boundary.
+                    Phase::Confirm {
+                        switch_seq: k + 1,
+                        good: 0,
+                        in_row: 0,
+                        drove: false,
+                    }
+                } else {
+                    Phase::Warm {
+                        begin_seq,
+                        answer_from,
+                        good,
+                        in_row,
+                        again,
+                    }
+                };
+            }
+            Phase::Confirm {
+                switch_seq,
+                mut good,
+                mut in_row,
+                mut drove,
+            } => {
+                bits |= trace_bits::HANDOVER;
+                let fallback = |me: &mut Self, chosen: &mut Option<ActuatorCommand>, taken: &mut u64| -> u32 {
+                    if me.from_slot.state == SlotState::Valid {
+                        *chosen = Some(me.from_slot.cmd);
+                        *taken = me.from_slot.taken_ns;
+                        me.figures.fallbacks += 1;
+                        trace_bits::FALLBACK
+                    } else {
+                        0
+                    }
+                };
+                match self.to_slot.state {
+                    SlotState::Valid => {
+                        good += 1;
+                        in_row = 0;
+                        if !drove {
+                            drove = true;
+                            bits |= trace_bits::SWITCH;
+                            self.figures.switch_seq = Some(k);
+                            self.figures.switch_deadline_ns = self.deadline_ns;
+                            if self.from_slot.state == SlotState::Valid {
+                                let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
+                                self.figures.jump = d;
+                                self.figures.jump_rel = rel;
+                            }
+                            self.push(Event::Switched { seq: k });
+                        }
+                    }
+                    SlotState::Invalid => {
+                        bits |= fallback(self, chosen, taken_ns);
+                        if chosen.is_none() {
+                            self.figures.misses_during += 1;
+                        }
+                        self.phase = Phase::Confirm {
+                            switch_seq,
+                            good,
+                            in_row,
+                            drove,
+                        };
+                        self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                        return bits;
+                    }
+                    SlotState::Empty => {
+                        self.figures.candidate_misses += 1;
+                        in_row += 1;
+                        bits |= fallback(self, chosen, taken_ns);
+                        if in_row >= self.plan.max_misses {
+                            if chosen.is_none() {
+                                self.figures.misses_during += 1;
+                            }
+                            self.phase = Phase::Confirm {
+                                switch_seq,
+                                good,
+                                in_row,
+                                drove,
+                            };
+                            self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                            return bits;
+                        }
+                    }
+                }
+                if chosen.is_none() {
+                    self.figures.misses_during += 1;
+                }
+                if good >= self.plan.confirm {
+                    self.figures.end_seq = k;
+                    let from = self.plan.from;
+                    self.retire(from);
+                    self.active = Some(self.plan.to);
+                    self.phase = Phase::Idle;
+                    self.push(Event::Done {
+                        outcome: outcome::CONFIRMED,
+                        reason: reason::NONE,
+                        seq: k,
+                        value: f64::NAN,
+                    });
+                } else {
+                    self.phase = Phase::Confirm {
+                        switch_seq,
+                        good,
+                        in_row,
+                        drove,
+                    };
+                }
+            }
+        }
+        bits
+    }
+
+    fn abandon(&mut self, why: u32, seq: u64, value: f64) {
+        let drove = matches!(self.phase, Phase::Confirm { drove: true, .. });
+        if self.phase == Phase::Idle {
+            return;
+        }
+        self.figures.end_seq = self.k;
+        if self.plan.index as usize > self.next_scheduled {
+            self.next_scheduled = self.plan.index as usize;
+        }
+        let to = self.plan.to;
+        self.retire(to);
+        self.active = Some(self.plan.from);
+        self.phase = Phase::Idle;
+        self.push(Event::Done {
+            outcome: if drove {
+                outcome::ROLLED_BACK
+            } else {
+                outcome::ABANDONED
+            },
+            reason: why,
+            seq,
+            value,
+        });
+    }
+}
+
+/// The plant node's swap ports around a [`Switchboard`].
+pub struct Handover {
+    board: Switchboard,
+    _services: Services,
+    msg_pub: MsgPub,
+    msg_sub: MsgSub,
+    wait_timeout_ns: u64,
+    /// Scheduled swaps the lockstep plant gave up waiting for.
+    pub scheduled_timeouts: u64,
+}
+
+impl Handover {
+    /// Open the group's swap services (created by the launcher).
+    pub fn new(ep: &Endpoint, cfg: &RunConfig) -> Result<Self> {
+        let services = Services::new(ep, false)?;
+        let msg_pub = services.msg_pub()?;
+        let msg_sub = services.msg_sub()?;
+        let scheduled: Vec<u64> = cfg
+            .swap
+            .iter()
+            .filter_map(|s| s.at_s)
+            .map(|t| super::config::at_seq(t, cfg.group.rate_hz))
+            .collect();
+        Ok(Handover {
+            board: Switchboard::new(cfg.group.mode == Mode::Lockstep, &scheduled),
+            _services: services,
+            msg_pub,
+            msg_sub,
+            wait_timeout_ns: ((cfg.group.connect_timeout_s + 5.0) * 1e9) as u64,
+            scheduled_timeouts: 0,
+        })
+    }
+
+    /// The state machine (for the plant's report).
+    pub fn board(&self) -> &Switchboard {
+        &self.board
+    }
+
+    fn drain(&mut self) {
+        while let Ok(Some(m)) = self.msg_sub.receive() {
+            self.board.on_message(&m);
+        }
+    }
+
+    /// Start of period `k` (before its sample is published); see the module docs.
+    pub fn before_sample(&mut self, k: u64, deadline_ns: u64) {
+        self.drain();
+        if self.board.must_wait(k) {
+            let give_up = now_ns() + self.wait_timeout_ns;
+            while self.board.must_wait(k) {
+                if crate::signals::stop_requested() {
+                    break;
+                }
+                if now_ns() > give_up {
+                    self.board.skip_scheduled();
+                    self.scheduled_timeouts += 1;
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_micros(200));
+                self.drain();
+            }
+        }
+        self.board.begin_period(k, deadline_ns);
+        self.flush();
+    }
+
+    /// See [`Switchboard::route`].
+    #[inline]
+    pub fn route(&mut self, c: &ActuatorCommand, taken_ns: u64) -> bool {
+        self.board.route(c, taken_ns)
+    }
+
+    /// See [`Switchboard::settled`].
+    #[inline]
+    pub fn settled(&self, base: bool) -> bool {
+        self.board.settled(base)
+    }
+
+    /// See [`Switchboard::resolve`]; publishes what happened.
+    pub fn resolve(&mut self, chosen: &mut Option<ActuatorCommand>, taken_ns: &mut u64) -> u32 {
+        let bits = self.board.resolve(chosen, taken_ns);
+        self.flush();
+        bits
+    }
+
+    fn flush(&mut self) {
+        for e in self.board.take_events().into_iter().flatten() {
+            let p = *self.board.plan();
+            let f = *self.board.figures();
+            let mut m = SwapMsg::new(match e {
+                Event::Begin { .. } => kind::BEGIN,
+                Event::Switched { .. } => kind::SWITCHED,
+                Event::Done { .. } => kind::DONE,
+            });
+            m.swap_id = p.swap_id;
+            m.from_id = p.from;
+            m.to_id = p.to;
+            m.index = p.index;
+            m.flags = if p.import { mflags::EXPORT } else { 0 }
+                | if p.expect_identical {
+                    mflags::EXPECT_IDENTICAL
+                } else {
+                    0
+                };
+            m.values[value::JUMP] = f.jump;
+            m.values[value::JUMP_REL] = f.jump_rel;
+            m.values[value::WARM_MAX_DIFF] = f.warm_max_diff;
+            m.counts[count::MISSES_DURING] = f.misses_during;
+            m.counts[count::CANDIDATE_MISSES] = f.candidate_misses;
+            m.counts[count::FALLBACKS] = f.fallbacks;
+            m.counts[count::BEGIN_SEQ] = f.begin_seq;
+            m.counts[count::END_SEQ] = f.end_seq;
+            m.counts[count::SWITCH_DEADLINE_NS] = f.switch_deadline_ns;
+            m.counts[count::BEGINS] = f.begins;
+            match e {
+                Event::Begin { seq } | Event::Switched { seq } => m.seq = seq,
+                Event::Done {
+                    outcome,
+                    reason,
+                    seq,
+                    value: v,
+                } => {
+                    m.seq = f.switch_seq.unwrap_or(u64::MAX);
+                    m.code = outcome;
+                    m.reason = reason;
+                    m.counts[count::SEQ] = seq;
+                    m.values[value::VALUE] = v;
+                }
+            }
+            channel::send(&self.msg_pub, &m);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(id: u32, seq: u64, v: f64) -> ActuatorCommand {
+        ActuatorCommand {
+            seq,
+            v,
+            controller_id: id,
+            ..ActuatorCommand::new()
+        }
+    }
+
+    fn plan(import: bool) -> Plan {
+        Plan {
+            swap_id: 7,
+            from: 1,
+            to: 2,
+            import,
+            expect_identical: import,
+            at_seq: 0,
+            index: 0,
+            warm: 3,
+            confirm: 4,
+            max_misses: 2,
+        }
+    }
+
+    /// One period: offer the commands in order, return (applied id, v, bits, events).
+    fn period(
+        sb: &mut Switchboard,
+        k: u64,
+        cmds: &[(u32, f64)],
+    ) -> (Option<u32>, f64, u32, Vec<Event>) {
+        sb.begin_period(k, 1_000 * k);
+        let mut ev: Vec<Event> = sb.take_events().into_iter().flatten().collect();
+        let mut chosen = None;
+        let mut taken = 0;
+        for &(id, v) in cmds {
+            let c = cmd(id, k, v);
+            if sb.route(&c, 5) && c.is_valid() {
+                chosen = Some(c);
+                taken = 5;
+            }
+        }
+        let bits = sb.resolve(&mut chosen, &mut taken);
+        ev.extend(sb.take_events().into_iter().flatten());
+        (chosen.map(|c| c.controller_id), chosen.map_or(f64::NAN, |c| c.v), bits, ev)
+    }
+
+    #[test]
+    fn no_swap_accepts_the_running_controller_and_a_restart() {
+        let mut sb = Switchboard::new(false, &[]);
+        assert_eq!(period(&mut sb, 0, &[(1, 1.0)]).0, Some(1));
+        assert_eq!(period(&mut sb, 1, &[(3, 2.0)]).0, Some(3));
+        assert!(sb.settled(true) && !sb.settled(false));
+    }
+
+    #[test]
+    fn import_swap_verifies_switches_and_confirms() {
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(true));
+        assert_eq!(period(&mut sb, 0, &[(1, 1.0)]).0, Some(1)); // not ready: nothing begins
+        sb.ready(7);
+        let (id, _, bits, ev) = period(&mut sb, 1, &[(1, 1.0)]);
+        assert_eq!((id, ev[0]), (Some(1), Event::Begin { seq: 1 }));
+        assert_ne!(bits & trace_bits::HANDOVER, 0);
+        // The candidate answers from 2 on; three good periods, then the switch at 5.
+        for k in 2..5 {
+            let (id, ..) = period(&mut sb, k, &[(1, k as f64), (2, k as f64)]);
+            assert_eq!(id, Some(1), "the old controller drives during warm-up");
+        }
+        let (id, v, bits, ev) = period(&mut sb, 5, &[(1, 5.0), (2, 5.0)]);
+        assert_eq!((id, v), (Some(2), 5.0));
+        assert_ne!(bits & trace_bits::SWITCH, 0);
+        assert_eq!(ev, vec![Event::Switched { seq: 5 }]);
+        assert_eq!(sb.figures().jump, 0.0);
+        for k in 6..8 {
+            assert_eq!(period(&mut sb, k, &[(2, 1.0), (1, 1.0)]).0, Some(2));
+        }
+        let (_, _, _, ev) = period(&mut sb, 8, &[(2, 1.0), (1, 1.0)]);
+        assert!(matches!(ev[0], Event::Done { outcome: outcome::CONFIRMED, .. }));
+        assert!(!sb.in_handover());
+        // The old one is retired: its late commands are dropped, the new one drives.
+        assert_eq!(period(&mut sb, 9, &[(1, 9.0), (2, 3.0)]).1, 3.0);
+        assert_eq!(sb.figures().misses_during, 0);
+        assert_eq!(sb.figures().switch_seq, Some(5));
+    }
+
+    #[test]
+    fn a_differing_import_is_abandoned_before_it_drives() {
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(true));
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0)]);
+        let (id, _, _, ev) = period(&mut sb, 1, &[(1, 1.0), (2, 1.0 + 1e-6)]);
+        assert_eq!(id, Some(1));
+        assert!(matches!(
+            ev[0],
+            Event::Done { outcome: outcome::ABANDONED, reason: reason::NOT_REPRODUCED, seq: 1, .. }
+        ));
+        // Within 1e-9 relative would have passed.
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(true));
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0)]);
+        let (.., ev) = period(&mut sb, 1, &[(1, 1.0), (2, 1.0 + 1e-12)]);
+        assert!(ev.is_empty());
+    }
+
+    #[test]
+    fn nan_after_the_switch_rolls_back_in_the_same_period() {
+        let mut sb = Switchboard::new(false, &[]);
+        let mut p = plan(false);
+        p.warm = 2;
+        sb.prepare(p);
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.5)]);
+        period(&mut sb, 1, &[(1, 1.0), (2, 1.5)]);
+        let (id, ..) = period(&mut sb, 2, &[(2, 1.5), (1, 1.0)]);
+        assert_eq!(id, Some(2));
+        assert!((sb.figures().jump - 0.5).abs() < 1e-15);
+        let (id, v, bits, ev) = period(&mut sb, 3, &[(2, f64::NAN), (1, 1.25)]);
+        assert_eq!((id, v), (Some(1), 1.25), "the old command of the same period is applied");
+        assert_ne!(bits & trace_bits::FALLBACK, 0);
+        assert!(matches!(
+            ev[0],
+            Event::Done { outcome: outcome::ROLLED_BACK, reason: reason::INVALID_COMMAND, seq: 3, .. }
+        ));
+        assert_eq!(sb.figures().misses_during, 0);
+        // The abandoned one is dropped from now on.
+        assert_eq!(period(&mut sb, 4, &[(2, 9.0), (1, 1.0)]).1, 1.0);
+    }
+
+    #[test]
+    fn a_silent_candidate_is_abandoned_after_max_misses() {
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(false));
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0)]);
+        let (.., ev) = period(&mut sb, 1, &[(1, 1.0)]);
+        assert!(matches!(
+            ev[0],
+            Event::Done { outcome: outcome::ABANDONED, reason: reason::MISSED_DEADLINES, .. }
+        ));
+        assert_eq!(sb.figures().candidate_misses, 2);
+    }
+
+    #[test]
+    fn a_miss_after_the_switch_is_covered_by_the_old_controller() {
+        let mut sb = Switchboard::new(false, &[]);
+        let mut p = plan(false);
+        p.warm = 1;
+        p.max_misses = 3;
+        sb.prepare(p);
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.0)]);
+        assert_eq!(period(&mut sb, 1, &[(2, 2.0), (1, 1.0)]).0, Some(2));
+        let (id, _, bits, _) = period(&mut sb, 2, &[(1, 1.0)]);
+        assert_eq!(id, Some(1));
+        assert_ne!(bits & trace_bits::FALLBACK, 0);
+        for k in 3..6 {
+            period(&mut sb, k, &[(2, 2.0), (1, 1.0)]);
+        }
+        assert_eq!(sb.active(), Some(2));
+        assert_eq!(sb.figures().fallbacks, 1);
+        assert_eq!(sb.figures().misses_during, 0);
+    }
+
+    #[test]
+    fn lost_state_begins_again_then_gives_up() {
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(true));
+        sb.ready(7);
+        for k in 0..4 {
+            // Each NEED_STATE makes the next period begin again.
+            let (.., ev) = period(&mut sb, k, &[(1, 1.0)]);
+            assert_eq!(ev, vec![Event::Begin { seq: k }]);
+            sb.need_state(7);
+        }
+        let (.., ev) = period(&mut sb, 4, &[(1, 1.0)]);
+        assert!(matches!(ev[0], Event::Done { reason: reason::STATE_LOST, .. }));
+    }
+
+    #[test]
+    fn lockstep_waits_at_a_scheduled_swap_until_its_candidate_is_ready() {
+        let mut sb = Switchboard::new(true, &[5]);
+        assert!(!sb.must_wait(4));
+        assert!(sb.must_wait(5));
+        let mut p = plan(false);
+        p.index = 1;
+        p.at_seq = 5;
+        sb.prepare(p);
+        assert!(sb.must_wait(5));
+        sb.ready(7);
+        assert!(!sb.must_wait(5));
+        let (.., ev) = period(&mut sb, 5, &[(1, 1.0)]);
+        assert_eq!(ev, vec![Event::Begin { seq: 5 }]);
+        assert!(!sb.must_wait(6));
+        // Both commands are awaited in lockstep after the switch.
+        let mut sb = Switchboard::new(true, &[]);
+        let mut p = plan(false);
+        p.warm = 1;
+        sb.prepare(p);
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.0)]);
+        sb.begin_period(1, 0);
+        sb.route(&cmd(2, 1, 1.0), 0);
+        assert!(!sb.settled(true));
+        sb.route(&cmd(1, 1, 1.0), 0);
+        assert!(sb.settled(true));
+    }
+}

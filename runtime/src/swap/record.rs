@@ -1,0 +1,242 @@
+//! The record of the swaps of a run: `summary.json`'s `swaps` array, the marks on the plots and
+//! the swap section of `report.md`.
+//!
+//! ```
+//! use runtime::swap::record::{marks, report_section};
+//! let summary = serde_json::json!({ "rate_hz": 1000.0, "swaps": [
+//!     { "at_seq": 2500, "from": "l1", "to": "l1", "outcome": "confirmed" } ] });
+//! assert_eq!(marks(&summary), vec![2.5]);
+//! assert!(report_section(&summary).contains("| 2500 |"));
+//! ```
+
+use super::config::{HandoverMode, SwapSpec};
+use super::messages::{count, outcome, value, SwapMsg};
+use crate::record::read_trace;
+use anyhow::{Context, Result};
+use controllers::ControllerKind;
+use serde::Serialize;
+use serde_json::Value;
+use std::path::Path;
+
+/// Periods either side of the switch counted in `misses_around_switch` (the issue's "100
+/// periods around the switch").
+pub const AROUND: u64 = 50;
+
+/// One swap, as `summary.json` gives it (the issue's keys first; more may be added).
+#[derive(Debug, Clone, Serialize)]
+pub struct SwapRecord {
+    /// First period the new controller drove (null: it never did).
+    pub at_seq: Option<u64>,
+    /// Kind replaced.
+    pub from: String,
+    /// Kind swapped in.
+    pub to: String,
+    /// Same kind.
+    pub same_kind: bool,
+    /// Request (or scheduled trigger) → the deadline of the first period the new controller
+    /// drove, µs of CLOCK_MONOTONIC (null: no switch).
+    pub handover_us: Option<f64>,
+    /// |v_new − v_old| at that period, V/m: the old controller computed it too.
+    pub jump: Option<f64>,
+    /// Periods without a valid applied command from BEGIN to the end of the handover.
+    pub misses_during: u64,
+    /// `confirmed` | `abandoned` | `rolled_back` | `interrupted`.
+    pub outcome: String,
+    /// Launcher's swap number.
+    pub swap_id: u32,
+    /// `live` (hysteron swap) or `scheduled` ([[swap]]).
+    pub trigger: String,
+    /// Controller instances (the trace's controller_id).
+    pub from_id: u32,
+    /// New instance.
+    pub to_id: u32,
+    /// `import` | `shadow`.
+    pub handover: String,
+    /// `controller.*` overrides of the new controller.
+    pub overrides: Vec<String>,
+    /// `at_seq` in plant time, s.
+    pub at_s: Option<f64>,
+    /// The jump relative to max(|v_new|, |v_old|).
+    pub jump_rel: Option<f64>,
+    /// Largest |v_new − v_old| while the new one warmed up, V/m.
+    pub warm_max_diff: Option<f64>,
+    /// Request → the new process announced itself, µs.
+    pub start_us: Option<f64>,
+    /// Sequence the handover began at (BEGIN).
+    pub begin_seq: Option<u64>,
+    /// Sequence it ended at.
+    pub end_seq: Option<u64>,
+    /// Deadlines the new controller missed (covered by the old one where it could).
+    pub candidate_misses: u64,
+    /// Periods the old controller's command was applied after the switch.
+    pub fallbacks: u64,
+    /// Rows flagged missed within ±AROUND periods of `at_seq` in trace.csv.
+    pub misses_around_switch: Option<u64>,
+    /// Why it was not confirmed.
+    pub reason: String,
+}
+
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+impl SwapRecord {
+    /// A swap whose process could not even be started.
+    pub fn not_started(spec: &SwapSpec, from: ControllerKind, from_id: u32, index: u32, why: String) -> Self {
+        SwapRecord {
+            at_seq: None,
+            from: from.name().into(),
+            to: spec.controller.name().into(),
+            same_kind: from == spec.controller,
+            handover_us: None,
+            jump: None,
+            misses_during: 0,
+            outcome: outcome::label(outcome::ABANDONED).into(),
+            swap_id: 0,
+            trigger: if index > 0 { "scheduled" } else { "live" }.into(),
+            from_id,
+            to_id: 0,
+            handover: match spec.mode(from) {
+                HandoverMode::Import => "import",
+                _ => "shadow",
+            }
+            .into(),
+            overrides: spec.overrides.clone(),
+            at_s: None,
+            jump_rel: None,
+            warm_max_diff: None,
+            start_us: None,
+            begin_seq: None,
+            end_seq: None,
+            candidate_misses: 0,
+            fallbacks: 0,
+            misses_around_switch: None,
+            reason: why,
+        }
+    }
+
+    /// A swap that ran (to any end).
+    #[allow(clippy::too_many_arguments)]
+    pub fn finished(
+        swap_id: u32,
+        spec: &SwapSpec,
+        index: u32,
+        from: (ControllerKind, u32),
+        to: (ControllerKind, u32),
+        mode: HandoverMode,
+        requested_ns: u64,
+        ready_ns: Option<u64>,
+        begin: Option<&SwapMsg>,
+        done: Option<&SwapMsg>,
+        code: u32,
+        reason: String,
+    ) -> Self {
+        let mut r = SwapRecord::not_started(spec, from.0, from.1, index, reason);
+        r.swap_id = swap_id;
+        r.to_id = to.1;
+        r.to = to.0.name().into();
+        r.same_kind = from.0 == to.0;
+        r.handover = if mode == HandoverMode::Import { "import" } else { "shadow" }.into();
+        r.outcome = outcome::label(code).into();
+        r.start_us = ready_ns.map(|t| t.saturating_sub(requested_ns) as f64 / 1e3);
+        r.begin_seq = begin.map(|b| b.seq);
+        if let Some(d) = done {
+            r.begin_seq = Some(d.counts[count::BEGIN_SEQ]).filter(|_| d.counts[count::BEGINS] > 0).or(r.begin_seq);
+            r.end_seq = Some(d.counts[count::END_SEQ]);
+            r.misses_during = d.counts[count::MISSES_DURING];
+            r.candidate_misses = d.counts[count::CANDIDATE_MISSES];
+            r.fallbacks = d.counts[count::FALLBACKS];
+            r.warm_max_diff = finite(d.values[value::WARM_MAX_DIFF]);
+            if d.seq != u64::MAX {
+                r.at_seq = Some(d.seq);
+                r.jump = finite(d.values[value::JUMP]);
+                r.jump_rel = finite(d.values[value::JUMP_REL]);
+                let sw = d.counts[count::SWITCH_DEADLINE_NS];
+                r.handover_us = (sw > 0).then(|| sw.saturating_sub(requested_ns) as f64 / 1e3);
+            }
+        }
+        r
+    }
+}
+
+/// Add `swaps` (with the trace-derived counts) to the summary and rewrite `summary.json`.
+pub fn attach(out: &Path, summary: &mut Value, records: &[SwapRecord]) -> Result<()> {
+    let rate = summary["rate_hz"].as_f64().unwrap_or(1.0);
+    let mut records = records.to_vec();
+    let windows: Vec<Option<(u64, u64)>> = records
+        .iter()
+        .map(|r| r.at_seq.map(|s| (s.saturating_sub(AROUND), s + AROUND)))
+        .collect();
+    let mut counts = vec![0u64; records.len()];
+    if windows.iter().any(|w| w.is_some()) {
+        read_trace(&out.join("trace.csv"), |row| {
+            if !row.missed {
+                return;
+            }
+            for (i, w) in windows.iter().enumerate() {
+                if let Some((a, b)) = w {
+                    if row.seq >= *a && row.seq < *b {
+                        counts[i] += 1;
+                    }
+                }
+            }
+        })?;
+    }
+    for (i, r) in records.iter_mut().enumerate() {
+        r.at_s = r.at_seq.map(|s| s as f64 / rate);
+        r.misses_around_switch = windows[i].map(|_| counts[i]);
+    }
+    summary["swaps"] = serde_json::to_value(&records)?;
+    let path = out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(summary)?)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Plant times of the switches, for the vertical marks on the plots.
+pub fn marks(summary: &Value) -> Vec<f64> {
+    let rate = summary["rate_hz"].as_f64().unwrap_or(1.0);
+    summary["swaps"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|s| s["at_seq"].as_u64())
+                .map(|s| s as f64 / rate)
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The `## Swaps` section of report.md (empty without swaps).
+pub fn report_section(summary: &Value) -> String {
+    let Some(swaps) = summary["swaps"].as_array().filter(|a| !a.is_empty()) else {
+        return String::new();
+    };
+    let cell = |v: &Value| match v {
+        Value::Null => "–".to_string(),
+        Value::String(s) => s.clone(),
+        Value::Number(n) => match n.as_f64() {
+            Some(x) if !n.is_u64() => format!("{x:.4e}"),
+            _ => n.to_string(),
+        },
+        other => other.to_string(),
+    };
+    let mut md = String::from(
+        "\n## Swaps\n\n| at seq | from → to | handover | handover µs | jump (V/m) | misses during | outcome | reason |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for s in swaps {
+        md.push_str(&format!(
+            "| {} | {} → {} | {} | {} | {} | {} | {} | {} |\n",
+            cell(&s["at_seq"]),
+            cell(&s["from"]),
+            cell(&s["to"]),
+            cell(&s["handover"]),
+            cell(&s["handover_us"]),
+            cell(&s["jump"]),
+            cell(&s["misses_during"]),
+            cell(&s["outcome"]),
+            cell(&s["reason"]).replace('|', "/"),
+        ));
+    }
+    md.push_str("\nEach switch is marked by a vertical line in the plots (with the restarts).\n");
+    md
+}

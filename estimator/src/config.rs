@@ -88,6 +88,9 @@ fn yes() -> bool {
 fn one() -> u32 {
     1
 }
+fn one_usize() -> usize {
+    1
+}
 fn default_gain() -> f64 {
     0.5
 }
@@ -137,6 +140,11 @@ pub struct EstimatorConfig {
     /// |e| at or below this (output unit) causes no update: a dead zone against sensor noise.
     #[serde(default)]
     pub dead_zone: f64,
+    /// HEM steps per sample, each of dt/substeps. Only the thermal kernel depends on the step
+    /// (its dipole fractions relax over time): give it the plant's `plant.substeps` so the
+    /// estimator's model steps like the true actuator. The rate-independent kernels ignore it.
+    #[serde(default = "one_usize")]
+    pub substeps: usize,
     #[serde(default)]
     pub bounds: BoundsConfig,
     /// Θ̂(0). Absent: the model's own `density.coefficients`.
@@ -160,6 +168,7 @@ impl Default for EstimatorConfig {
             regularization: default_regularization(),
             max_step: default_max_step(),
             dead_zone: 0.0,
+            substeps: 1,
             bounds: BoundsConfig::default(),
             initial_coefficients: None,
             model: None,
@@ -237,6 +246,14 @@ impl EstimatorConfig {
                 "regularization",
                 self.regularization,
                 "ρ (δ = ρ·|φ_sat|² added to φᵀφ) must be finite and ≥ 0; 0 (the default) is the seed's (6.8)",
+            ));
+        }
+        if self.substeps == 0 || self.substeps > 10_000 {
+            return Err(ParamError::new(
+                "substeps",
+                self.substeps,
+                "HEM steps per sample must be 1 to 10000 (the plant's plant.substeps for the \
+                 thermal kernel, 1 otherwise)",
             ));
         }
         if !(self.max_step.is_finite() && self.max_step > 0.0) {
@@ -402,6 +419,7 @@ mod tests {
             ("regularization = -1.0", "regularization"),
             ("dead_zone = -1.0", "dead_zone"),
             ("max_step = 0.0", "max_step"),
+            ("substeps = 0", "substeps"),
         ];
         for (src, key) in cases {
             let e = parse(src).validate_at("estimator").unwrap_err();

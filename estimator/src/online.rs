@@ -45,7 +45,7 @@
 
 use plant::actuator::HysteresisActuator;
 use plant::hem::DensityParams;
-use plant::{ActuatorParams, InitialState, ParamError};
+use plant::{ActuatorParams, InitialState, KernelKind, ParamError};
 
 use crate::config::{EstimateKind, EstimatorConfig};
 use crate::gradient::{capped_gradient_step, linear_prediction, Bounds};
@@ -99,6 +99,8 @@ pub struct Estimator {
     publish_every: u64,
     apply_delay: u64,
     regularization: f64,
+    /// HEM steps per sample (1 unless the kernel is thermal).
+    substeps: usize,
     /// Absolute step cap: max_step·Σ|Θ̂(0)|.
     max_step: f64,
     dead_zone: f64,
@@ -223,6 +225,11 @@ impl Estimator {
             apply_delay: cfg.apply_delay,
             regularization: cfg.regularization,
             max_step: cfg.max_step * coefficient_scale(&c0),
+            substeps: if params.kernel == KernelKind::Thermal {
+                cfg.substeps
+            } else {
+                1
+            },
             dead_zone: cfg.dead_zone,
             kind: cfg.estimate,
             law,
@@ -383,7 +390,11 @@ impl Estimator {
 
     /// Advances the model(s) with the field and fills φ; returns û. None if the model refused.
     fn predict(&mut self, field_v: f64, dt: f64) -> Option<f64> {
-        let u_model = self.model.forward(field_v, dt).ok()?;
+        let h = dt / self.substeps as f64;
+        let mut u_model = 0.0;
+        for _ in 0..self.substeps {
+            u_model = self.model.forward(field_v, h).ok()?;
+        }
         let p_model = self.model.hem().polarization();
         self.model.hem().galerkin_regressor(&mut self.p_regressor);
         match &mut self.joint {
@@ -395,7 +406,9 @@ impl Estimator {
                 Some(u_model)
             }
             Some(j) => {
-                j.twin.forward(field_v, dt).ok()?;
+                for _ in 0..self.substeps {
+                    j.twin.forward(field_v, h).ok()?;
+                }
                 j.twin.hem().galerkin_regressor(&mut j.twin_regressor);
                 let n = self.n;
                 for a in 0..n {

@@ -77,6 +77,8 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         .notifier_builder()
         .create()
         .map_err(|e| anyhow!("ready notifier: {e:?}"))?;
+    // Live swap (issue 8): state export/import, candidate gating; before the real-time set-up.
+    let mut swap = crate::swap::controller::ControllerSide::new(&ep, cfg, &*law, args.instance)?;
     let rt_outcome = rt::apply(
         "controller",
         &RtRequest {
@@ -88,6 +90,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     ready
         .notify_with_custom_event_id(iceoryx2::prelude::EventId::new(Role::Controller.ready_id()))
         .map_err(|e| anyhow!("ready: {e:?}"))?;
+    swap.announce();
 
     let strategy = g.wake.strategy();
     let realtime = g.mode == crate::config::group::Mode::Realtime;
@@ -136,6 +139,13 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
             );
         }
 
+        // A swap candidate imports the running controller's state here (before the updates
+        // due at this sample, which the exporter has not applied yet) or sits this one out.
+        let gate = swap.gate(&mut *law, &s);
+        if let crate::swap::controller::Gate::Answer { parameter_version: Some(v) } = gate {
+            parameter_version = v;
+        }
+
         // Estimator updates: queue them, apply those due at this sample boundary in order.
         while let Ok(Some(p)) = params_sub.receive() {
             if p.coefficients().is_none() || p.len == 0 || p.version <= parameter_version {
@@ -150,9 +160,10 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         }
         let mut i = 0;
         while i < n_pending {
-            if pending[i].effective_seq <= s.seq {
+            // Versions at or below the one in use came with an imported state: drop them.
+            if pending[i].effective_seq <= s.seq || pending[i].version <= parameter_version {
                 let p = pending[i];
-                if let Some(c) = p.coefficients() {
+                if let Some(c) = p.coefficients().filter(|_| p.version > parameter_version) {
                     match law.apply_parameters(c) {
                         Ok(()) => {
                             parameter_version = p.version;
@@ -168,7 +179,13 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
             }
         }
 
-        let c = law.step(&Observation {
+        if gate == crate::swap::controller::Gate::Skip {
+            if s.flags & sensor_flags::LAST != 0 {
+                break;
+            }
+            continue;
+        }
+        let mut c = law.step(&Observation {
             seq: s.seq,
             t: s.t,
             r: s.r,
@@ -176,6 +193,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
             ydot: s.ydot,
             u_measured: s.u_measured,
         });
+        swap.after_step(&*law, &s, &mut c, parameter_version);
         let cmd = ActuatorCommand {
             seq: s.seq,
             v: c.v,

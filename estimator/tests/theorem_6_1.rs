@@ -201,3 +201,59 @@ fn the_model_output_is_linear_in_the_coefficients() {
         }
     }
 }
+
+#[test]
+fn the_thermal_kernel_is_linear_in_the_coefficients_too() {
+    // dipole fractions relax over time but never depend on Θ, so (6.8) applies unchanged; the
+    // estimator steps its model with the plant's substeps. The thermal loop is smooth and its
+    // three regressors nearly collinear, so the error falls slowly; what Theorem 6.1 promises
+    // is checked: P = Θᵀφ exactly, ε never rises, the error falls.
+    let thermal = |c: &[f64]| {
+        let mut p = galerkin("relaxation_free", c, 3, 1, 8);
+        p.kernel = plant::KernelKind::Thermal;
+        p.thermal = Some(toml::from_str("relaxation_time = 1e-3\nwell_spread = 5e-4").unwrap());
+        p
+    };
+    let substeps = 4;
+    let h = DT / substeps as f64;
+    let mut truth = HysteresisActuator::new(&thermal(&TRUTH)).unwrap();
+    let mut other = HysteresisActuator::new(&thermal(&[1.0, 1.0, 1.0])).unwrap();
+    let cfg = EstimatorConfig {
+        gain: 1.0,
+        substeps,
+        max_step: 1e9,
+        model: Some(thermal(&GUESS)),
+        ..Default::default()
+    };
+    let mut est = Estimator::new(&cfg, None).unwrap();
+    let mut input = TurningPoints::new(7, 1.8e6);
+    let n = 20_000;
+    let mut rms = TenthsRms::new(n);
+    let (mut pa, mut pb) = ([0.0; 3], [0.0; 3]);
+    let mut eps = parameter_error_sq(est.coefficients(), &TRUTH);
+    let eps0 = eps;
+    for _ in 0..n {
+        let v = input.next_field();
+        let mut u = 0.0;
+        for _ in 0..substeps {
+            u = truth.forward(v, h).unwrap();
+            other.forward(v, h).unwrap();
+        }
+        truth.hem().galerkin_regressor(&mut pa);
+        other.hem().galerkin_regressor(&mut pb);
+        assert!((linear_prediction(&TRUTH, &pa) - u).abs() <= 1e-15);
+        assert_eq!(pa, pb);
+        est.update(v, u, DT);
+        rms.push(est.last_prediction_error());
+        let next = parameter_error_sq(est.coefficients(), &TRUTH);
+        assert!(next <= eps + 1e-12 * eps0);
+        eps = next;
+    }
+    let (first, last) = (
+        rms.first_tenth_rms().unwrap(),
+        rms.last_tenth_rms().unwrap(),
+    );
+    println!("thermal γ = 1: prediction error RMS first tenth {first:.3e}, last tenth {last:.3e}; ε {eps0:.3e} → {eps:.3e}");
+    assert!(last < 0.5 * first);
+    assert!(eps < eps0);
+}

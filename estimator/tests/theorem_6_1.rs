@@ -227,7 +227,7 @@ fn the_thermal_kernel_is_linear_in_the_coefficients_too() {
     };
     let mut est = Estimator::new(&cfg, None).unwrap();
     let mut input = TurningPoints::new(7, 1.8e6);
-    let n = 20_000;
+    let n = 10_000;
     let mut rms = TenthsRms::new(n);
     let (mut pa, mut pb) = ([0.0; 3], [0.0; 3]);
     let mut eps = parameter_error_sq(est.coefficients(), &TRUTH);

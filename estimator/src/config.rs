@@ -140,6 +140,13 @@ pub struct EstimatorConfig {
     /// |e| at or below this (output unit) causes no update: a dead zone against sensor noise.
     #[serde(default)]
     pub dead_zone: f64,
+    /// Samples after (re)start during which the model is only driven, with no update and no
+    /// publication. A (re)started estimator's model begins in the configured initial state,
+    /// not in the actuator's; the relaxation-free kernels forget their past once the field
+    /// has swept a node's whole switching range (wiping out), so a warm-up of a few periods of
+    /// the reference brings the model back in step before it may teach the inverse filter.
+    #[serde(default)]
+    pub warmup_samples: u64,
     /// HEM steps per sample, each of dt/substeps. Only the thermal kernel depends on the step
     /// (its dipole fractions relax over time): give it the plant's `plant.substeps` so the
     /// estimator's model steps like the true actuator. The rate-independent kernels ignore it.
@@ -169,6 +176,7 @@ impl Default for EstimatorConfig {
             max_step: default_max_step(),
             dead_zone: 0.0,
             substeps: 1,
+            warmup_samples: 0,
             bounds: BoundsConfig::default(),
             initial_coefficients: None,
             model: None,

@@ -101,6 +101,8 @@ pub struct Estimator {
     regularization: f64,
     /// HEM steps per sample (1 unless the kernel is thermal).
     substeps: usize,
+    warmup_samples: u64,
+    version_base: u64,
     /// Absolute step cap: max_step·Σ|Θ̂(0)|.
     max_step: f64,
     dead_zone: f64,
@@ -225,6 +227,8 @@ impl Estimator {
             apply_delay: cfg.apply_delay,
             regularization: cfg.regularization,
             max_step: cfg.max_step * coefficient_scale(&c0),
+            warmup_samples: cfg.warmup_samples,
+            version_base: 0,
             substeps: if params.kernel == KernelKind::Thermal {
                 cfg.substeps
             } else {
@@ -343,6 +347,10 @@ impl Estimator {
         // the a-priori prediction error e(n+1) = û(n+1) − u(n+1) of (6.7), with Θ̂(n)
         let e = prediction - u_measured;
         self.last_error = e;
+        if self.counters.samples <= self.warmup_samples {
+            // the model is still forgetting its initial state (see `warmup_samples`)
+            return None;
+        }
         if !self.counters.samples.is_multiple_of(self.every_n) {
             return None;
         }
@@ -540,7 +548,14 @@ impl Estimator {
 
     /// Version of the last published vector (0 = none published yet).
     pub fn version(&self) -> u64 {
-        self.counters.publications
+        self.version_base + self.counters.publications
+    }
+
+    /// Continue the version numbers after `version` (e.g. the version the controller is using,
+    /// which every sensor sample carries), so a restarted estimator's vectors are newer than
+    /// the ones the controller holds instead of being taken for stale ones.
+    pub fn resume_versions_from(&mut self, version: u64) {
+        self.version_base = version.saturating_sub(self.counters.publications);
     }
 
     pub fn counters(&self) -> EstimatorCounters {

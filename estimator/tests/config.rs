@@ -129,3 +129,19 @@ fn the_model_state_can_be_resynchronized() {
     est.export_model_state(&mut mine);
     assert_eq!(mine, state);
 }
+
+#[test]
+fn warm_up_and_resumed_versions() {
+    let est = drive(&toml::from_str("warmup_samples = 500").unwrap(), 1000);
+    let c = est.counters();
+    assert_eq!(c.samples, 1000);
+    assert!(c.updates <= 500 && c.updates > 0);
+    let mut est = drive(&EstimatorConfig::default(), 0);
+    est.resume_versions_from(553);
+    assert_eq!(est.version(), 553);
+    let mut truth =
+        HysteresisActuator::new(&galerkin("boundary", &[0.6, 0.1, 0.3], 3, 1, 4)).unwrap();
+    let u = truth.forward(2.0e5, 1e-3).unwrap();
+    assert!(est.update(2.0e5, u, 1e-3).is_some());
+    assert_eq!(est.version(), 554);
+}

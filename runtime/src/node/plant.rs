@@ -113,6 +113,8 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         .notifier_builder()
         .create()
         .map_err(|e| anyhow!("ready notifier: {e:?}"))?;
+    // Live swap (issue 8): which controller's command is applied, period by period.
+    let mut handover = crate::swap::plant::Handover::new(&ep, cfg)?;
 
     let rt_outcome = rt::apply(
         "plant",
@@ -188,6 +190,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
             flags |= trace_flags::OVERRUN;
             counters.overruns += 1;
         }
+        handover.before_sample(k, deadline_ns);
         let stamp_ns = now_ns();
         let sample = SensorSample {
             seq: k,
@@ -238,7 +241,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
                             late += 1;
                             continue;
                         }
-                        if c.flags & command_flags::SHADOW != 0 {
+                        if !handover.route(&c, now_ns()) || c.flags & command_flags::SHADOW != 0 {
                             continue;
                         }
                         if c.is_valid() {
@@ -255,11 +258,12 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
                     }
                 }
             }
-            chosen.is_some() || (lockstep && answered_invalid)
+            handover.settled(chosen.is_some() || (lockstep && answered_invalid))
         });
         if let Some(e) = poll_error {
             bail!("command receive: {e:?}");
         }
+        flags |= handover.resolve(&mut chosen, &mut taken_ns);
         if outcome == Waited::Stopped {
             counters.interrupted = true;
         }

@@ -1,5 +1,6 @@
 //! Prints the compute table of one scenario without the rest of the bench:
-//! `cargo run --release -p bench --example compute_table -- configs/l1_cos.toml 20000`
+//! `cargo run --release -p bench --example compute_table -- configs/l1_cos.toml 20000 [FILTER]`
+//! (FILTER: only the variants whose name contains it — handy under `perf record`)
 //! (pinned on core 1, SCHED_FIFO when permitted; no plant load on the other core — use
 //! `hysteron bench` for the full conditions).
 
@@ -13,6 +14,7 @@ fn main() -> anyhow::Result<()> {
         .map(|s| s.parse())
         .transpose()?
         .unwrap_or(20_000);
+    let filter = args.next().unwrap_or_default();
     let table: toml::Table = toml::from_str(&std::fs::read_to_string(&path)?)?;
     let controller: controllers::ControllerConfig = table["controller"].clone().try_into()?;
     let plant: plant::simulator::PlantConfig = table["plant"].clone().try_into()?;
@@ -29,7 +31,10 @@ fn main() -> anyhow::Result<()> {
     println!(
         "| variant | p50 µs | p99 µs | p99.9 µs | max µs | n |\n|---|---:|---:|---:|---:|---:|"
     );
-    for v in variants(&controller, plant.actuator.as_ref())? {
+    for v in variants(&controller, plant.actuator.as_ref())?
+        .into_iter()
+        .filter(|v| v.name.contains(&filter))
+    {
         let s = time_variant(&v, &plant, &reference, &run)?.summary();
         println!(
             "| {} | {:.3} | {:.3} | {:.3} | {:.1} | {} |",

@@ -96,6 +96,16 @@ impl Distribution {
         self.hist.value_at_quantile(q) as f64 / 1000.0
     }
 
+    /// The lower edge of the bucket holding quantile `q`, µs: every recorded value at or above
+    /// it is "at or above the q-quantile" (the quantile itself is reported as the bucket's
+    /// highest equivalent value, which can exceed the raw values in that bucket).
+    pub fn quantile_floor_us(&self, q: f64) -> f64 {
+        if self.hist.is_empty() {
+            return 0.0;
+        }
+        self.hist.lowest_equivalent(self.hist.value_at_quantile(q)) as f64 / 1000.0
+    }
+
     pub fn max_us(&self) -> f64 {
         if self.hist.is_empty() {
             0.0

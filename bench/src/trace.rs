@@ -28,6 +28,60 @@ pub struct LoopTrace {
     pub jitter_source: String,
     /// The controller's own compute inside the loop (`compute_us`), when recorded.
     pub compute: Distribution,
+    /// What the slowest periods had in common (see [`TailAttribution`]).
+    pub tail: Option<TailAttribution>,
+    pub missed_periods: Option<TailAttribution>,
+}
+
+/// Where the time of a set of slow periods went, from their own trace rows (medians, µs): the
+/// plant's wake-up lateness, the controller's compute, and the rest of the sensor→command
+/// latency (transport and the controller's wake-up).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TailAttribution {
+    /// Which rows: `latency >= p99.9` or `missed`.
+    pub selection: String,
+    pub rows: usize,
+    pub latency_us: f64,
+    pub plant_wake_late_us: f64,
+    pub compute_us: f64,
+    pub transport_and_wake_us: f64,
+    /// Share of these rows whose plant woke later than half a period: the timer's fault.
+    pub plant_late_by_half_period: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// (latency, plant wake lateness, compute) of one row, µs; NaN where not recorded.
+type RowTiming = (f64, f64, f64, bool);
+
+fn attribute(rows: &[RowTiming], selection: &str, period_us: f64) -> Option<TailAttribution> {
+    if rows.is_empty() {
+        return None;
+    }
+    let lat: Vec<f64> = rows.iter().map(|r| r.0).collect();
+    let wake: Vec<f64> = rows.iter().map(|r| r.1).collect();
+    let comp: Vec<f64> = rows.iter().map(|r| r.2).collect();
+    let rest: Vec<f64> = rows
+        .iter()
+        .map(|r| r.0 - if r.2.is_finite() { r.2 } else { 0.0 })
+        .collect();
+    let late = rows.iter().filter(|r| r.1 > period_us / 2.0).count();
+    Some(TailAttribution {
+        selection: selection.to_string(),
+        rows: rows.len(),
+        latency_us: median(lat),
+        plant_wake_late_us: median(wake),
+        compute_us: median(comp),
+        transport_and_wake_us: median(rest),
+        plant_late_by_half_period: late as f64 / rows.len() as f64,
+    })
 }
 
 fn column(header: &[&str], name: &str) -> Option<usize> {
@@ -56,7 +110,10 @@ pub fn parse_trace(reader: impl std::io::Read, rate_hz: f64) -> Result<LoopTrace
         jitter: Distribution::new(&format!("{tag} period jitter")),
         jitter_source: String::new(),
         compute: Distribution::new(&format!("{tag} in-loop compute")),
+        tail: None,
+        missed_periods: None,
     };
+    let mut timings: Vec<RowTiming> = Vec::new();
     let period_us = 1e6 / rate_hz;
     let mut last_t: Option<f64> = None;
     for line in lines {
@@ -67,15 +124,25 @@ pub fn parse_trace(reader: impl std::io::Read, rate_hz: f64) -> Result<LoopTrace
         let c: Vec<&str> = line.split(',').collect();
         let num = |i: usize| c.get(i).and_then(|s| s.trim().parse::<f64>().ok());
         out.cycles += 1;
-        if c.get(missed_col)
-            .is_some_and(|s| s.trim() == "1" || s.trim() == "true")
-        {
+        let missed = c
+            .get(missed_col)
+            .is_some_and(|s| s.trim() == "1" || s.trim() == "true");
+        if missed {
             out.misses += 1;
         }
-        if let Some(l) = num(latency_col) {
+        let latency = num(latency_col);
+        if let Some(l) = latency {
             out.latency.record_us(l);
         }
-        if let Some(w) = wake_col.and_then(num) {
+        let wake = wake_col.and_then(num);
+        let compute = compute_col.and_then(num);
+        timings.push((
+            latency.unwrap_or(f64::NAN),
+            wake.unwrap_or(f64::NAN),
+            compute.unwrap_or(f64::NAN),
+            missed,
+        ));
+        if let Some(w) = wake {
             out.jitter.record_us(w);
         } else if let (None, Some(t)) = (wake_col, t_col.and_then(num)) {
             // Without wake-up stamps the only timing left is the plant clock's spacing.
@@ -84,10 +151,21 @@ pub fn parse_trace(reader: impl std::io::Read, rate_hz: f64) -> Result<LoopTrace
             }
             last_t = Some(t);
         }
-        if let Some(x) = compute_col.and_then(num) {
+        if let Some(x) = compute {
             out.compute.record_us(x);
         }
     }
+    if !out.latency.is_empty() {
+        let threshold = out.latency.quantile_floor_us(0.999);
+        let slow: Vec<RowTiming> = timings
+            .iter()
+            .copied()
+            .filter(|r| r.0 >= threshold)
+            .collect();
+        out.tail = attribute(&slow, "latency >= p99.9", period_us);
+    }
+    let missed: Vec<RowTiming> = timings.iter().copied().filter(|r| r.3).collect();
+    out.missed_periods = attribute(&missed, "missed", period_us);
     out.jitter_source = if wake_col.is_some() {
         "the plant's wake-up lateness against its absolute deadline (trace.csv wake_late_us)".into()
     } else {
@@ -158,6 +236,13 @@ mod tests {
         assert_eq!(t.compute.len(), 2);
         assert!((t.latency.max_us() - 30.0).abs() < 0.05);
         assert!(t.jitter_source.contains("wake_late_us"));
+        let tail = t.tail.unwrap();
+        assert_eq!(tail.rows, 1);
+        assert!((tail.latency_us - 30.0).abs() < 1e-9);
+        assert!((tail.transport_and_wake_us - 27.0).abs() < 1e-9);
+        let missed = t.missed_periods.unwrap();
+        assert_eq!(missed.rows, 1);
+        assert!(missed.latency_us.is_nan(), "the missed row has no latency");
     }
 
     #[test]

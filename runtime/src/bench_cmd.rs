@@ -613,6 +613,8 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
         jitter: trace.jitter,
         jitter_source: trace.jitter_source,
         compute: trace.compute,
+        tail: trace.tail,
+        missed_periods: trace.missed_periods,
         misses: trace.misses,
         cpu,
         run_dir: dir,

@@ -65,6 +65,8 @@ pub fn to_json(r: &BenchResults) -> Value {
                 "miss_rate": if l.cycles > 0 { l.misses as f64 / l.cycles as f64 } else { 0.0 },
                 "jitter_source": l.jitter_source,
                 "compute_in_loop_us": p5(&l.compute),
+                "tail_attribution": l.tail,
+                "missed_attribution": l.missed_periods,
                 "wake_mode": l.wake_mode,
                 "samples_lost": l.samples_lost,
                 "cpu_percent": cpu_map(&l.cpu),

@@ -17,7 +17,9 @@ fn sci(x: f64) -> String {
 }
 
 fn f(x: f64) -> String {
-    if x >= 100.0 {
+    if !x.is_finite() {
+        "–".into()
+    } else if x >= 100.0 {
         format!("{x:.0}")
     } else if x >= 10.0 {
         format!("{x:.1}")
@@ -199,6 +201,26 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
         );
         for l in &ran {
             let _ = writeln!(o, "| {} | {} |", l.rate_hz, dist_cells(&l.compute));
+        }
+        let _ = writeln!(
+            o,
+            "\nWhere the time of the slow periods went (medians over those rows, µs):\n\n| rate (Hz) | rows | n | latency | plant wake-up late | compute | transport + controller wake-up | plant > ½ period late |\n|---:|---|---:|---:|---:|---:|---:|---:|"
+        );
+        for l in &ran {
+            for t in l.tail.iter().chain(l.missed_periods.iter()) {
+                let _ = writeln!(
+                    o,
+                    "| {} | {} | {} | {} | {} | {} | {} | {:.0} % |",
+                    l.rate_hz,
+                    t.selection,
+                    t.rows,
+                    f(t.latency_us),
+                    f(t.plant_wake_late_us),
+                    f(t.compute_us),
+                    f(t.transport_and_wake_us),
+                    100.0 * t.plant_late_by_half_period
+                );
+            }
         }
     }
     if !ran.is_empty() {

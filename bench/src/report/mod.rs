@@ -56,6 +56,9 @@ pub struct LoopResult {
     pub jitter_source: String,
     /// The controller's compute inside the loop, as the controller node stamps it.
     pub compute: Distribution,
+    /// Where the time of the slowest 0.1 % of periods, and of the missed ones, went.
+    pub tail: Option<crate::trace::TailAttribution>,
+    pub missed_periods: Option<crate::trace::TailAttribution>,
     pub misses: u64,
     pub cpu: Vec<RoleCpu>,
     pub run_dir: PathBuf,

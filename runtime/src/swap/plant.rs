@@ -493,7 +493,7 @@ impl Switchboard {
     /// The plant's wait for this period may end: `base` is its own condition (the command
     /// it applies is in). During a handover it also waits for the other command: the
     /// candidate's (it is judged every period) and, after the switch, the old one's (the
-    /// fallback) — in realtime only when the new one's is not valid.
+    /// fallback); within the same window, so a missing one costs no deadline.
     pub fn settled(&self, base: bool) -> bool {
         match self.phase {
             Phase::Idle | Phase::Prepared { .. } => base,
@@ -504,14 +504,10 @@ impl Switchboard {
                     base
                 }
             }
-            Phase::Confirm { .. } => {
-                if self.lockstep {
-                    self.to_slot.filled() && self.from_slot.filled()
-                } else {
-                    self.to_slot.state == SlotState::Valid
-                        || (self.to_slot.filled() && self.from_slot.filled())
-                }
-            }
+            // The old controller (higher priority on the shared core) normally answers
+            // first, so waiting for both costs nothing; its command is the fallback, and one
+            // taken later would count as a late command.
+            Phase::Confirm { .. } => self.to_slot.filled() && self.from_slot.filled(),
         }
     }
 

@@ -22,6 +22,12 @@
 //! 5. every `publish_every` updates publishes a new version, which the controller's inverse
 //!    filter applies with `ControlLaw::apply_parameters` `apply_delay` samples later.
 //!
+//! The model must see the same field history as the actuator: it is driven with the applied
+//! field of every sample (also when the output is missing), its state can be imported from
+//! another model on the same grid ([`Estimator::import_model_state`]), and after a (re)start
+//! `warmup_samples` lets it forget its initial state before it may publish;
+//! [`Estimator::resume_versions_from`] keeps version numbers increasing across restarts.
+//!
 //! If the true actuator is this model with some Θ* in the box, e = Θ̃ᵀφ exactly and
 //! ε = |Θ̃|² decreases by γ(2−γ)e²/φᵀφ per step (6.10): for γ ∈ (0, 2) the errors are square
 //! summable and e → 0 (Theorem 6.1); at γ = 2 the step is a reflection that keeps ε (the

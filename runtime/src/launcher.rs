@@ -257,6 +257,8 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     let ep = Endpoint::new(&g.name, Role::Launcher, 0)?;
     let qos = Qos::for_rate(g.rate_hz);
     let svc = create_services(&ep, &qos)?;
+    // Live swap (issue 8): requests, scheduled swaps, candidate processes.
+    let mut swaps = crate::swap::supervisor::Supervisor::new(&ep, loaded, &cfg_path, &out)?;
     let trace_sub = svc
         .trace
         .subscriber_builder()
@@ -374,6 +376,18 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             outcome = Some(Outcome::Interrupted);
             break;
         }
+        if let Some(ctrl) = nodes.iter_mut().find(|n| n.role == Role::Controller) {
+            let alive = ctrl.alive();
+            if let Some(p) = swaps.poll(recorder.seq_end(), ctrl.instance, alive) {
+                // Confirmed: the swapped-in process is the controller now; stop the old one.
+                let old = std::mem::replace(&mut ctrl.child, p.child);
+                ctrl.pids.push(ctrl.child.id());
+                ctrl.instance = p.instance;
+                ctrl.log = p.log;
+                ctrl.exited = None;
+                swaps.retire(old);
+            }
+        }
         for i in 0..nodes.len() {
             if nodes[i].alive() {
                 continue;
@@ -400,8 +414,13 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             }
             let at_seq = recorder.seq_end();
             if n.policy.policy == Policy::OnFailure && n.restarts < n.policy.max {
-                let instance = n.instance + 1;
-                let (child, log) = spawn(n.role, instance, &cfg_path, &out)?;
+                let (instance, node_cfg) = if n.role == Role::Controller {
+                    // Never an instance a swap candidate has; a swapped-in controller restarts as itself.
+                    (swaps.next_instance(n.instance), swaps.config_for_controller(&cfg_path))
+                } else {
+                    (n.instance + 1, cfg_path.as_path())
+                };
+                let (child, log) = spawn(n.role, instance, node_cfg, &out)?;
                 restarts.push(RestartRecord {
                     node: n.role.as_str().to_string(),
                     old_instance: n.instance,
@@ -437,6 +456,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     }
     let outcome = outcome.expect("loop ends with an outcome");
     stop_all(&mut nodes, &trace_sub, Some(&mut recorder));
+    swaps.shutdown();
     let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
     progress.draw(recorder.rows(), 0, total_restarts, true);
     progress.finish();
@@ -460,7 +480,8 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         stale_nodes_removed: cleanup.dead_nodes_removed,
         stale_services_removed: cleanup.services_removed,
     };
-    let summary = summary::write(cfg, &info, &stats, &node_summaries, &restarts)?;
+    let mut summary = summary::write(cfg, &info, &stats, &node_summaries, &restarts)?;
+    crate::swap::record::attach(&out, &mut summary, swaps.records())?;
     if cfg.record.plots {
         summary::write_report(cfg, &out, &summary, &stats, &restarts)?;
     }

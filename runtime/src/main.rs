@@ -50,6 +50,8 @@ enum Cmd {
     },
     /// List running groups and their nodes.
     Status,
+    /// Swap the controller process of a running group live (bumpless, with rollback).
+    Swap(runtime::swap::cli::SwapArgs),
     /// A node process (started by `up`).
     #[command(hide = true)]
     Node(NodeArgs),
@@ -130,6 +132,7 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_CONFIG)
             }
         },
+        Cmd::Swap(args) => ExitCode::from(runtime::swap::cli::run(&args)),
         Cmd::Status => match launcher::status() {
             Ok(s) => {
                 print!("{s}");

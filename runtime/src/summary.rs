@@ -215,7 +215,11 @@ pub fn write_report(
         }
         i += 1;
     })?;
-    let marks: Vec<f64> = restarts.iter().map(|r| r.at_s).collect();
+    let marks: Vec<f64> = restarts
+        .iter()
+        .map(|r| r.at_s)
+        .chain(crate::swap::record::marks(summary))
+        .collect();
     let plots = [
         ("tracking.png", "Output y, desired output ym and reference r"),
         ("tracking_error.png", "Tracking error y − ym"),
@@ -296,6 +300,7 @@ pub fn write_report(
         }
         md.push_str("\nRestarts are marked by vertical lines in the plots.\n");
     }
+    md.push_str(&crate::swap::record::report_section(summary));
     md.push_str("\n## Plots\n\n");
     for (file, title) in plots {
         md.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));

@@ -148,6 +148,23 @@ pub struct PlantConfig {
     pub initial_position: f64,
     #[serde(default)]
     pub initial_velocity: f64,
+    /// `[plant.drift]`: the true density moves during the run (Figure 6.2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drift: Option<DensityDrift>,
+}
+
+/// `[plant.drift]`: the true Galerkin density changes slowly during the run, as it does with
+/// temperature (§6.1, Figure 6.2), so that the online estimator has a moving truth to follow.
+/// Θ(t) = (1 − s(t))·Θ_a + s(t)·Θ_b with s clamped to [0, 1], where Θ_a is
+/// `[plant.actuator.density].coefficients`. The dipole state is kept across the change (the
+/// density weights the same relays; only the weights move), and Θ(t) is set once per period.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DensityDrift {
+    /// Θ_b, the coefficients the density moves to (same length as Θ_a, all ≥ 0).
+    pub coefficients: Vec<f64>,
+    /// s(t), the share of Θ_b at time t (clamped to [0, 1]).
+    pub weight: Signal,
 }
 
 fn default_substeps() -> usize {
@@ -192,6 +209,7 @@ impl Default for PlantConfig {
             u_measurable: true,
             initial_position: 0.0,
             initial_velocity: 0.0,
+            drift: None,
         }
     }
 }
@@ -286,6 +304,9 @@ impl PlantConfig {
                 "give the ramp-to-zero time in seconds (>= 0; 0 = drop the field at once)",
             ));
         }
+        if let Some(drift) = &self.drift {
+            self.validate_drift(drift)?;
+        }
         for (key, v) in [
             ("initial_position", self.initial_position),
             ("initial_velocity", self.initial_velocity),
@@ -295,6 +316,51 @@ impl PlantConfig {
             }
         }
         Ok(())
+    }
+
+    fn validate_drift(&self, drift: &DensityDrift) -> Result<(), ParamError> {
+        let basis_len = match (&self.input, &self.actuator) {
+            (InputPath::Hem, Some(a)) => match &a.density {
+                crate::hem::DensityParams::Galerkin {
+                    coercive_basis,
+                    interaction_basis,
+                    ..
+                } => Some(coercive_basis * interaction_basis),
+                _ => None,
+            },
+            _ => None,
+        };
+        let Some(basis_len) = basis_len else {
+            return Err(err(
+                "drift",
+                "set",
+                "a drift moves Galerkin coefficients: use input = \"hem\" with \
+                 [plant.actuator.density] kind = \"galerkin\", or remove [plant.drift]",
+            ));
+        };
+        if drift.coefficients.len() != basis_len {
+            return Err(err(
+                "drift.coefficients",
+                format!("{} values", drift.coefficients.len()),
+                format!(
+                    "give one target coefficient per basis function ({}, as \
+                     actuator.density.coefficients)",
+                    basis_len
+                ),
+            ));
+        }
+        if let Some(c) = drift
+            .coefficients
+            .iter()
+            .find(|c| !(c.is_finite() && **c >= 0.0))
+        {
+            return Err(err(
+                "drift.coefficients",
+                c,
+                "Galerkin coefficients must be finite and >= 0",
+            ));
+        }
+        drift.weight.validate("drift.weight")
     }
 
     /// The continuous-time state space of the selected structure.
@@ -437,8 +503,17 @@ pub struct PlantSimulator {
     silent: u32,
     safe: bool,
     ramp_per_period: f64,
+    drift: Option<Drift>,
     measurement: Measurement,
     counters: PlantCounters,
+}
+
+/// The running form of `[plant.drift]`, with its buffer preallocated.
+struct Drift {
+    start: Vec<f64>,
+    end: Vec<f64>,
+    weight: Signal,
+    now: Vec<f64>,
 }
 
 impl PlantSimulator {
@@ -495,6 +570,22 @@ impl PlantSimulator {
                 .actuator
                 .as_ref()
                 .is_some_and(|a| a.kernel == KernelKind::Thermal);
+        let drift = match (&cfg.drift, &drive) {
+            (Some(d), Drive::Hem(actuator)) => {
+                let start = actuator
+                    .hem()
+                    .galerkin_coefficients()
+                    .ok_or_else(|| err("drift", "set", "the actuator density is not Galerkin"))?
+                    .to_vec();
+                Some(Drift {
+                    now: start.clone(),
+                    start,
+                    end: d.coefficients.clone(),
+                    weight: d.weight.clone(),
+                })
+            }
+            _ => None,
+        };
         let mut sim = Self {
             period: period_s,
             substeps: cfg.substeps,
@@ -516,6 +607,7 @@ impl PlantSimulator {
             silent: 0,
             safe: false,
             ramp_per_period: 0.0,
+            drift,
             measurement: Measurement {
                 t: 0.0,
                 y: 0.0,
@@ -592,6 +684,7 @@ impl PlantSimulator {
 
     fn integrate_period(&mut self) {
         let t0 = self.k as f64 * self.period;
+        self.apply_drift(t0);
         let mut load_now = self.disturbance.value(t0);
         // The field is held over the period. A relaxation-free kernel answers it at once, so
         // one evaluation covers the period; the thermal kernel relaxes in time and is
@@ -608,6 +701,25 @@ impl PlantSimulator {
             self.plant.step(self.u, load_now, load_next);
             load_now = load_next;
         }
+    }
+
+    /// Moves the true density to Θ(t0) (`[plant.drift]`); no allocation.
+    fn apply_drift(&mut self, t0: f64) {
+        let (Some(drift), Drive::Hem(actuator)) = (&mut self.drift, &mut self.drive) else {
+            return;
+        };
+        let s = drift.weight.value(t0).clamp(0.0, 1.0);
+        for ((now, a), b) in drift.now.iter_mut().zip(&drift.start).zip(&drift.end) {
+            *now = (1.0 - s) * a + s * b;
+        }
+        if actuator.hem_mut().set_galerkin_coefficients(&drift.now).is_err() {
+            self.counters.actuator_errors += 1;
+        }
+    }
+
+    /// The current true Galerkin coefficients (they move under `[plant.drift]`).
+    pub fn true_coefficients(&self) -> Option<&[f64]> {
+        self.actuator().and_then(|a| a.hem().galerkin_coefficients())
     }
 
     /// u for the field held over `dt` (advances the HEM state by dt).

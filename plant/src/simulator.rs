@@ -712,14 +712,19 @@ impl PlantSimulator {
         for ((now, a), b) in drift.now.iter_mut().zip(&drift.start).zip(&drift.end) {
             *now = (1.0 - s) * a + s * b;
         }
-        if actuator.hem_mut().set_galerkin_coefficients(&drift.now).is_err() {
+        if actuator
+            .hem_mut()
+            .set_galerkin_coefficients(&drift.now)
+            .is_err()
+        {
             self.counters.actuator_errors += 1;
         }
     }
 
     /// The current true Galerkin coefficients (they move under `[plant.drift]`).
     pub fn true_coefficients(&self) -> Option<&[f64]> {
-        self.actuator().and_then(|a| a.hem().galerkin_coefficients())
+        self.actuator()
+            .and_then(|a| a.hem().galerkin_coefficients())
     }
 
     /// u for the field held over `dt` (advances the HEM state by dt).

@@ -111,9 +111,15 @@ pub fn descendants(root: u32) -> Vec<ProcStat> {
     out
 }
 
+/// Whether the role of a process is final: the root, or a `node <role>` command line.
+fn is_resolved(pid: u32, root: u32, args: &[String]) -> bool {
+    pid == root || args.iter().any(|a| a == "node")
+}
+
 #[derive(Clone, Debug)]
 struct Track {
     role: String,
+    resolved: bool,
     first_ticks: u64,
     first_at: Instant,
     last_ticks: u64,
@@ -154,13 +160,22 @@ impl TreeSampler {
                             Some(t) => {
                                 t.last_ticks = st.cpu_ticks;
                                 t.last_at = now;
+                                // A child seen between fork and exec still shows its parent's
+                                // command line: look again until it names its role.
+                                if !t.resolved {
+                                    let args = cmdline(st.pid);
+                                    t.role = role_of(st.pid, root, &args, &st.comm);
+                                    t.resolved = is_resolved(st.pid, root, &args);
+                                }
                             }
                             None => {
-                                let role = role_of(st.pid, root, &cmdline(st.pid), &st.comm);
+                                let args = cmdline(st.pid);
+                                let role = role_of(st.pid, root, &args, &st.comm);
                                 tracks.insert(
                                     st.pid,
                                     Track {
                                         role,
+                                        resolved: is_resolved(st.pid, root, &args),
                                         first_ticks: st.cpu_ticks,
                                         first_at: now,
                                         last_ticks: st.cpu_ticks,

@@ -132,6 +132,8 @@ struct Plan {
     mlockall: bool,
     wake: WakeMode,
     wake_kind: WakeKind,
+    /// `group.command_window`: the fraction of the period the plant waits for the command.
+    command_window: f64,
     exe: PathBuf,
 }
 
@@ -201,6 +203,7 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
             },
         },
         wake_kind: wake_cfg.strategy,
+        command_window: cfg.group.command_window,
         exe: std::env::current_exe().context("finding the hysteron executable")?,
     };
 
@@ -214,6 +217,7 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
         results.config += &format!(" with --set {}", args.sets.join(" --set "));
     }
     results.duration_s = plan.duration_s;
+    results.command_window = plan.command_window;
     say(format!(
         "rates {:?} Hz, {} s per part, {} compute samples per variant, report in {}",
         plan.rates,
@@ -636,21 +640,24 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
     })
 }
 
-/// Largest hybrid spin window and lead, as fractions of the period: a window configured for
-/// 1 kHz (100 µs) is a whole period at 10 kHz, which the config check rightly refuses.
-const MAX_SPIN_OF_PERIOD: f64 = 0.5;
+/// Largest hybrid lead, as a fraction of the period: a lead configured for 1 kHz must not
+/// start the spin a whole period early at 10 kHz.
 const MAX_LEAD_OF_PERIOD: f64 = 0.3;
 
 impl Plan {
     /// The wake-up mode at `rate`: the configured one, with a hybrid window that does not fit
-    /// the period shrunk to fit (and reported).
+    /// the period (the config check refuses a spin of a whole period) shrunk to end where the
+    /// plant stops waiting for the command (its deadline plus `group.command_window`): a sample
+    /// later than that is a miss however the controller wakes.
     fn wake_at(&self, rate: f64) -> WakeMode {
         match self.wake {
             WakeMode::Hybrid { lead_ns, spin_ns } => {
                 let period_ns = 1e9 / rate;
+                let lead = lead_ns.min((MAX_LEAD_OF_PERIOD * period_ns) as u64);
+                let window = (self.command_window * period_ns) as u64;
                 WakeMode::Hybrid {
-                    lead_ns: lead_ns.min((MAX_LEAD_OF_PERIOD * period_ns) as u64),
-                    spin_ns: spin_ns.min((MAX_SPIN_OF_PERIOD * period_ns) as u64),
+                    lead_ns: lead,
+                    spin_ns: spin_ns.min(lead + window),
                 }
             }
             other => other,

@@ -90,9 +90,15 @@ pub fn to_json(r: &BenchResults) -> Value {
         .timers
         .iter()
         .map(|t| {
+            let (threshold_us, late) = r.timer_late_beyond_window(t.rate_hz).unwrap_or((0.0, 0));
             json!({
                 "rate_hz": t.rate_hz,
                 "wake_latency_us": p5(&t.wake_latency),
+                "late_beyond_command_window": {
+                    "threshold_us": round3(threshold_us),
+                    "count": late,
+                    "rate": if t.cycles > 0 { late as f64 / t.cycles as f64 } else { 0.0 },
+                },
                 "overruns": t.overruns,
                 "overrun_rate": t.overrun_rate(),
                 "cycles": t.cycles,

@@ -204,7 +204,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
         }
         let _ = writeln!(
             o,
-            "\nWhere the time of the slow periods went (medians over those rows, µs):\n\n| rate (Hz) | rows | n | latency | plant wake-up late | compute | transport + controller wake-up | plant > ½ period late |\n|---:|---|---:|---:|---:|---:|---:|---:|"
+            "\nWhere the time of the slow periods went (medians over those rows, µs):\n\n| rate (Hz) | periods | n | latency | plant wake-up late | compute | transport + controller wake-up | plant > ½ period late |\n|---:|---|---:|---:|---:|---:|---:|---:|"
         );
         for l in &ran {
             for t in l.tail.iter().chain(l.missed_periods.iter()) {
@@ -255,23 +255,30 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
     );
     let _ = writeln!(
         o,
-        "| rate (Hz) | cycles | wake p50 | p99 | p99.9 | p99.99 | max | overruns | overrun rate | SCHED_FIFO |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|"
+        "| rate (Hz) | cycles | wake p50 | p99 | p99.9 | p99.99 | max | overruns | overrun rate | later than the command window | rate | SCHED_FIFO |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|"
     );
     for t in &r.timers {
+        let (threshold, late) = r.timer_late_beyond_window(t.rate_hz).unwrap_or((0.0, 0));
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} (> {} µs) | {} | {} |",
             t.rate_hz,
             t.cycles,
             dist_cells(&t.wake_latency),
             t.overruns,
             sci(t.overrun_rate()),
+            late,
+            f(threshold),
+            sci(late as f64 / t.cycles.max(1) as f64),
             t.rt.sched_fifo
         );
     }
     let _ = writeln!(
         o,
-        "\nAn overrun is a wake-up at or after the next deadline."
+        "\nAn overrun is a wake-up at or after the next deadline (cyclictest's sense; the verdict's baseline). \
+         A wake-up later than the command window ({:.0} % of the period) leaves the loop no time to answer: \
+         a plant woken that late misses its period whatever the controller does.",
+        100.0 * r.command_window
     );
 
     let _ = writeln!(

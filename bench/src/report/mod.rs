@@ -108,6 +108,9 @@ pub struct BenchResults {
     pub verdicts: Vec<Verdict>,
     /// Problems that did not stop the run (a part that failed), shown in the reports.
     pub warnings: Vec<String>,
+    /// `group.command_window` of the loop: the plant waits this fraction of a period for the
+    /// command, so a timer wake-up later than it is a period the loop could not have met.
+    pub command_window: f64,
 }
 
 impl BenchResults {
@@ -125,7 +128,18 @@ impl BenchResults {
             ipc_at_rate: Vec::new(),
             verdicts: Vec::new(),
             warnings: Vec::new(),
+            command_window: 0.5,
         }
+    }
+
+    /// Timer wake-ups at `rate_hz` later than the loop's command window: (threshold µs, count).
+    pub fn timer_late_beyond_window(&self, rate_hz: f64) -> Option<(f64, u64)> {
+        let t = self.timer_at(rate_hz)?;
+        let threshold_ns = (self.command_window * t.period_ns as f64) as u64;
+        Some((
+            threshold_ns as f64 / 1000.0,
+            t.wake_latency.count_above_ns(threshold_ns),
+        ))
     }
 
     pub fn timer_at(&self, rate_hz: f64) -> Option<&TimerResult> {

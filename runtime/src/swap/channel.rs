@@ -1,11 +1,19 @@
-//! The swap services of a group: `hysteron/<group>/swap` ([`SwapMsg`], every party) and
-//! `hysteron/<group>/swap_state` ([`StateChunk`], controllers only), sized for the two
-//! controllers of a handover plus stale ports of processes that died, and their clean-up.
+//! The swap services of a group: `hysteron/<group>/swap` ([`SwapMsg`]: launcher, plant,
+//! controllers), `hysteron/<group>/swap_state` ([`StateChunk`], controllers only) and
+//! `hysteron/<group>/swap_request` ([`Exchange`]: launcher and `hysteron swap` commands),
+//! sized for the two controllers of a handover plus stale ports of processes that died, and
+//! their clean-up.
+//!
+//! Sizes matter here: a process maps (and, under `mlockall`, faults in) the data segment of
+//! every publisher it receives from, on its first `receive` after that publisher appeared —
+//! inside the plant's and the controllers' loops. A segment is about payload × subscribers ×
+//! buffer, so the services the loop reads are kept small, and the swap command's traffic goes
+//! to a service the loop never reads.
 //!
 //! The launcher creates them (`create = true`) next to the group's other services; every other
 //! process opens them and must match the creator's layout hash.
 
-use super::messages::{StateChunk, SwapMsg, MAX_CHUNKS};
+use super::messages::{Exchange, StateChunk, SwapMsg, MAX_CHUNKS};
 use crate::samples::Sample;
 use crate::transport::{service_name, Endpoint, PubSub, Svc, PREFIX};
 use anyhow::{anyhow, Result};
@@ -21,13 +29,17 @@ const LAYOUT_KEY: &str = "hysteron.layout";
 
 /// Subscriber buffer of the message service: a swap is a handful of messages and every party
 /// drains at least every few ms.
-pub const MSG_BUFFER: usize = 32;
+pub const MSG_BUFFER: usize = 8;
 
-/// Ports of the message service: launcher, plant, two live controllers, `hysteron swap`
-/// commands, and stale ports of processes killed before their node was cleaned.
-const MSG_PORTS: usize = 12;
+/// Ports of the message service: launcher, plant, two live controllers, and stale ports of
+/// processes killed before their node was cleaned.
+const MSG_PORTS: usize = 6;
 /// Ports of the state service: the two controllers of a handover and stale ones.
-const STATE_PORTS: usize = 6;
+const STATE_PORTS: usize = 4;
+/// Ports of the request service: the launcher and concurrent `hysteron swap` commands.
+const EXCHANGE_PORTS: usize = 10;
+/// Subscriber buffer of the request service.
+const EXCHANGE_BUFFER: usize = 8;
 
 /// The swap message publisher of a process.
 pub type MsgPub = Publisher<Svc, SwapMsg, ()>;
@@ -37,6 +49,10 @@ pub type MsgSub = Subscriber<Svc, SwapMsg, ()>;
 pub type ChunkPub = Publisher<Svc, StateChunk, ()>;
 /// A state-chunk subscriber.
 pub type ChunkSub = Subscriber<Svc, StateChunk, ()>;
+/// A request/result publisher.
+pub type ExchangePub = Publisher<Svc, Exchange, ()>;
+/// A request/result subscriber.
+pub type ExchangeSub = Subscriber<Svc, Exchange, ()>;
 
 fn open_or_create<T: Sample>(
     ep: &Endpoint,
@@ -102,7 +118,7 @@ pub struct Services {
 }
 
 impl Services {
-    /// Create (launcher) or open (every other process).
+    /// Open (plant, controllers) the services of the loop's processes.
     pub fn new(ep: &Endpoint, create: bool) -> Result<Self> {
         Ok(Services {
             msg: open_or_create::<SwapMsg>(ep, create, MSG_PORTS, MSG_BUFFER)?,
@@ -110,9 +126,9 @@ impl Services {
         })
     }
 
-    /// Open only the message service (`hysteron swap`).
-    pub fn open_messages(ep: &Endpoint) -> Result<PubSub<SwapMsg>> {
-        open_or_create::<SwapMsg>(ep, false, MSG_PORTS, MSG_BUFFER)
+    /// The request service (`create`: the launcher; `hysteron swap` opens it).
+    pub fn exchange(ep: &Endpoint, create: bool) -> Result<PubSub<Exchange>> {
+        open_or_create::<Exchange>(ep, create, EXCHANGE_PORTS, EXCHANGE_BUFFER)
     }
 
     /// A message publisher.
@@ -159,9 +175,24 @@ pub fn msg_sub(svc: &PubSub<SwapMsg>) -> Result<MsgSub> {
         .map_err(|e| anyhow!("swap message subscriber: {e:?}"))
 }
 
+/// A publisher on the request service.
+pub fn exchange_pub(svc: &PubSub<Exchange>) -> Result<ExchangePub> {
+    svc.publisher_builder()
+        .create()
+        .map_err(|e| anyhow!("swap request publisher: {e:?}"))
+}
+
+/// A subscriber on the request service.
+pub fn exchange_sub(svc: &PubSub<Exchange>) -> Result<ExchangeSub> {
+    svc.subscriber_builder()
+        .buffer_size(EXCHANGE_BUFFER)
+        .create()
+        .map_err(|e| anyhow!("swap request subscriber: {e:?}"))
+}
+
 /// Send one message; a failure is reported, never fatal to the loop (the protocol's timeouts
 /// cover a lost message).
-pub fn send(p: &MsgPub, m: &SwapMsg) -> bool {
+pub fn send<T: Sample>(p: &Publisher<Svc, T, ()>, m: &T) -> bool {
     match p.loan_uninit() {
         Ok(l) => l.write_payload(*m).send().is_ok(),
         Err(_) => false,
@@ -172,7 +203,7 @@ pub fn send(p: &MsgPub, m: &SwapMsg) -> bool {
 /// group is alive (after [`crate::transport::cleanup_group`] succeeded).
 pub fn remove_stale(ep: &Endpoint) -> usize {
     let mut n = 0;
-    for suffix in [SwapMsg::SERVICE, StateChunk::SERVICE] {
+    for suffix in [SwapMsg::SERVICE, StateChunk::SERVICE, Exchange::SERVICE] {
         if let Ok(name) = service_name(&ep.group, suffix) {
             // SAFETY: no process of this group is alive (the caller checked), so nobody uses it.
             if unsafe {

@@ -8,7 +8,7 @@
 
 use super::channel::{self, Services};
 use super::config::{Fault, HandoverMode, SwapSpec};
-use super::messages::{kind, outcome, SwapMsg};
+use super::messages::{kind, outcome, Exchange};
 use crate::clock::now_ns;
 use crate::samples::Sample;
 use controllers::ControllerKind;
@@ -127,9 +127,9 @@ pub fn run(args: &SwapArgs) -> u8 {
             return EXIT_UNREACHABLE;
         }
     };
-    let ports = Services::open_messages(&ep).and_then(|svc| {
-        let sub = channel::msg_sub(&svc)?;
-        let publ = channel::msg_pub(&svc)?;
+    let ports = Services::exchange(&ep, false).and_then(|svc| {
+        let sub = channel::exchange_sub(&svc)?;
+        let publ = channel::exchange_pub(&svc)?;
         Ok((svc, sub, publ))
     });
     let (_svc, sub, publ) = match ports {
@@ -140,7 +140,7 @@ pub fn run(args: &SwapArgs) -> u8 {
         }
     };
     let request = now_ns() ^ ((std::process::id() as u64) << 40);
-    let mut m = SwapMsg::new(kind::REQUEST);
+    let mut m = Exchange::new(kind::REQUEST);
     m.request = request;
     m.set_text(&text);
     if !channel::send(&publ, &m) {
@@ -186,7 +186,7 @@ pub fn run(args: &SwapArgs) -> u8 {
     }
 }
 
-fn report(args: &SwapArgs, r: &SwapMsg) -> u8 {
+fn report(args: &SwapArgs, r: &Exchange) -> u8 {
     let label = outcome::label(r.code);
     if r.code == outcome::REFUSED {
         eprintln!("hysteron swap: refused: {}", r.text());

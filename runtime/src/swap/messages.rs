@@ -1,9 +1,12 @@
 //! The two sample types of the live swap, exchanged over the group's `swap` and `swap_state`
 //! services (see [`super::channel`]).
 //!
-//! - [`SwapMsg`]: every control and status message of the protocol, broadcast to all parties
-//!   of the group (launcher, plant, controllers, `hysteron swap`); each reads what concerns it
-//!   by [`SwapMsg::kind`] and the ids it carries. Rare (a handful per swap), fixed size.
+//! - [`SwapMsg`]: the control and status messages of the protocol, broadcast to the launcher,
+//!   the plant and the controllers; each reads what concerns it by [`SwapMsg::kind`] and the
+//!   ids it carries. Rare (a handful per swap) and small: the plant and the controllers map
+//!   every peer's publisher segment (and, with `mlockall`, fault it in) inside their loop.
+//! - [`Exchange`]: `hysteron swap` ↔ launcher (request, acceptance, result), on a service of
+//!   its own so a swap command's ports never reach the real-time processes.
 //! - [`StateChunk`]: a slice of a controller's exported state (`ControlLaw::export_state`),
 //!   published by the running controller right after the step named by `BEGIN` and before its
 //!   command for that step, so the candidate has the whole state before the next sample.
@@ -13,18 +16,20 @@
 //!
 //! ```
 //! use runtime::samples::Sample;
-//! use runtime::swap::messages::{kind, SwapMsg};
-//! let mut m = SwapMsg::new(kind::REQUEST);
+//! use runtime::swap::messages::{kind, Exchange, SwapMsg};
+//! let mut m = Exchange::new(kind::REQUEST);
 //! m.set_text("controller = \"l1\"");
 //! assert_eq!(m.text(), "controller = \"l1\"");
-//! assert!(m.layout_ok());
+//! assert!(m.layout_ok() && SwapMsg::new(kind::READY).layout_ok());
 //! ```
 
 use crate::samples::{layout_hash, Sample};
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Bytes of free text a [`SwapMsg`] carries (a request's TOML, a result's JSON, a reason).
-pub const TEXT_BYTES: usize = 3072;
+/// Bytes of free text a [`SwapMsg`] carries (a candidate's reason for giving up).
+pub const TEXT_BYTES: usize = 384;
+/// Bytes of free text an [`Exchange`] carries (a request's TOML, a result's JSON).
+pub const EXCHANGE_TEXT_BYTES: usize = 4096;
 /// Values per [`StateChunk`].
 pub const CHUNK_VALUES: usize = 512;
 /// Chunks one exported state may take; so at most `CHUNK_VALUES * MAX_CHUNKS` values.
@@ -32,7 +37,7 @@ pub const MAX_CHUNKS: usize = 16;
 /// Largest controller state a same-kind handover can carry.
 pub const MAX_STATE_VALUES: usize = CHUNK_VALUES * MAX_CHUNKS;
 
-/// Values of [`SwapMsg::kind`]. Direction in brackets: L launcher, P plant, A running
+/// Values of [`SwapMsg::kind`] and [`Exchange::kind`]. Direction in brackets: L launcher, P plant, A running
 /// controller, B candidate controller, C the `hysteron swap` command.
 pub mod kind {
     /// [C → L] Swap request; `text` = the [`crate::swap::config::SwapSpec`] as TOML.
@@ -182,10 +187,10 @@ pub struct SwapMsg {
     pub max_misses: u32,
     /// Length of `text` in bytes.
     pub text_len: u32,
+    /// Explicit padding.
+    pub reserved: u32,
     /// Sensor sequence the message names.
     pub seq: u64,
-    /// Request id of `hysteron swap` (0: none).
-    pub request: u64,
     /// CLOCK_MONOTONIC time the message was written, ns.
     pub stamp_ns: u64,
     /// Exported state length (READY).
@@ -225,7 +230,7 @@ pub struct StateChunk {
 }
 
 impl Sample for SwapMsg {
-    const LAYOUT_DESCRIPTOR: &'static str = "SwapMsg{layout:u64;kind:u32;swap_id:u32;from_id:u32;to_id:u32;flags:u32;code:u32;reason:u32;index:u32;warm_periods:u32;confirm_periods:u32;max_misses:u32;text_len:u32;seq:u64;request:u64;stamp_ns:u64;state_len:u64;values:[f64;4];counts:[u64;8];text:[u8;3072];}";
+    const LAYOUT_DESCRIPTOR: &'static str = "SwapMsg{layout:u64;kind:u32;swap_id:u32;from_id:u32;to_id:u32;flags:u32;code:u32;reason:u32;index:u32;warm_periods:u32;confirm_periods:u32;max_misses:u32;text_len:u32;reserved:u32;seq:u64;stamp_ns:u64;state_len:u64;values:[f64;4];counts:[u64;8];text:[u8;384];}";
     const LAYOUT_HASH: u64 = layout_hash(
         Self::LAYOUT_DESCRIPTOR,
         core::mem::size_of::<Self>(),
@@ -267,8 +272,8 @@ impl SwapMsg {
             confirm_periods: 0,
             max_misses: 0,
             text_len: 0,
+            reserved: 0,
             seq: 0,
-            request: 0,
             stamp_ns: crate::clock::now_ns(),
             state_len: 0,
             values: [f64::NAN; 4],
@@ -279,18 +284,93 @@ impl SwapMsg {
 
     /// Store `s`, cut at [`TEXT_BYTES`] on a character boundary.
     pub fn set_text(&mut self, s: &str) {
-        let mut n = s.len().min(TEXT_BYTES);
-        while !s.is_char_boundary(n) {
-            n -= 1;
-        }
-        self.text[..n].copy_from_slice(&s.as_bytes()[..n]);
-        self.text_len = n as u32;
+        self.text_len = put_text(&mut self.text, s);
     }
 
     /// The text (empty when malformed).
     pub fn text(&self) -> &str {
-        let n = (self.text_len as usize).min(TEXT_BYTES);
-        std::str::from_utf8(&self.text[..n]).unwrap_or("")
+        get_text(&self.text, self.text_len)
+    }
+}
+
+fn put_text(buf: &mut [u8], s: &str) -> u32 {
+    let mut n = s.len().min(buf.len());
+    while !s.is_char_boundary(n) {
+        n -= 1;
+    }
+    buf[..n].copy_from_slice(&s.as_bytes()[..n]);
+    n as u32
+}
+
+fn get_text(buf: &[u8], len: u32) -> &str {
+    let n = (len as usize).min(buf.len());
+    std::str::from_utf8(&buf[..n]).unwrap_or("")
+}
+
+/// `hysteron swap` ↔ launcher: `REQUEST`, `ACCEPTED`, `RESULT`.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct Exchange {
+    /// Layout hash of the writer.
+    pub layout: u64,
+    /// [`kind::REQUEST`], [`kind::ACCEPTED`] or [`kind::RESULT`].
+    pub kind: u32,
+    /// See [`outcome`] (RESULT).
+    pub code: u32,
+    /// Launcher's swap number (ACCEPTED, RESULT).
+    pub swap_id: u32,
+    /// Instance of the new controller process.
+    pub to_id: u32,
+    /// Request id chosen by `hysteron swap`.
+    pub request: u64,
+    /// CLOCK_MONOTONIC time the message was written, ns.
+    pub stamp_ns: u64,
+    /// Length of `text` in bytes.
+    pub text_len: u32,
+    /// Explicit padding.
+    pub reserved: u32,
+    /// UTF-8 text: the request's TOML, the result's JSON, or why it was refused.
+    pub text: [u8; EXCHANGE_TEXT_BYTES],
+}
+
+impl Sample for Exchange {
+    const LAYOUT_DESCRIPTOR: &'static str = "Exchange{layout:u64;kind:u32;code:u32;swap_id:u32;to_id:u32;request:u64;stamp_ns:u64;text_len:u32;reserved:u32;text:[u8;4096];}";
+    const LAYOUT_HASH: u64 = layout_hash(
+        Self::LAYOUT_DESCRIPTOR,
+        core::mem::size_of::<Self>(),
+        core::mem::align_of::<Self>(),
+    );
+    const SERVICE: &'static str = "swap_request";
+    fn layout(&self) -> u64 {
+        self.layout
+    }
+}
+
+impl Exchange {
+    /// An empty message of `kind`.
+    pub fn new(kind: u32) -> Self {
+        Exchange {
+            layout: Self::LAYOUT_HASH,
+            kind,
+            code: 0,
+            swap_id: 0,
+            to_id: 0,
+            request: 0,
+            stamp_ns: crate::clock::now_ns(),
+            text_len: 0,
+            reserved: 0,
+            text: [0; EXCHANGE_TEXT_BYTES],
+        }
+    }
+
+    /// Store `s`, cut at [`EXCHANGE_TEXT_BYTES`] on a character boundary.
+    pub fn set_text(&mut self, s: &str) {
+        self.text_len = put_text(&mut self.text, s);
+    }
+
+    /// The text (empty when malformed).
+    pub fn text(&self) -> &str {
+        get_text(&self.text, self.text_len)
     }
 }
 
@@ -362,13 +442,14 @@ mod tests {
         };
         assert_eq!(size(SwapMsg::LAYOUT_DESCRIPTOR), core::mem::size_of::<SwapMsg>());
         assert_eq!(size(StateChunk::LAYOUT_DESCRIPTOR), core::mem::size_of::<StateChunk>());
+        assert_eq!(size(Exchange::LAYOUT_DESCRIPTOR), core::mem::size_of::<Exchange>());
         assert_ne!(SwapMsg::LAYOUT_HASH, StateChunk::LAYOUT_HASH);
         assert_ne!(SwapMsg::LAYOUT_HASH, crate::samples::ActuatorCommand::LAYOUT_HASH);
     }
 
     #[test]
     fn text_is_cut_on_a_char_boundary() {
-        let mut m = SwapMsg::new(kind::RESULT);
+        let mut m = SwapMsg::new(kind::FAILED);
         let long = "é".repeat(TEXT_BYTES);
         m.set_text(&long);
         assert!(m.text_len as usize <= TEXT_BYTES);

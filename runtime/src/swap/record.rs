@@ -11,7 +11,6 @@
 
 use super::config::{HandoverMode, SwapSpec};
 use super::messages::{count, outcome, value, SwapMsg};
-use crate::record::read_trace;
 use anyhow::{Context, Result};
 use controllers::ControllerKind;
 use serde::Serialize;
@@ -72,6 +71,12 @@ pub struct SwapRecord {
     pub fallbacks: u64,
     /// Rows flagged missed within ±AROUND periods of `at_seq` in trace.csv.
     pub misses_around_switch: Option<u64>,
+    /// Of those, the ones the baseline timer explains: the plant itself woke more than half
+    /// the command window late in that period or the one before (the controller's wake-up is
+    /// armed from the previous deadline), so no controller could have answered in time.
+    pub timer_misses_around_switch: Option<u64>,
+    /// BEGIN → the first period the new controller drove, µs (warm-up; realtime).
+    pub begin_to_switch_us: Option<f64>,
     /// Why it was not confirmed.
     pub reason: String,
 }
@@ -111,6 +116,8 @@ impl SwapRecord {
             candidate_misses: 0,
             fallbacks: 0,
             misses_around_switch: None,
+            timer_misses_around_switch: None,
+            begin_to_switch_us: None,
             reason: why,
         }
     }
@@ -153,38 +160,73 @@ impl SwapRecord {
                 r.jump_rel = finite(d.values[value::JUMP_REL]);
                 let sw = d.counts[count::SWITCH_DEADLINE_NS];
                 r.handover_us = (sw > 0).then(|| sw.saturating_sub(requested_ns) as f64 / 1e3);
+                r.begin_to_switch_us = begin
+                    .filter(|b| sw > b.stamp_ns)
+                    .map(|b| (sw - b.stamp_ns) as f64 / 1e3);
             }
         }
         r
     }
 }
 
+/// `(seq, missed, wake_late_us)` of every row of a trace.csv.
+pub fn trace_misses(path: &Path) -> Result<Vec<(u64, bool, f64)>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n);
+    let (Some(seq), Some(missed)) = (col("seq"), col("missed")) else {
+        anyhow::bail!("{}: no seq/missed columns", path.display());
+    };
+    let late = col("wake_late_us");
+    Ok(lines
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (
+                c.get(seq).and_then(|s| s.parse().ok()).unwrap_or(0),
+                c.get(missed).is_some_and(|m| *m == "1"),
+                late.and_then(|i| c.get(i)).and_then(|s| s.parse().ok()).unwrap_or(0.0),
+            )
+        })
+        .collect())
+}
+
+/// Misses in `[at − AROUND, at + AROUND)` and how many of them the baseline timer explains
+/// (the plant woke more than `timer_us` late in that period or the previous one).
+pub fn misses_around(rows: &[(u64, bool, f64)], at: u64, timer_us: f64) -> (u64, u64) {
+    let (a, b) = (at.saturating_sub(AROUND), at + AROUND);
+    let late: std::collections::HashSet<u64> =
+        rows.iter().filter(|r| r.2 > timer_us).map(|r| r.0).collect();
+    let mut all = 0;
+    let mut timer = 0;
+    for &(seq, missed, _) in rows.iter().filter(|r| r.0 >= a && r.0 < b) {
+        if missed {
+            all += 1;
+            if late.contains(&seq) || (seq > 0 && late.contains(&(seq - 1))) {
+                timer += 1;
+            }
+        }
+    }
+    (all, timer)
+}
+
 /// Add `swaps` (with the trace-derived counts) to the summary and rewrite `summary.json`.
-pub fn attach(out: &Path, summary: &mut Value, records: &[SwapRecord]) -> Result<()> {
+/// `timer_us`: half the command window, µs (see [`SwapRecord::timer_misses_around_switch`]).
+pub fn attach(out: &Path, summary: &mut Value, records: &[SwapRecord], timer_us: f64) -> Result<()> {
     let rate = summary["rate_hz"].as_f64().unwrap_or(1.0);
     let mut records = records.to_vec();
-    let windows: Vec<Option<(u64, u64)>> = records
-        .iter()
-        .map(|r| r.at_seq.map(|s| (s.saturating_sub(AROUND), s + AROUND)))
-        .collect();
-    let mut counts = vec![0u64; records.len()];
-    if windows.iter().any(|w| w.is_some()) {
-        read_trace(&out.join("trace.csv"), |row| {
-            if !row.missed {
-                return;
-            }
-            for (i, w) in windows.iter().enumerate() {
-                if let Some((a, b)) = w {
-                    if row.seq >= *a && row.seq < *b {
-                        counts[i] += 1;
-                    }
-                }
-            }
-        })?;
-    }
-    for (i, r) in records.iter_mut().enumerate() {
+    let rows = if records.iter().any(|r| r.at_seq.is_some()) {
+        trace_misses(&out.join("trace.csv"))?
+    } else {
+        Vec::new()
+    };
+    for r in records.iter_mut() {
         r.at_s = r.at_seq.map(|s| s as f64 / rate);
-        r.misses_around_switch = windows[i].map(|_| counts[i]);
+        if let Some(at) = r.at_seq {
+            let (all, timer) = misses_around(&rows, at, timer_us);
+            r.misses_around_switch = Some(all);
+            r.timer_misses_around_switch = Some(timer);
+        }
     }
     summary["swaps"] = serde_json::to_value(&records)?;
     let path = out.join("summary.json");

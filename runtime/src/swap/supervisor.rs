@@ -7,10 +7,10 @@
 //! launcher never sits in the loop: every decision at the sample level is the plant's
 //! ([`super::plant`]); the launcher acts on processes and on time-outs.
 
-use super::channel::{self, MsgPub, MsgSub, Services};
+use super::channel::{self, ExchangePub, ExchangeSub, MsgPub, MsgSub, Services};
 use super::config::{candidate_controller, at_seq, HandoverMode, SwapSpec};
 use super::controller::{ENV_FAULT, ENV_LIVE_PRIORITY, ENV_SWAP_ID};
-use super::messages::{count, flags as mflags, kind, outcome, reason, value, SwapMsg};
+use super::messages::{count, flags as mflags, kind, outcome, reason, value, Exchange, SwapMsg};
 use super::record::SwapRecord;
 use crate::clock::now_ns;
 use crate::config::group::Mode;
@@ -61,7 +61,6 @@ struct InFlight {
     instance: u32,
     child: Child,
     log: PathBuf,
-    live_config: PathBuf,
     started: Instant,
     ready_ns: Option<u64>,
     begin: Option<SwapMsg>,
@@ -89,8 +88,11 @@ pub struct Supervisor {
     base_config: PathBuf,
     cfg: RunConfig,
     _services: Services,
+    _exchange: crate::transport::PubSub<Exchange>,
     msg_pub: MsgPub,
     msg_sub: MsgSub,
+    ex_pub: ExchangePub,
+    ex_sub: ExchangeSub,
     active: Active,
     floor: u32,
     next_swap_id: u32,
@@ -134,8 +136,12 @@ impl Supervisor {
     pub fn new(ep: &Endpoint, loaded: &Loaded, base_config: &Path, out: &Path) -> Result<Self> {
         channel::remove_stale(ep);
         let services = Services::new(ep, true)?;
+        let exchange = Services::exchange(ep, true)?;
         let cfg = loaded.config.clone();
         Ok(Supervisor {
+            ex_pub: channel::exchange_pub(&exchange)?,
+            ex_sub: channel::exchange_sub(&exchange)?,
+            _exchange: exchange,
             group: cfg.group.name.clone(),
             out: out.to_path_buf(),
             base_config: base_config.to_path_buf(),
@@ -176,6 +182,13 @@ impl Supervisor {
         &self.records
     }
 
+    /// Add `swaps` to the run's summary (see [`super::record::attach`]) and rewrite it.
+    pub fn attach(&self, out: &Path, summary: &mut serde_json::Value) -> Result<()> {
+        let g = &self.cfg.group;
+        let half_window_us = 0.5 * g.command_window * g.period_s() * 1e6;
+        super::record::attach(out, summary, &self.records, half_window_us)
+    }
+
     /// A swap is running.
     pub fn busy(&self) -> bool {
         self.current.is_some()
@@ -185,13 +198,13 @@ impl Supervisor {
         if request == 0 {
             return;
         }
-        let mut m = SwapMsg::new(kind);
+        let mut m = Exchange::new(kind);
         m.request = request;
         m.code = code;
         m.swap_id = swap_id;
         m.to_id = to_id;
         m.set_text(text);
-        channel::send(&self.msg_pub, &m);
+        channel::send(&self.ex_pub, &m);
     }
 
     fn refuse(&self, request: u64, why: &str) {
@@ -205,6 +218,11 @@ impl Supervisor {
             // Restarted by the supervisor: same kind and config, new instance.
             self.active.instance = controller;
             self.floor = self.floor.max(controller);
+        }
+        while let Ok(Some(m)) = self.ex_sub.receive() {
+            if m.layout_ok() && m.kind == kind::REQUEST {
+                self.take_request(&m);
+            }
         }
         while let Ok(Some(m)) = self.msg_sub.receive() {
             if m.layout_ok() {
@@ -224,7 +242,6 @@ impl Supervisor {
 
     fn on_message(&mut self, m: &SwapMsg) {
         match m.kind {
-            kind::REQUEST => self.take_request(m),
             kind::READY => {
                 if let Some(c) = &mut self.current {
                     if m.swap_id == c.swap_id && m.to_id == c.instance {
@@ -262,7 +279,7 @@ impl Supervisor {
         }
     }
 
-    fn take_request(&mut self, m: &SwapMsg) {
+    fn take_request(&mut self, m: &Exchange) {
         let spec: SwapSpec = match toml::from_str(m.text()) {
             Ok(s) => s,
             Err(e) => {
@@ -356,15 +373,13 @@ impl Supervisor {
             && serde_json::to_value(&controller).ok() == serde_json::to_value(&from.controller).ok();
         let prio = self.cfg.group.scheduling.fifo_priority;
         let mut sets = p.spec.sets();
-        let live_config = self.write_config(swap_id, &sets, "")?;
         // The candidate shares the running controller's core: one priority below it until the
-        // plant confirms, so its start-up never preempts the command that drives.
-        let start_config = if prio > 1 {
+        // plant confirms, so its start-up never preempts the command that drives. (A restart
+        // after the swap uses the config with the run's priority, written at confirmation.)
+        if prio > 1 {
             sets.push(format!("group.scheduling.fifo_priority={}", prio - 1));
-            self.write_config(swap_id, &sets, "-start")?
-        } else {
-            live_config.clone()
-        };
+        }
+        let start_config = self.write_config(swap_id, &sets, "-start")?;
         let instance = self.floor.max(from.instance) + 1;
         self.floor = instance;
         let (child, log) = self.spawn(instance, &start_config, swap_id, &p.spec, prio)?;
@@ -396,7 +411,6 @@ impl Supervisor {
             instance,
             child,
             log,
-            live_config,
             started: Instant::now(),
             ready_ns: None,
             begin: None,
@@ -545,11 +559,15 @@ impl Supervisor {
         self.reply(kind::RESULT, c.pending.request, code, c.swap_id, c.instance, &json);
         self.records.push(rec);
         if code == outcome::CONFIRMED {
+            let restart_config = match self.write_config(c.swap_id, &c.pending.spec.sets(), "") {
+                Ok(p) => Some(p),
+                Err(_) => Some(self.out.join("swaps").join(format!("swap-{}-start.toml", c.swap_id))),
+            };
             self.active = Active {
                 instance: c.instance,
                 kind: c.to_kind,
                 controller: c.controller.clone(),
-                config_path: Some(c.live_config.clone()),
+                config_path: restart_config,
             };
             return Some(Promotion {
                 child: c.child,

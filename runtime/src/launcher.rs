@@ -255,7 +255,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
 
     let cleanup = transport::cleanup_group(&g.name)?;
     let ep = Endpoint::new(&g.name, Role::Launcher, 0)?;
-    let qos = Qos::for_rate(g.rate_hz);
+    let qos = Qos::for_group(g);
     let svc = create_services(&ep, &qos)?;
     // Live swap (issue 8): requests, scheduled swaps, candidate processes.
     let mut swaps = crate::swap::supervisor::Supervisor::new(&ep, loaded, &cfg_path, &out)?;
@@ -348,13 +348,19 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             break;
         }
     }
+    let send_stop = || {
+        let _ = control_pub.send_copy(Control::new(control_kind::STOP));
+        let _ = control_ev.notify();
+    };
     if let Some(why) = start_error {
-        stop_all(&mut nodes, &trace_sub, None);
+        send_stop();
+        stop_all(&mut nodes, &trace_sub, None, &send_stop);
         bail!("{why}");
     }
 
     let rec_path = out.join("trace.csv");
-    let mut recorder = Recorder::create(&rec_path, g.mode == Mode::Realtime)?;
+    let lockstep = g.mode == Mode::Lockstep;
+    let mut recorder = Recorder::create(&rec_path, !lockstep)?;
     control_pub
         .send_copy(Control::new(control_kind::START))
         .map_err(|e| anyhow!("control send: {e:?}"))?;
@@ -368,8 +374,19 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     };
     let mut restarts: Vec<RestartRecord> = Vec::new();
     let mut outcome = None;
+    let mut stop_sent = false;
     while outcome.is_none() {
-        drain(&trace_sub, &mut recorder)?;
+        if drain(&trace_sub, &mut recorder)? > 0 && lockstep {
+            let mut c = Control::new(control_kind::RECORDED);
+            c.at_seq = recorder.seq_end();
+            let _ = control_pub.send_copy(c);
+            let _ = control_ev.notify();
+        }
+        if recorder.saw_last() && !stop_sent {
+            // Every row is here: the plant may release its shared memory and exit.
+            send_stop();
+            stop_sent = true;
+        }
         let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
         progress.draw(recorder.rows(), 0, total_restarts, false);
         if signals::stop_requested() {
@@ -455,7 +472,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         }
     }
     let outcome = outcome.expect("loop ends with an outcome");
-    stop_all(&mut nodes, &trace_sub, Some(&mut recorder));
+    stop_all(&mut nodes, &trace_sub, Some(&mut recorder), &send_stop);
     swaps.shutdown();
     let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
     progress.draw(recorder.rows(), 0, total_restarts, true);
@@ -481,7 +498,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         stale_services_removed: cleanup.services_removed,
     };
     let mut summary = summary::write(cfg, &info, &stats, &node_summaries, &restarts)?;
-    swaps.attach(&out, &mut summary)?;
+    crate::swap::record::attach(&out, &mut summary, swaps.records())?;
     if cfg.record.plots {
         summary::write_report(cfg, &out, &summary, &stats, &restarts)?;
     }
@@ -526,19 +543,29 @@ fn wait_exit(n: &mut NodeProc, timeout: Duration, sub: &TraceSub, rec: &mut Opti
 
 type TraceSub = iceoryx2::port::subscriber::Subscriber<transport::Svc, TraceRow, ()>;
 
-/// Stop in order: the plant first (its last row and report are written), then the rest.
-fn stop_all(nodes: &mut [NodeProc], sub: &TraceSub, mut rec: Option<&mut Recorder>) {
+/// Stop in order: the plant first — it ends its period, publishes the row flagged LAST and
+/// waits; once the recorder has that row the plant is told STOP and exits — then the rest.
+fn stop_all(
+    nodes: &mut [NodeProc],
+    sub: &TraceSub,
+    mut rec: Option<&mut Recorder>,
+    send_stop: &dyn Fn(),
+) {
     for n in nodes.iter_mut().filter(|n| n.role == Role::Plant) {
         n.signal(libc::SIGTERM);
+        let until = Instant::now() + Duration::from_secs(3);
+        while let Some(r) = rec.as_deref_mut() {
+            let _ = drain(sub, r);
+            if r.saw_last() || !n.alive() || Instant::now() > until {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        send_stop();
         wait_exit(n, Duration::from_secs(3), sub, &mut rec);
     }
-    // Rows published just before the plant exited.
     if let Some(r) = rec.as_deref_mut() {
-        let quiet_until = Instant::now() + Duration::from_millis(50);
-        while Instant::now() < quiet_until {
-            let _ = drain(sub, r);
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let _ = drain(sub, r);
     }
     for n in nodes.iter_mut().filter(|n| n.role != Role::Plant) {
         n.signal(libc::SIGTERM);

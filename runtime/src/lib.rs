@@ -3,9 +3,11 @@
 //!
 //! See `ARCHITECTURE.md` at the workspace root for the process and sample map.
 
+pub mod bench_cmd;
 pub mod clock;
 pub mod config;
 pub mod launcher;
+pub mod model_cmd;
 pub mod node;
 pub mod record;
 pub mod report;

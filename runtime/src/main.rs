@@ -52,9 +52,16 @@ enum Cmd {
     Status,
     /// Swap the controller process of a running group live (bumpless, with rollback).
     Swap(runtime::swap::cli::SwapArgs),
+    /// Evaluate or invert the HEM actuator model on a CSV of fields or targets.
+    Model(runtime::model_cmd::ModelArgs),
+    /// Measure compute, timer, IPC and loop latency; write bench.json and bench.md.
+    Bench(runtime::bench_cmd::BenchArgs),
     /// A node process (started by `up`).
     #[command(hide = true)]
     Node(NodeArgs),
+    /// The second process of a bench measurement (started by `bench`).
+    #[command(hide = true, name = "bench-peer")]
+    BenchPeer(runtime::bench_cmd::BenchPeerArgs),
 }
 
 fn main() -> ExitCode {
@@ -140,6 +147,32 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 eprintln!("hysteron: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Cmd::Model(args) => match runtime::model_cmd::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("hysteron model: {e:#}");
+                // An invalid parameter file is a config error, like `check`.
+                if e.downcast_ref::<plant::ParamError>().is_some() {
+                    ExitCode::from(EXIT_CONFIG)
+                } else {
+                    ExitCode::FAILURE
+                }
+            }
+        },
+        Cmd::Bench(args) => match runtime::bench_cmd::run(&args) {
+            Ok(code) => ExitCode::from(code.clamp(0, 255) as u8),
+            Err(e) => {
+                eprintln!("hysteron bench: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Cmd::BenchPeer(args) => match runtime::bench_cmd::run_peer(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("hysteron bench-peer: {e:#}");
                 ExitCode::FAILURE
             }
         },

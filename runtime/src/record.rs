@@ -109,6 +109,11 @@ impl Recorder {
         self.stats.rows
     }
 
+    /// The row flagged LAST has arrived: the plant has published everything.
+    pub fn saw_last(&self) -> bool {
+        self.stats.saw_last
+    }
+
     /// Highest sequence + 1 seen so far.
     pub fn seq_end(&self) -> u64 {
         self.stats.seq_end

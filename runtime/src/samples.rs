@@ -127,8 +127,10 @@ pub mod trace_flags {
 pub mod control_kind {
     /// Start the clock: every node is connected.
     pub const START: u32 = 1;
-    /// Stop after the current period.
+    /// Stop after the current period (or, after the last one, release the trace memory).
     pub const STOP: u32 = 2;
+    /// The recorder has every row below `at_seq` (lockstep flow control).
+    pub const RECORDED: u32 = 3;
 }
 
 sample! {

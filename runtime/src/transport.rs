@@ -86,14 +86,28 @@ pub struct Qos {
     /// Recorder buffer in samples: the launcher runs at normal priority and may be
     /// descheduled; this much slack is kept before a trace row would be overwritten.
     pub trace_buffer: usize,
+    /// Lockstep: the plant never runs more than half the recorder's buffer ahead of what the
+    /// launcher acknowledged (`Control` RECORDED), so no row is lost however fast the loop
+    /// goes. Realtime: the plant never waits for the recorder; an overwritten row is lost and
+    /// counted.
+    pub lossless_trace: bool,
 }
 
 impl Qos {
-    /// Two seconds of trace rows, within [1024, 65536].
+    /// Two seconds of trace rows, within [1024, 65536]; lossy (realtime).
     pub fn for_rate(rate_hz: f64) -> Self {
         let two_seconds = (rate_hz * 2.0).ceil() as usize;
         Qos {
             trace_buffer: two_seconds.clamp(1024, 65_536),
+            lossless_trace: false,
+        }
+    }
+
+    /// The QoS of a group: [`Qos::for_rate`], lossless in lockstep.
+    pub fn for_group(g: &crate::config::group::GroupConfig) -> Self {
+        Qos {
+            lossless_trace: g.mode == crate::config::group::Mode::Lockstep,
+            ..Qos::for_rate(g.rate_hz)
         }
     }
 }
@@ -103,6 +117,7 @@ struct PubSubShape {
     subscribers: usize,
     buffer: usize,
     history: usize,
+    safe_overflow: bool,
 }
 
 /// Sizes: a live swap runs two controllers, and a killed process leaves its port behind
@@ -115,6 +130,7 @@ fn shape<T: Sample>(qos: &Qos) -> PubSubShape {
             subscribers: 8,
             buffer: 4,
             history: 0,
+            safe_overflow: true,
         },
         // controllers (2 live + stale) → plant
         s if s == ActuatorCommand::SERVICE => PubSubShape {
@@ -122,6 +138,7 @@ fn shape<T: Sample>(qos: &Qos) -> PubSubShape {
             subscribers: 2,
             buffer: 8,
             history: 0,
+            safe_overflow: true,
         },
         // estimator → controllers (2) and plant (lockstep pacing); history 1 so a restarted
         // controller starts from the newest coefficients.
@@ -130,18 +147,23 @@ fn shape<T: Sample>(qos: &Qos) -> PubSubShape {
             subscribers: 6,
             buffer: 64,
             history: 1,
+            safe_overflow: true,
         },
         s if s == TraceRow::SERVICE => PubSubShape {
             publishers: 2,
             subscribers: 2,
             buffer: qos.trace_buffer,
             history: 0,
+            // Flow control is ours (see `lossless_trace`): iceoryx2's blocking back-pressure
+            // is not used, so a publisher can never wedge on a slow subscriber.
+            safe_overflow: true,
         },
         s if s == Control::SERVICE => PubSubShape {
             publishers: 2,
             subscribers: 4,
             buffer: 8,
             history: 1,
+            safe_overflow: true,
         },
         other => panic!("no QoS for service {other}"),
     }
@@ -223,7 +245,7 @@ impl Endpoint {
             .max_subscribers(sh.subscribers)
             .subscriber_max_buffer_size(sh.buffer)
             .history_size(sh.history)
-            .enable_safe_overflow(true)
+            .enable_safe_overflow(sh.safe_overflow)
             .max_nodes(16);
         let key = |k: &str| -> Result<AttributeKey> {
             k.try_into()
@@ -318,6 +340,7 @@ fn parse_node_name(name: &str) -> Option<(String, String, u32)> {
 
 /// Every hysteron node on this machine, alive or dead.
 pub fn list_nodes() -> Result<Vec<NodeEntry>> {
+    quiet_iceoryx();
     let mut out = Vec::new();
     Node::<Svc>::list(Config::global_config(), |state| {
         let (view_details, alive) = match &state {

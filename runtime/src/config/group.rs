@@ -173,6 +173,18 @@ impl Default for WakeConfig {
 }
 
 impl WakeConfig {
+    /// Shrink the default lead (≤ period/4) and spin window (≤ period/2) for fast loops; keys
+    /// given explicitly (`*_given`) are left for validation to judge.
+    pub fn fit_defaults_to_period(&mut self, period_us: f64, lead_given: bool, spin_given: bool) {
+        let d = WakeConfig::default();
+        if !lead_given {
+            self.lead_us = d.lead_us.min(period_us / 4.0);
+        }
+        if !spin_given {
+            self.spin_us = d.spin_us.min(period_us / 2.0);
+        }
+    }
+
     /// As a [`WakeStrategy`].
     pub fn strategy(&self) -> WakeStrategy {
         match self.strategy {

@@ -127,7 +127,14 @@ pub fn load(input: &Input, sets: &[String]) -> Result<Loaded, ConfigError> {
         origin: &origin,
         overrides: &overrides,
     };
-    let config: RunConfig = toml::from_str(&resolved).map_err(|e| ctx.serde_error(&e))?;
+    let mut config: RunConfig = toml::from_str(&resolved).map_err(|e| ctx.serde_error(&e))?;
+    // Wake-up windows that were not written scale down with the period (a 10 kHz loop has
+    // 100 µs per period); written ones are checked as written.
+    config.group.wake.fit_defaults_to_period(
+        config.group.period_s() * 1e6,
+        source::has_key(&resolved, "group.wake.lead_us"),
+        source::has_key(&resolved, "group.wake.spin_us"),
+    );
     validate(&config).map_err(|e| ctx.param_error(e))?;
     Ok(Loaded {
         config,
@@ -218,9 +225,12 @@ fn backticked(msg: &str, after: &str) -> Option<String> {
     Some(rest[a..b].to_string())
 }
 
+/// The alternatives serde lists: "expected one of `a`, `b`", "expected `a` or `b`".
 fn expected_list(msg: &str) -> Option<String> {
-    let i = msg.find("expected one of ")? + "expected one of ".len();
-    Some(msg[i..].replace('`', "").trim().to_string())
+    let i = msg.find("expected ")? + "expected ".len();
+    let rest = msg[i..].strip_prefix("one of ").unwrap_or(&msg[i..]);
+    rest.contains('`')
+        .then(|| rest.replace('`', "").trim().to_string())
 }
 
 impl Ctx<'_> {

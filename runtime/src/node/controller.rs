@@ -44,7 +44,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let mut law = controllers::build(&cfg.controller, g.period_s(), &cfg.reference)
         .map_err(|e| anyhow!("{e}"))?;
     let ep = Endpoint::new(&g.name, Role::Controller, args.instance)?;
-    let qos = Qos::for_rate(g.rate_hz);
+    let qos = Qos::for_group(g);
     let sensor_sub = ep
         .pubsub::<SensorSample>(&qos, false)?
         .subscriber_builder()

@@ -52,7 +52,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let lockstep = g.mode == Mode::Lockstep;
     let dt = g.period_s();
     let ep = Endpoint::new(&g.name, Role::Estimator, args.instance)?;
-    let qos = Qos::for_rate(g.rate_hz);
+    let qos = Qos::for_group(g);
     let sensor_sub = ep
         .pubsub::<SensorSample>(&qos, false)?
         .subscriber_builder()

@@ -45,6 +45,8 @@ pub struct PlantNodeCounters {
     pub overruns: u64,
     /// Lockstep: estimator acknowledgements that did not come in time.
     pub estimator_timeouts: u64,
+    /// Lockstep: times the recorder did not catch up within 10 s (rows may be lost).
+    pub recorder_stalls: u64,
     /// The simulator's own counters.
     pub simulator: plant::simulator::PlantCounters,
     /// Stopped by a signal before the configured duration.
@@ -60,7 +62,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let mut sim = PlantSimulator::new(&cfg.plant, g.period_s()).map_err(|e| anyhow!("{e}"))?;
 
     let ep = Endpoint::new(&g.name, Role::Plant, args.instance)?;
-    let qos = Qos::for_rate(g.rate_hz);
+    let qos = Qos::for_group(g);
     let sensor_svc = ep.pubsub::<SensorSample>(&qos, false)?;
     let command_svc = ep.pubsub::<ActuatorCommand>(&qos, false)?;
     let params_svc = ep.pubsub::<ParameterUpdate>(&qos, false)?;
@@ -173,10 +175,25 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let mut last_controller = 0u32;
     let mut last_parameter_version = 0u64;
 
+    // Lockstep flow control: rows the recorder has acknowledged.
+    let mut recorded = 0u64;
+    let ahead_max = (qos.trace_buffer / 2) as u64;
     for k in 0..cycles {
-        if signals::stop_requested() {
-            counters.interrupted = true;
-            break;
+        if qos.lossless_trace && k >= recorded + ahead_max {
+            let until = now_ns() + 10_000_000_000;
+            while k >= recorded + ahead_max && now_ns() < until && !signals::stop_requested() {
+                while let Ok(Some(c)) = control_sub.receive() {
+                    if c.layout_ok() && c.kind == control_kind::RECORDED {
+                        recorded = recorded.max(c.at_seq);
+                    }
+                }
+                if k >= recorded + ahead_max {
+                    let _ = control_ev.timed_wait(|_| {}, Duration::from_millis(5));
+                }
+            }
+            if k >= recorded + ahead_max {
+                counters.recorder_stalls += 1;
+            }
         }
         let (deadline_ns, late_ns) = if lockstep {
             (now_ns(), 0)
@@ -306,7 +323,9 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         if m.safe_state {
             flags |= trace_flags::SAFE_STATE;
         }
-        if last {
+        // The row that ends the record: the last period, or the one in which a stop arrived.
+        counters.interrupted |= signals::stop_requested();
+        if last || counters.interrupted {
             flags |= trace_flags::LAST;
         }
         let mut row = TraceRow {
@@ -354,5 +373,20 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         }
     }
     counters.simulator = sim.counters();
-    write_report(&args.out, "plant", args.instance, rt_outcome, counters)
+    write_report(&args.out, "plant", args.instance, rt_outcome, counters)?;
+    // Rows still in the recorder's queue live in this process's shared memory: stay until the
+    // launcher has them all and says STOP (or 10 s pass, or it is gone).
+    let until = now_ns() + 10_000_000_000;
+    'wait: while now_ns() < until {
+        while let Ok(Some(c)) = control_sub.receive() {
+            if c.layout_ok() && c.kind == control_kind::STOP {
+                break 'wait;
+            }
+        }
+        if std::os::unix::process::parent_id() == 1 {
+            break; // the launcher died
+        }
+        let _ = control_ev.timed_wait(|_| {}, Duration::from_millis(20));
+    }
+    Ok(())
 }

@@ -189,12 +189,19 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
         }
     }
     let ran: Vec<_> = r.loops.iter().filter_map(|l| l.ran()).collect();
-    if let Some(l) = ran.first() {
+    if !ran.is_empty() {
         let _ = writeln!(
             o,
-            "\nLatency: sensor→command as the plant measures it. Jitter: {}. Controller wake-up: {}.",
-            l.jitter_source, l.wake_mode
+            "\nLatency: sensor→command as the plant measures it, over the answered periods (a missed period has none). Jitter: {}.",
+            ran[0].jitter_source
         );
+        for l in &ran {
+            let _ = writeln!(
+                o,
+                "Controller wake-up at {} Hz: {}.  ",
+                l.rate_hz, l.wake_mode
+            );
+        }
         let _ = writeln!(
             o,
             "\n| rate (Hz) | in-loop compute p50 | p99 | p99.9 | p99.99 | max |\n|---:|---:|---:|---:|---:|---:|"

@@ -338,7 +338,14 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
                 .iter()
                 .zip(&connected)
                 .filter(|(_, c)| !**c)
-                .map(|(n, _)| format!("{} (log {}:{})", n.role.as_str(), n.log.display(), log_tail(&n.log, 6)))
+                .map(|(n, _)| {
+                    format!(
+                        "{} (log {}:{})",
+                        n.role.as_str(),
+                        n.log.display(),
+                        log_tail(&n.log, 6)
+                    )
+                })
                 .collect();
             start_error = Some(format!(
                 "not every node connected within {} s (group.connect_timeout_s): {}",
@@ -405,12 +412,11 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
                 swaps.retire(old);
             }
         }
-        for i in 0..nodes.len() {
-            if nodes[i].alive() {
+        for n in nodes.iter_mut() {
+            if n.alive() {
                 continue;
             }
-            let st = nodes[i].exited.expect("exited");
-            let n = &mut nodes[i];
+            let st = n.exited.expect("exited");
             if n.role == Role::Plant {
                 outcome = Some(if st.success() {
                     Outcome::Complete
@@ -433,7 +439,10 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             if n.policy.policy == Policy::OnFailure && n.restarts < n.policy.max {
                 let (instance, node_cfg) = if n.role == Role::Controller {
                     // Never an instance a swap candidate has; a swapped-in controller restarts as itself.
-                    (swaps.next_instance(n.instance), swaps.config_for_controller(&cfg_path))
+                    (
+                        swaps.next_instance(n.instance),
+                        swaps.config_for_controller(&cfg_path),
+                    )
                 } else {
                     (n.instance + 1, cfg_path.as_path())
                 };

@@ -211,12 +211,18 @@ pub fn plot_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Result<()
         .map_err(|e| anyhow!("{e:?}"))?;
     let w = hi_us / bins as f64;
     chart
-        .draw_series(counts.iter().enumerate().filter(|(_, &c)| c > 0).map(|(i, &c)| {
-            Rectangle::new(
-                [(i as f64 * w, 0.8), ((i + 1) as f64 * w, c as f64)],
-                COLORS[0].filled(),
-            )
-        }))
+        .draw_series(
+            counts
+                .iter()
+                .enumerate()
+                .filter(|(_, &c)| c > 0)
+                .map(|(i, &c)| {
+                    Rectangle::new(
+                        [(i as f64 * w, 0.8), ((i + 1) as f64 * w, c as f64)],
+                        COLORS[0].filled(),
+                    )
+                }),
+        )
         .map_err(|e| anyhow!("{e:?}"))?;
     root.present().map_err(|e| anyhow!("{e:?}"))?;
     Ok(())
@@ -244,6 +250,11 @@ mod tests {
         let p = dir.join("hist.png");
         plot_histogram(&p, "latency", &h).unwrap();
         assert!(std::fs::metadata(&p).unwrap().len() > 1000);
-        plot_histogram(&dir.join("empty.png"), "latency", &Histogram::new(3).unwrap()).unwrap();
+        plot_histogram(
+            &dir.join("empty.png"),
+            "latency",
+            &Histogram::new(3).unwrap(),
+        )
+        .unwrap();
     }
 }

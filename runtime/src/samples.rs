@@ -430,7 +430,12 @@ mod tests {
     #[test]
     fn descriptor_names_every_field() {
         let d = SensorSample::LAYOUT_DESCRIPTOR;
-        for f in ["seq:u64", "u_measured:f64", "flags:u32", "controller_id:u32"] {
+        for f in [
+            "seq:u64",
+            "u_measured:f64",
+            "flags:u32",
+            "controller_id:u32",
+        ] {
             assert!(d.contains(f), "{d} lacks {f}");
         }
     }

@@ -202,7 +202,7 @@ pub fn write_report(
     let mut inv = Vec::new();
     let mut i = 0u64;
     read_trace(&out.join("trace.csv"), |r| {
-        if i % stride == 0 {
+        if i.is_multiple_of(stride) {
             s.t.push(r.t);
             s.r.push(r.r);
             s.ym.push(r.ym);
@@ -221,18 +221,64 @@ pub fn write_report(
         .chain(crate::swap::record::marks(summary))
         .collect();
     let plots = [
-        ("tracking.png", "Output y, desired output ym and reference r"),
+        (
+            "tracking.png",
+            "Output y, desired output ym and reference r",
+        ),
         ("tracking_error.png", "Tracking error y − ym"),
-        ("actuator.png", "Desired actuator output u_d and actuator output u"),
+        (
+            "actuator.png",
+            "Desired actuator output u_d and actuator output u",
+        ),
         ("field.png", "Applied field v"),
         ("inversion_error.png", "Inversion error u − u_d"),
         ("latency.png", "Sensor → command latency"),
     ];
-    plot_lines_marked(&out.join(plots[0].0), plots[0].1, "t (s)", "", &s.t, &[("y", &s.y), ("ym", &s.ym), ("r", &s.r)], &marks)?;
-    plot_lines_marked(&out.join(plots[1].0), plots[1].1, "t (s)", "", &s.t, &[("y − ym", &err)], &marks)?;
-    plot_lines_marked(&out.join(plots[2].0), plots[2].1, "t (s)", "", &s.t, &[("u_d", &s.u_d), ("u", &s.u)], &marks)?;
-    plot_lines_marked(&out.join(plots[3].0), plots[3].1, "t (s)", "V/m", &s.t, &[("v", &s.v)], &marks)?;
-    plot_lines_marked(&out.join(plots[4].0), plots[4].1, "t (s)", "", &s.t, &[("u − u_d", &inv)], &marks)?;
+    plot_lines_marked(
+        &out.join(plots[0].0),
+        plots[0].1,
+        "t (s)",
+        "",
+        &s.t,
+        &[("y", &s.y), ("ym", &s.ym), ("r", &s.r)],
+        &marks,
+    )?;
+    plot_lines_marked(
+        &out.join(plots[1].0),
+        plots[1].1,
+        "t (s)",
+        "",
+        &s.t,
+        &[("y − ym", &err)],
+        &marks,
+    )?;
+    plot_lines_marked(
+        &out.join(plots[2].0),
+        plots[2].1,
+        "t (s)",
+        "",
+        &s.t,
+        &[("u_d", &s.u_d), ("u", &s.u)],
+        &marks,
+    )?;
+    plot_lines_marked(
+        &out.join(plots[3].0),
+        plots[3].1,
+        "t (s)",
+        "V/m",
+        &s.t,
+        &[("v", &s.v)],
+        &marks,
+    )?;
+    plot_lines_marked(
+        &out.join(plots[4].0),
+        plots[4].1,
+        "t (s)",
+        "",
+        &s.t,
+        &[("u − u_d", &inv)],
+        &marks,
+    )?;
     plot_histogram(&out.join(plots[5].0), plots[5].1, &stats.latency)?;
 
     let f = |p: &[&str]| {
@@ -269,17 +315,38 @@ pub fn write_report(
     for (label, path) in [
         ("tracking RMSE (y − ym)", &["tracking", "rmse"][..]),
         ("tracking max |y − ym|", &["tracking", "max_abs"]),
-        ("tracking RMSE, last quarter", &["tracking", "rmse_last_quarter"]),
+        (
+            "tracking RMSE, last quarter",
+            &["tracking", "rmse_last_quarter"],
+        ),
         ("inversion RMSE (u − u_d)", &["inversion_error", "rmse"]),
         ("inversion max |u − u_d|", &["inversion_error", "max_abs"]),
         ("deadline misses", &["deadline", "misses"]),
         ("miss rate", &["deadline", "miss_rate"]),
-        ("latency p50 (µs)", &["latency_us", "sensor_to_command", "p50"]),
-        ("latency p99 (µs)", &["latency_us", "sensor_to_command", "p99"]),
-        ("latency p99.9 (µs)", &["latency_us", "sensor_to_command", "p999"]),
-        ("latency p99.99 (µs)", &["latency_us", "sensor_to_command", "p9999"]),
-        ("latency max (µs)", &["latency_us", "sensor_to_command", "max"]),
-        ("timer wake-up p99 (µs, baseline)", &["latency_us", "timer_wake_late", "p99"]),
+        (
+            "latency p50 (µs)",
+            &["latency_us", "sensor_to_command", "p50"],
+        ),
+        (
+            "latency p99 (µs)",
+            &["latency_us", "sensor_to_command", "p99"],
+        ),
+        (
+            "latency p99.9 (µs)",
+            &["latency_us", "sensor_to_command", "p999"],
+        ),
+        (
+            "latency p99.99 (µs)",
+            &["latency_us", "sensor_to_command", "p9999"],
+        ),
+        (
+            "latency max (µs)",
+            &["latency_us", "sensor_to_command", "max"],
+        ),
+        (
+            "timer wake-up p99 (µs, baseline)",
+            &["latency_us", "timer_wake_late", "p99"],
+        ),
         ("samples published", &["samples", "published"]),
         ("samples recorded", &["samples", "recorded"]),
         ("samples lost", &["samples", "lost"]),

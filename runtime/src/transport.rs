@@ -197,7 +197,9 @@ pub const PUBSUB_SERVICES: [&str; 5] = [
 /// `hysteron/<group>/<suffix>`.
 pub fn service_name(group: &str, suffix: &str) -> Result<ServiceName> {
     let s = format!("{PREFIX}/{group}/{suffix}");
-    s.as_str().try_into().map_err(|e| anyhow!("invalid service name {s:?}: {e:?}"))
+    s.as_str()
+        .try_into()
+        .map_err(|e| anyhow!("invalid service name {s:?}: {e:?}"))
 }
 
 /// `hysteron/<group>/<role>/<instance>`; `status` and clean-up parse it back.
@@ -272,22 +274,24 @@ impl Endpoint {
             let verifier = AttributeVerifier::new()
                 .require(&key(LAYOUT_KEY)?, &val(&layout)?)
                 .map_err(|e| anyhow!("{e:?}"))?;
-            builder.open_with_attributes(&verifier).map_err(|e| match e {
-                PublishSubscribeOpenError::IncompatibleAttributes
-                | PublishSubscribeOpenError::IncompatibleTypes => anyhow!(
+            builder
+                .open_with_attributes(&verifier)
+                .map_err(|e| match e {
+                    PublishSubscribeOpenError::IncompatibleAttributes
+                    | PublishSubscribeOpenError::IncompatibleTypes => anyhow!(
                     "sample layout mismatch on {}: this node expects {} (hash {layout}) but the \
                      group was created by a hysteron binary with another layout; rebuild and start \
                      every node from the same binary",
                     name.as_str(),
                     T::LAYOUT_DESCRIPTOR
                 ),
-                PublishSubscribeOpenError::DoesNotExist => anyhow!(
-                    "service {} does not exist: start the group with `hysteron up`, nodes are \
+                    PublishSubscribeOpenError::DoesNotExist => anyhow!(
+                        "service {} does not exist: start the group with `hysteron up`, nodes are \
                      started by the launcher",
-                    name.as_str()
-                ),
-                other => anyhow!("cannot open service {}: {other:?}", name.as_str()),
-            })
+                        name.as_str()
+                    ),
+                    other => anyhow!("cannot open service {}: {other:?}", name.as_str()),
+                })
         }
     }
 
@@ -438,8 +442,8 @@ pub fn cleanup_group(group: &str) -> Result<CleanupReport> {
         );
     }
     // No process of the group is alive: its services are ours to remove.
-    let probe = Endpoint::new(group, Role::Launcher, 0)
-        .context("cannot create a node for the clean-up")?;
+    let probe =
+        Endpoint::new(group, Role::Launcher, 0).context("cannot create a node for the clean-up")?;
     for suffix in PUBSUB_SERVICES {
         let name = service_name(group, suffix)?;
         // SAFETY: no process of this group is alive (checked above), so nobody uses it.
@@ -498,7 +502,12 @@ mod tests {
 
     #[test]
     fn roles_round_trip() {
-        for r in [Role::Launcher, Role::Plant, Role::Controller, Role::Estimator] {
+        for r in [
+            Role::Launcher,
+            Role::Plant,
+            Role::Controller,
+            Role::Estimator,
+        ] {
             assert_eq!(Role::parse(r.as_str()), Some(r));
         }
     }

@@ -18,7 +18,10 @@ fn check_file(path: &Path, sets: &[&str]) -> std::process::Output {
 fn expect_config_error(out: &std::process::Output, key: &str) {
     assert_eq!(out.status.code(), Some(2), "{}", show(out));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(&format!("`{key}`")), "key {key} not named:\n{err}");
+    assert!(
+        err.contains(&format!("`{key}`")),
+        "key {key} not named:\n{err}"
+    );
     assert!(err.contains("fix:"), "no fix given:\n{err}");
 }
 
@@ -28,20 +31,26 @@ fn malformed_overrides_exit_2_naming_the_key() {
     let path = dir.path().join("default.toml");
     std::fs::write(&path, DEFAULT).unwrap();
     let cases: &[(&str, &str)] = &[
-        ("group.rat_hz=1000", "group.rat_hz"),               // unknown key
-        ("group.rate_hz=\"fast\"", "group.rate_hz"),         // wrong type
-        ("group.rate_hz=-5", "group.rate_hz"),               // negative rate
-        ("group.duration_s=0", "group.duration_s"),          // zero duration
-        ("controller.kind=pid", "controller.kind"),          // unknown controller kind
+        ("group.rat_hz=1000", "group.rat_hz"),       // unknown key
+        ("group.rate_hz=\"fast\"", "group.rate_hz"), // wrong type
+        ("group.rate_hz=-5", "group.rate_hz"),       // negative rate
+        ("group.duration_s=0", "group.duration_s"),  // zero duration
+        ("controller.kind=pid", "controller.kind"),  // unknown controller kind
         ("group.cores.controller=4096", "group.cores.controller"), // bad core id
-        ("group.cores.plant=-1", "group.cores.plant"),       // negative core id
-        ("group.mode=fast", "group.mode"),                   // unknown mode
-        ("group.name=a/b", "group.name"),                    // name unusable as a prefix
+        ("group.cores.plant=-1", "group.cores.plant"), // negative core id
+        ("group.mode=fast", "group.mode"),           // unknown mode
+        ("group.name=a/b", "group.name"),            // name unusable as a prefix
         ("plant.silent_periods=-2", "plant.silent_periods"), // wrong sign for an unsigned key
-        ("plant.substeps=0", "plant.substeps"),              // library range check
+        ("plant.substeps=0", "plant.substeps"),      // library range check
         ("group.wake.strategy=sleepy", "group.wake.strategy"),
-        ("group.scheduling.fifo_priority=120", "group.scheduling.fifo_priority"),
-        ("group.restart.controller.policy=always", "group.restart.controller.policy"),
+        (
+            "group.scheduling.fifo_priority=120",
+            "group.scheduling.fifo_priority",
+        ),
+        (
+            "group.restart.controller.policy=always",
+            "group.restart.controller.policy",
+        ),
         ("record.unknown=1", "record.unknown"),
         ("estimator.gain=3", "estimator.gain"),
     ];
@@ -73,7 +82,10 @@ fn malformed_files_exit_2_with_the_line() {
         ),
         // out of range inside a library table
         (
-            DEFAULT.replace("remanence = 0.045            # P_R", "remanence = -1.0 # P_R"),
+            DEFAULT.replace(
+                "remanence = 0.045            # P_R",
+                "remanence = -1.0 # P_R",
+            ),
             "plant.actuator.remanence",
         ),
     ];
@@ -117,8 +129,14 @@ fn syntax_errors_and_up_also_exit_2() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", show(&out));
-    assert!(!dir.path().join("never").exists(), "up created a run folder for a bad config");
-    let out = hysteron().args(["check", "/nonexistent/x.toml"]).output().unwrap();
+    assert!(
+        !dir.path().join("never").exists(),
+        "up created a run folder for a bad config"
+    );
+    let out = hysteron()
+        .args(["check", "/nonexistent/x.toml"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
 

@@ -118,7 +118,12 @@ fn killed_controller_means_safe_state_then_restart() {
     let restarts = s["restarts"].as_array().unwrap();
     assert_eq!(restarts.len(), 1, "{restarts:?}");
     assert_eq!(restarts[0]["node"], "controller");
-    let ctl = s["nodes"].as_array().unwrap().iter().find(|n| n["name"] == "controller").unwrap();
+    let ctl = s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["name"] == "controller")
+        .unwrap();
     assert_eq!(ctl["restarts"], 1);
     assert_ne!(ctl["pids"][0], ctl["pids"][1]);
 
@@ -127,15 +132,27 @@ fn killed_controller_means_safe_state_then_restart() {
     assert!(rows.iter().enumerate().all(|(i, r)| r.0 == i as u64));
     // The outage: the run of misses that ends where the new controller (instance 2) takes
     // over. From its second period on, the plant is in its safe state.
-    let end = rows.iter().position(|r| r.3 == 2).expect("the restarted controller drives");
+    let end = rows
+        .iter()
+        .position(|r| r.3 == 2)
+        .expect("the restarted controller drives");
     let mut start = end;
     while start > 0 && rows[start - 1].1 {
         start -= 1;
     }
-    assert!(end - start >= 3, "a restart takes longer than 3 periods: {start}..{end}");
-    assert!(rows[start + 1].2, "safe state not entered within 2 periods of the outage");
+    assert!(
+        end - start >= 3,
+        "a restart takes longer than 3 periods: {start}..{end}"
+    );
+    assert!(
+        rows[start + 1].2,
+        "safe state not entered within 2 periods of the outage"
+    );
     for r in &rows[start + 1..end] {
-        assert!(r.2, "left the safe state while the controller was silent: {r:?}");
+        assert!(
+            r.2,
+            "left the safe state while the controller was silent: {r:?}"
+        );
     }
     // before the outage the first controller drove
     assert!(rows[..start].iter().all(|r| r.3 == 1 || r.1));
@@ -164,13 +181,21 @@ fn a_group_killed_with_sigkill_starts_again() {
 
     let out2 = dir.path().join("second");
     let o = up(&out2, &base_sets(&g, 1.0));
-    assert!(o.status.success(), "restart after SIGKILL failed: {}", show(&o));
+    assert!(
+        o.status.success(),
+        "restart after SIGKILL failed: {}",
+        show(&o)
+    );
     let s = summary(&out2);
     assert_eq!(s["cycles"], 1000);
     assert_eq!(s["samples"]["lost"], 0);
     let cleaned = s["stale_cleanup"]["dead_nodes_removed"].as_u64().unwrap()
         + s["stale_cleanup"]["services_removed"].as_u64().unwrap();
-    assert!(cleaned > 0, "nothing stale was found after SIGKILL: {}", s["stale_cleanup"]);
+    assert!(
+        cleaned > 0,
+        "nothing stale was found after SIGKILL: {}",
+        s["stale_cleanup"]
+    );
 }
 
 #[test]
@@ -187,7 +212,11 @@ fn sigterm_to_the_launcher_stops_in_order_and_flushes() {
     assert_eq!(s["outcome"], "interrupted");
     let recorded = s["samples"]["recorded"].as_u64().unwrap();
     assert!(recorded >= 500);
-    assert_eq!(s["samples"]["lost"], 0, "rows lost at stop: {}", s["samples"]);
+    assert_eq!(
+        s["samples"]["lost"], 0,
+        "rows lost at stop: {}",
+        s["samples"]
+    );
     let rows = trace_flags(&out);
     assert_eq!(rows.len() as u64, recorded);
     assert!(live_pids(&g, "plant").is_empty() && live_pids(&g, "controller").is_empty());
@@ -203,7 +232,10 @@ fn status_lists_a_running_group() {
     let st = hysteron().arg("status").output().unwrap();
     let text = String::from_utf8_lossy(&st.stdout);
     assert!(text.contains(&format!("group {g}")), "{text}");
-    assert!(text.contains("plant") && text.contains("controller"), "{text}");
+    assert!(
+        text.contains("plant") && text.contains("controller"),
+        "{text}"
+    );
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", show(&o));
     // a second launcher of a running group is refused (checked while running above)

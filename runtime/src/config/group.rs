@@ -515,8 +515,7 @@ mod tests {
         assert_eq!(c.controller, Pin::Core(0));
         assert!(toml::from_str::<Cores>("plant = -1").is_err());
         assert!(toml::from_str::<Cores>("plant = \"fast\"").is_err());
-        let r: Restart =
-            toml::from_str("controller = { policy = \"never\" }").unwrap();
+        let r: Restart = toml::from_str("controller = { policy = \"never\" }").unwrap();
         assert_eq!(r.controller.policy, Policy::Never);
         assert_eq!(r.controller.max, 3);
     }

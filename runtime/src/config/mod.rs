@@ -28,7 +28,14 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
 
 /// Root tables, in the order they are documented.
-pub const ROOT_TABLES: [&str; 6] = ["group", "plant", "controller", "estimator", "reference", "record"];
+pub const ROOT_TABLES: [&str; 6] = [
+    "group",
+    "plant",
+    "controller",
+    "estimator",
+    "reference",
+    "record",
+];
 
 /// The whole run config.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -182,7 +189,10 @@ pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
                 if key.is_empty() {
                     // The shared model sits in [controller.inverse.model].
                     let k = e.key.clone();
-                    if k.starts_with("density") || k.starts_with("kernel") || k.starts_with("output") {
+                    if k.starts_with("density")
+                        || k.starts_with("kernel")
+                        || k.starts_with("output")
+                    {
                         ParamError::new(format!("controller.inverse.model.{k}"), e.value, e.fix)
                     } else {
                         normalize(e, "estimator")
@@ -235,12 +245,11 @@ fn expected_list(msg: &str) -> Option<String> {
 
 impl Ctx<'_> {
     fn location(&self, key: &str) -> String {
-        if let Some(o) = self
-            .overrides
-            .iter()
-            .rev()
-            .find(|o| key == o.key || key.starts_with(&format!("{}.", o.key)) || o.key.starts_with(&format!("{key}.")))
-        {
+        if let Some(o) = self.overrides.iter().rev().find(|o| {
+            key == o.key
+                || key.starts_with(&format!("{}.", o.key))
+                || o.key.starts_with(&format!("{key}."))
+        }) {
             return format!("--set {}={}", o.key, o.raw);
         }
         match line_of(self.original, key) {

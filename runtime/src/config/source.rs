@@ -90,9 +90,11 @@ impl Override {
         };
         let key = k.trim();
         let segments_ok = !key.is_empty()
-            && key
-                .split('.')
-                .all(|s| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-'));
+            && key.split('.').all(|s| {
+                !s.is_empty()
+                    && s.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            });
         if !segments_ok {
             return Err(ConfigError {
                 key: key.to_string(),
@@ -132,13 +134,15 @@ pub fn apply_overrides(text: &str, overrides: &[Override]) -> Result<String, Con
     if overrides.is_empty() {
         return Ok(text.to_string());
     }
-    let mut doc: DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| ConfigError {
-        key: String::new(),
-        value: String::new(),
-        location: "config file".into(),
-        problem: e.to_string(),
-        fix: "fix the TOML syntax".into(),
-    })?;
+    let mut doc: DocumentMut = text
+        .parse()
+        .map_err(|e: toml_edit::TomlError| ConfigError {
+            key: String::new(),
+            value: String::new(),
+            location: "config file".into(),
+            problem: e.to_string(),
+            fix: "fix the TOML syntax".into(),
+        })?;
     for o in overrides {
         let segs: Vec<&str> = o.key.split('.').collect();
         let (leaf, parents) = segs.split_last().expect("non-empty key");
@@ -157,7 +161,9 @@ pub fn apply_overrides(text: &str, overrides: &[Override]) -> Result<String, Con
                 Item::ArrayOfTables(_) => {
                     return Err(set_error(
                         o,
-                        format!("`{seg}` is an array of tables; overriding inside it is not supported"),
+                        format!(
+                            "`{seg}` is an array of tables; overriding inside it is not supported"
+                        ),
                     ))
                 }
                 _ => {
@@ -189,7 +195,8 @@ pub fn apply_overrides(text: &str, overrides: &[Override]) -> Result<String, Con
 }
 
 fn contains(r: &Option<Range<usize>>, pos: usize) -> bool {
-    r.as_ref().is_some_and(|r| r.start <= pos && pos < r.end.max(r.start + 1))
+    r.as_ref()
+        .is_some_and(|r| r.start <= pos && pos < r.end.max(r.start + 1))
 }
 
 fn walk_table(
@@ -212,7 +219,9 @@ fn walk_table(
                 .map(|r| r.end - r.start)
                 .min()
                 .unwrap_or(usize::MAX);
-            if best.as_ref().is_none_or(|(p, w)| prefix.len() > p.len() || (prefix.len() == p.len() && width < *w)) {
+            if best.as_ref().is_none_or(|(p, w)| {
+                prefix.len() > p.len() || (prefix.len() == p.len() && width < *w)
+            }) {
                 *best = Some((prefix.clone(), width));
             }
         }
@@ -221,16 +230,21 @@ fn walk_table(
     }
 }
 
-fn walk_value(v: &Value, pos: usize, prefix: &mut Vec<String>, best: &mut Option<(Vec<String>, usize)>) {
+fn walk_value(
+    v: &Value,
+    pos: usize,
+    prefix: &mut Vec<String>,
+    best: &mut Option<(Vec<String>, usize)>,
+) {
     match v {
         Value::InlineTable(t) => {
             for (k, v2) in t.iter() {
                 let key_span = t.key(k).and_then(|k| k.span());
                 prefix.push(k.to_string());
-                if contains(&key_span, pos) || contains(&v2.span(), pos) {
-                    if best.as_ref().is_none_or(|(p, _)| prefix.len() >= p.len()) {
-                        *best = Some((prefix.clone(), 0));
-                    }
+                if (contains(&key_span, pos) || contains(&v2.span(), pos))
+                    && best.as_ref().is_none_or(|(p, _)| prefix.len() >= p.len())
+                {
+                    *best = Some((prefix.clone(), 0));
                 }
                 walk_value(v2, pos, prefix, best);
                 prefix.pop();
@@ -254,7 +268,12 @@ fn walk_value(v: &Value, pos: usize, prefix: &mut Vec<String>, best: &mut Option
     }
 }
 
-fn walk_item(item: &Item, pos: usize, prefix: &mut Vec<String>, best: &mut Option<(Vec<String>, usize)>) {
+fn walk_item(
+    item: &Item,
+    pos: usize,
+    prefix: &mut Vec<String>,
+    best: &mut Option<(Vec<String>, usize)>,
+) {
     match item {
         Item::Table(t) => walk_table(t, pos, prefix, best),
         Item::Value(v) => walk_value(v, pos, prefix, best),
@@ -262,7 +281,9 @@ fn walk_item(item: &Item, pos: usize, prefix: &mut Vec<String>, best: &mut Optio
             for (i, t) in a.iter().enumerate() {
                 let last = prefix.pop().unwrap_or_default();
                 prefix.push(format!("{last}[{i}]"));
-                if contains(&t.span(), pos) && best.as_ref().is_none_or(|(p, _)| prefix.len() >= p.len()) {
+                if contains(&t.span(), pos)
+                    && best.as_ref().is_none_or(|(p, _)| prefix.len() >= p.len())
+                {
                     *best = Some((prefix.clone(), usize::MAX));
                 }
                 walk_table(t, pos, prefix, best);
@@ -287,7 +308,10 @@ pub fn line_at(text: &str, pos: usize) -> usize {
     text[..pos.min(text.len())].matches('\n').count() + 1
 }
 
-fn lookup<'a>(doc: &'a toml_edit::Document<&str>, key: &str) -> Option<(Option<Range<usize>>, &'a Item)> {
+fn lookup<'a>(
+    doc: &'a toml_edit::Document<&str>,
+    key: &str,
+) -> Option<(Option<Range<usize>>, &'a Item)> {
     let mut table: &Table = doc.as_table();
     let segs: Vec<&str> = key.split('.').collect();
     let mut found = None;
@@ -373,9 +397,15 @@ mod tests {
         let pos = TEXT.find("1000").unwrap();
         assert_eq!(path_at(TEXT, pos).as_deref(), Some("group.rate_hz"));
         let pos = TEXT.find("remanence").unwrap();
-        assert_eq!(path_at(TEXT, pos).as_deref(), Some("plant.actuator.remanence"));
+        assert_eq!(
+            path_at(TEXT, pos).as_deref(),
+            Some("plant.actuator.remanence")
+        );
         let pos = TEXT.find("b = 2").unwrap();
-        assert_eq!(path_at(TEXT, pos).as_deref(), Some("plant.actuator.inline.b"));
+        assert_eq!(
+            path_at(TEXT, pos).as_deref(),
+            Some("plant.actuator.inline.b")
+        );
     }
 
     #[test]

@@ -142,7 +142,10 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         // A swap candidate imports the running controller's state here (before the updates
         // due at this sample, which the exporter has not applied yet) or sits this one out.
         let gate = swap.gate(&mut *law, &s);
-        if let crate::swap::controller::Gate::Answer { parameter_version: Some(v) } = gate {
+        if let crate::swap::controller::Gate::Answer {
+            parameter_version: Some(v),
+        } = gate
+        {
             parameter_version = v;
         }
 

@@ -15,7 +15,7 @@ use crate::samples::{
     parameter_flags, sensor_flags, ParameterUpdate, Sample, SensorSample, MAX_COEFFICIENTS,
 };
 use crate::transport::{events, Endpoint, Qos, Role};
-use crate::wake::{wait_for, WakeStrategy, Waited};
+use crate::wake::{wait_for, Waited, WakeStrategy};
 use anyhow::{anyhow, bail, Result};
 use serde::Serialize;
 

@@ -49,8 +49,8 @@ pub struct NodeArgs {
 pub fn run(args: &NodeArgs) -> Result<()> {
     crate::signals::install();
     crate::transport::quiet_iceoryx();
-    let loaded = config::load(&Input::File(args.config.clone()), &[])
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let loaded =
+        config::load(&Input::File(args.config.clone()), &[]).map_err(|e| anyhow::anyhow!("{e}"))?;
     match args.kind {
         NodeKind::Plant => plant::run(&loaded.config, args),
         NodeKind::Controller => controller::run(&loaded.config, args),

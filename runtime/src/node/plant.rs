@@ -13,12 +13,12 @@ use crate::config::group::Mode;
 use crate::config::RunConfig;
 use crate::rt::{self, RtRequest};
 use crate::samples::{
-    command_flags, control_kind, sensor_flags, trace_flags, ActuatorCommand,
-    Control, ParameterUpdate, Sample, SensorSample, TraceRow,
+    command_flags, control_kind, sensor_flags, trace_flags, ActuatorCommand, Control,
+    ParameterUpdate, Sample, SensorSample, TraceRow,
 };
 use crate::signals;
 use crate::transport::{events, Endpoint, Qos, Role};
-use crate::wake::{wait_for, WakeStrategy, Waited};
+use crate::wake::{wait_for, Waited, WakeStrategy};
 use anyhow::{anyhow, bail, Result};
 use plant::simulator::PlantSimulator;
 use serde::Serialize;
@@ -220,8 +220,11 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
             ydot: meas.ydot,
             u_measured: meas.u_measured,
             field_applied: meas.field_applied,
-            flags: if meas.safe_state { sensor_flags::SAFE_STATE } else { 0 }
-                | if last { sensor_flags::LAST } else { 0 },
+            flags: if meas.safe_state {
+                sensor_flags::SAFE_STATE
+            } else {
+                0
+            } | if last { sensor_flags::LAST } else { 0 },
             controller_id: last_controller,
             ..SensorSample::new()
         };

@@ -53,7 +53,12 @@ pub fn trace_flags(out: &Path) -> Vec<(u64, bool, bool, u32)> {
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().expect("header").split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
-    let (seq, missed, safe, cid) = (col("seq"), col("missed"), col("safe_state"), col("controller_id"));
+    let (seq, missed, safe, cid) = (
+        col("seq"),
+        col("missed"),
+        col("safe_state"),
+        col("controller_id"),
+    );
     lines
         .map(|l| {
             let c: Vec<&str> = l.split(',').collect();

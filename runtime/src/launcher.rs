@@ -507,7 +507,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         stale_services_removed: cleanup.services_removed,
     };
     let mut summary = summary::write(cfg, &info, &stats, &node_summaries, &restarts)?;
-    crate::swap::record::attach(&out, &mut summary, swaps.records())?;
+    swaps.attach(&out, &mut summary)?;
     if cfg.record.plots {
         summary::write_report(cfg, &out, &summary, &stats, &restarts)?;
     }

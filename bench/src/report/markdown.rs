@@ -83,11 +83,12 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
     let _ = writeln!(o, "Config: `{}`  ", r.config);
     let _ = writeln!(
         o,
-        "Machine: {} cores ({}), kernel {} `{}`, clock source {}, sched_rt_runtime_us {}, isolated cpus `{}`  ",
+        "Machine: {} cores ({}), kernel {} `{}` (preemption: {}), clock source {}, sched_rt_runtime_us {}, isolated cpus `{}`  ",
         m.cores,
         m.cpu_model,
         m.kernel,
         m.kernel_version,
+        m.preempt_model,
         m.clock_source,
         m.sched_rt_runtime_us
             .map(|v| v.to_string())

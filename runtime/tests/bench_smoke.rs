@@ -1,4 +1,5 @@
-//! The CI smoke bench (issue 7): `hysteron bench` at one rate for one second per part, then the
+//! The CI smoke bench (issue 7): `hysteron bench` at one rate for half a second per part (about
+//! 10 s in all with a debug build), then the
 //! shape of every report it writes — never its numbers (this machine's timing is not a test
 //! result; the verdict may pass or fail, the exit code only has to be the verdict's).
 
@@ -57,9 +58,9 @@ fn smoke_bench_writes_every_report_in_the_issues_shape() {
             "--rate",
             "1000",
             "--duration",
-            "1",
+            "0.5",
             "--compute-samples",
-            "300",
+            "100",
             "--out",
         ])
         .arg(&out)

@@ -86,7 +86,9 @@ impl Fault {
 }
 
 fn d_shadow() -> u32 {
-    200
+    // 1 s at 1 kHz: the seed's L1 needs about that to settle its predictor from live samples
+    // (MRAC → L1 on the ch. 4 plant, measured in lockstep at several switch times).
+    1000
 }
 fn d_verify() -> u32 {
     10
@@ -98,7 +100,7 @@ fn d_max_misses() -> u32 {
     3
 }
 fn d_timeout() -> f64 {
-    10.0
+    30.0
 }
 
 /// One swap: an entry of `[[swap]]`, or what `hysteron swap` sends.
@@ -425,10 +427,10 @@ mod tests {
     fn timeout_must_cover_the_handover() {
         let c = cfg();
         let mut s = SwapSpec::live(ControllerKind::Mrac);
-        s.shadow_periods = 20_000; // 20 s at 1 kHz
+        s.shadow_periods = 40_000; // 40 s at 1 kHz
         let e = s.validate("swap", &c, ControllerKind::L1).unwrap_err();
         assert_eq!(e.key, "swap.timeout_s");
-        s.timeout_s = 30.0;
+        s.timeout_s = 60.0;
         s.validate("swap", &c, ControllerKind::L1).unwrap();
     }
 

@@ -187,8 +187,6 @@ pub struct SwapMsg {
     pub max_misses: u32,
     /// Length of `text` in bytes.
     pub text_len: u32,
-    /// Explicit padding.
-    pub reserved: u32,
     /// Sensor sequence the message names.
     pub seq: u64,
     /// CLOCK_MONOTONIC time the message was written, ns.
@@ -230,7 +228,7 @@ pub struct StateChunk {
 }
 
 impl Sample for SwapMsg {
-    const LAYOUT_DESCRIPTOR: &'static str = "SwapMsg{layout:u64;kind:u32;swap_id:u32;from_id:u32;to_id:u32;flags:u32;code:u32;reason:u32;index:u32;warm_periods:u32;confirm_periods:u32;max_misses:u32;text_len:u32;reserved:u32;seq:u64;stamp_ns:u64;state_len:u64;values:[f64;4];counts:[u64;8];text:[u8;384];}";
+    const LAYOUT_DESCRIPTOR: &'static str = "SwapMsg{layout:u64;kind:u32;swap_id:u32;from_id:u32;to_id:u32;flags:u32;code:u32;reason:u32;index:u32;warm_periods:u32;confirm_periods:u32;max_misses:u32;text_len:u32;seq:u64;stamp_ns:u64;state_len:u64;values:[f64;4];counts:[u64;8];text:[u8;384];}";
     const LAYOUT_HASH: u64 = layout_hash(
         Self::LAYOUT_DESCRIPTOR,
         core::mem::size_of::<Self>(),
@@ -272,7 +270,6 @@ impl SwapMsg {
             confirm_periods: 0,
             max_misses: 0,
             text_len: 0,
-            reserved: 0,
             seq: 0,
             stamp_ns: crate::clock::now_ns(),
             state_len: 0,

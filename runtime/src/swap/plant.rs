@@ -549,6 +549,9 @@ impl Switchboard {
                         self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
                         return bits;
                     }
+                    // When the old controller missed too, the loop as a whole did (the
+                    // plant woke late): the timer's miss, not the candidate's.
+                    SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
                     SlotState::Empty => {
                         self.figures.candidate_misses += 1;
                         in_row += 1;
@@ -624,6 +627,7 @@ impl Switchboard {
                         self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
                         return bits;
                     }
+                    SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
                     SlotState::Empty => {
                         self.figures.candidate_misses += 1;
                         in_row += 1;
@@ -977,6 +981,21 @@ mod tests {
             Event::Done { outcome: outcome::ABANDONED, reason: reason::MISSED_DEADLINES, .. }
         ));
         assert_eq!(sb.figures().candidate_misses, 2);
+    }
+
+    #[test]
+    fn a_period_the_whole_loop_missed_is_not_the_candidates_fault() {
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(false));
+        sb.ready(7);
+        for k in 0..5 {
+            let (id, _, _, ev) = period(&mut sb, k, &[]);
+            assert_eq!(id, None);
+            assert!(ev.iter().all(|e| matches!(e, Event::Begin { .. })), "{ev:?}");
+        }
+        assert_eq!(sb.figures().candidate_misses, 0);
+        assert_eq!(sb.figures().misses_during, 5);
+        assert!(sb.in_handover());
     }
 
     #[test]

@@ -1,0 +1,439 @@
+//! Live controller swaps as real processes (issue 8): `hysteron up` with `hysteron swap` or
+//! `[[swap]]`. Each test has its own group name. The realtime tests take a lock so they do
+//! not share the two cores with each other (the deadline checks compare with the plant's own
+//! timer in the same run, never with a fixed time).
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static REALTIME: Mutex<()> = Mutex::new(());
+
+fn realtime_lock() -> std::sync::MutexGuard<'static, ()> {
+    REALTIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn hysteron() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hysteron"))
+}
+
+fn group(name: &str) -> String {
+    format!("sw-{name}-{}", std::process::id())
+}
+
+fn tempdir() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("hysteron-swap-")
+        .tempdir()
+        .expect("temp dir")
+}
+
+fn show(o: &Output) -> String {
+    format!(
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// The default config (or `base`) with `extra` TOML appended, written to `dir/name.toml`.
+fn config(dir: &Path, name: &str, base: Option<&str>, extra: &str) -> PathBuf {
+    let text = match base {
+        Some(p) => std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)).unwrap(),
+        None => runtime::config::DEFAULT_CONFIG.to_string(),
+    };
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
+    path
+}
+
+fn up_cmd(cfg: &Path, out: &Path, sets: &[String]) -> Command {
+    let mut c = hysteron();
+    c.arg("up").arg(cfg).arg("--out").arg(out);
+    for s in sets {
+        c.arg("--set").arg(s);
+    }
+    c
+}
+
+fn spawn_up(cfg: &Path, out: &Path, sets: &[String]) -> Child {
+    up_cmd(cfg, out, sets)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn hysteron up")
+}
+
+fn finish(child: Child) -> Output {
+    let o = child.wait_with_output().expect("wait for up");
+    assert!(o.status.success(), "{}", show(&o));
+    o
+}
+
+/// Wait until the run's recorder has written `rows` rows (it flushes in blocks, so this is a
+/// lower bound on where the plant is).
+fn wait_rows(out: &Path, rows: usize) {
+    let until = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < until {
+        let n = std::fs::read_to_string(out.join("trace.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if n > rows {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("the run did not reach {rows} rows");
+}
+
+fn swap(group: &str, args: &[&str]) -> (Output, Value) {
+    let mut c = hysteron();
+    c.arg("swap").arg("--group").arg(group).arg("--json");
+    c.args(args);
+    let o = c.output().expect("run hysteron swap");
+    let v = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
+    (o, v)
+}
+
+fn summary(out: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+struct Row {
+    seq: u64,
+    y: f64,
+    ym: f64,
+    v: f64,
+    cid: u32,
+    missed: bool,
+    safe: bool,
+    flags: u32,
+}
+
+fn trace(out: &Path) -> Vec<Row> {
+    let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let (seq, y, ym, v, cid, missed, safe, flags) = (
+        col("seq"),
+        col("y"),
+        col("ym"),
+        col("v"),
+        col("controller_id"),
+        col("missed"),
+        col("safe_state"),
+        col("flags"),
+    );
+    lines
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            Row {
+                seq: c[seq].parse().unwrap(),
+                y: c[y].parse().unwrap_or(f64::NAN),
+                ym: c[ym].parse().unwrap_or(f64::NAN),
+                v: c[v].parse().unwrap_or(f64::NAN),
+                cid: c[cid].parse().unwrap(),
+                missed: c[missed] == "1",
+                safe: c[safe] == "1",
+                flags: c[flags].parse().unwrap(),
+            }
+        })
+        .collect()
+}
+
+fn assert_contiguous(rows: &[Row], cycles: u64) {
+    assert_eq!(rows.len() as u64, cycles, "one row per period");
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r.seq, i as u64, "trace has a gap at row {i}");
+    }
+}
+
+/// Misses near the switch that the plant's own timer does not explain.
+fn excess_misses(s: &Value) -> u64 {
+    s["misses_around_switch"].as_u64().unwrap() - s["timer_misses_around_switch"].as_u64().unwrap()
+}
+
+const SWITCH: u32 = runtime::swap::trace_bits::SWITCH;
+const FALLBACK: u32 = runtime::swap::trace_bits::FALLBACK;
+const INVALID: u32 = runtime::samples::trace_flags::INVALID_COMMAND;
+
+#[test]
+fn same_kind_l1_swap_at_1khz_is_bumpless_and_continuous() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("l1l1");
+    let cfg = config(dir.path(), "cfg", None, "");
+    let out = dir.path().join("run");
+    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=4".into()]);
+    wait_rows(&out, 1000);
+    let (o, rec) = swap(&g, &["--controller", "l1"]);
+    assert!(o.status.success(), "{}", show(&o));
+    assert_eq!(rec["outcome"], "confirmed");
+    finish(up);
+
+    let s = summary(&out);
+    let sw = &s["swaps"][0];
+    assert_eq!(s["swaps"].as_array().unwrap().len(), 1);
+    assert_eq!(sw["outcome"], "confirmed");
+    assert_eq!(sw["same_kind"], true);
+    assert_eq!(sw["handover"], "import");
+    assert_eq!(sw["trigger"], "live");
+    // Bumpless: the old controller computed the same period; the new one's command equals it.
+    assert!(sw["jump_rel"].as_f64().unwrap() <= 1e-9, "{sw}");
+    assert!(sw["warm_max_diff"].as_f64().unwrap() <= 1e-9 * 1.8e6, "{sw}");
+    assert_eq!(excess_misses(sw), 0, "misses near the switch beyond the timer's: {sw}");
+    assert_eq!(s["samples"]["lost"], 0);
+
+    // Continuous trace: every period, the old instance up to the switch, the new one after.
+    let rows = trace(&out);
+    assert_contiguous(&rows, 4000);
+    let at = sw["at_seq"].as_u64().unwrap();
+    let (from, to) = (sw["from_id"].as_u64().unwrap() as u32, sw["to_id"].as_u64().unwrap() as u32);
+    assert_eq!((from, to), (1, 2));
+    for r in rows.iter().filter(|r| !r.missed) {
+        let want = if r.seq < at { from } else { to };
+        assert_eq!(r.cid, want, "row {} driven by {}", r.seq, r.cid);
+    }
+    assert_ne!(rows[at as usize].flags & SWITCH, 0, "the switch row is marked");
+    // No step in the field at the switch beyond the loop's own period-to-period change.
+    let dv = |k: usize| (rows[k].v - rows[k - 1].v).abs();
+    let typical = (at as usize - 20..at as usize).map(dv).fold(0.0, f64::max);
+    assert!(dv(at as usize) <= typical.max(1e-9) * 1.5 + 1e-6, "field jump at the switch");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Swaps") && md.contains("confirmed"), "{md}");
+}
+
+#[test]
+fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("mrac-l1");
+    let cfg = config(
+        dir.path(),
+        "cfg",
+        Some("configs/l1_vs_mrac.toml"),
+        "[[swap]]\nat_s = 1.5\ncontroller = \"l1\"\nshadow_periods = 1000\n",
+    );
+    let out = dir.path().join("run");
+    let o = up_cmd(
+        &cfg,
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=6".into(), "controller.kind=mrac".into()],
+    )
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "{}", show(&o));
+    let s = summary(&out);
+    let sw = &s["swaps"][0];
+    assert_eq!(sw["outcome"], "confirmed", "{sw}");
+    assert_eq!((sw["from"].as_str(), sw["to"].as_str()), (Some("mrac"), Some("l1")));
+    assert_eq!(sw["handover"], "shadow");
+    assert_eq!(sw["trigger"], "scheduled");
+    let (begin, at) = (sw["begin_seq"].as_u64().unwrap(), sw["at_seq"].as_u64().unwrap());
+    assert!(begin >= 1500, "a scheduled swap never begins before its at_s: {sw}");
+    assert!(at >= begin + 1000, "the warm-up lasts the shadow periods: {sw}");
+    // Bounded jump: reported, finite, within the actuator's range.
+    let jump = sw["jump"].as_f64().unwrap();
+    assert!(jump.is_finite() && jump <= 2.0 * 1.8e6, "{sw}");
+    assert_eq!(excess_misses(sw), 0, "{sw}");
+
+    let rows = trace(&out);
+    assert_contiguous(&rows, 6000);
+    assert!(rows.iter().all(|r| !r.safe || r.missed), "no safe state from the swap");
+    // Tracking recovers: the error after the switch shrinks.
+    let rms = |a: usize, b: usize| {
+        let e: Vec<f64> = rows[a..b].iter().filter(|r| !r.missed).map(|r| r.y - r.ym).collect();
+        (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
+    };
+    let (first, last) = (rms(at as usize, at as usize + 250), rms(5000, 6000));
+    assert!(last.is_finite() && last < first, "tracking error after the switch {first}, at the end {last}");
+    assert!(rows[at as usize..].iter().all(|r| r.y.abs() < 10.0), "the stage stays bounded");
+}
+
+#[test]
+fn a_candidate_that_crashes_at_start_is_abandoned_and_the_loop_goes_on() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("crash");
+    let cfg = config(dir.path(), "cfg", None, "");
+    let out = dir.path().join("run");
+    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=4".into()]);
+    wait_rows(&out, 500);
+    let (o, _) = swap(&g, &["--controller", "l1", "--fault", "crash_at_start:0"]);
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("did not start"), "{err}");
+    // The group is unharmed: a good swap right after works (the crashed ports were cleaned).
+    let (o, rec) = swap(&g, &["--controller", "l1"]);
+    assert!(o.status.success(), "{}", show(&o));
+    finish(up);
+
+    let s = summary(&out);
+    assert_eq!(s["outcome"], "complete");
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 2);
+    assert_eq!(swaps[0]["outcome"], "abandoned");
+    assert!(swaps[0]["at_seq"].is_null(), "the crashed one never drove");
+    assert_eq!(swaps[1]["outcome"], "confirmed");
+    let crashed = swaps[0]["to_id"].as_u64().unwrap() as u32;
+    let good = rec["to_id"].as_u64().unwrap() as u32;
+    let at = swaps[1]["at_seq"].as_u64().unwrap();
+    let rows = trace(&out);
+    assert_contiguous(&rows, 4000);
+    for r in rows.iter().filter(|r| !r.missed) {
+        assert_ne!(r.cid, crashed);
+        assert_eq!(r.cid, if r.seq < at { 1 } else { good }, "row {}", r.seq);
+    }
+}
+
+#[test]
+fn a_candidate_that_sends_nan_is_rolled_back_in_the_same_period() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("nan");
+    let cfg = config(dir.path(), "cfg", None, "");
+    let out = dir.path().join("run");
+    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=3".into()]);
+    wait_rows(&out, 500);
+    // 10 verification periods, the switch at its 11th command, NaN from its 16th: it drives
+    // five periods, then fails.
+    let (o, _) = swap(
+        &g,
+        &["--controller", "l1", "--verify-periods", "10", "--confirm-periods", "50", "--fault", "nan:15"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("rolled_back") && err.contains("invalid command"), "{err}");
+    finish(up);
+
+    let s = summary(&out);
+    let sw = &s["swaps"][0];
+    assert_eq!(sw["outcome"], "rolled_back", "{sw}");
+    assert_eq!(sw["fallbacks"], 1, "{sw}");
+    let at = sw["at_seq"].as_u64().unwrap() as usize;
+    let rows = trace(&out);
+    assert_contiguous(&rows, 3000);
+    let nan_at = (at..at + 20)
+        .find(|&k| rows[k].flags & FALLBACK != 0)
+        .expect("a fallback period");
+    assert_eq!(nan_at, at + 5, "the new controller drove five periods");
+    assert_ne!(rows[nan_at].flags & INVALID, 0, "the invalid command is recorded");
+    assert_eq!(rows[nan_at].cid, 1, "the old controller's command of the same period applied");
+    assert!(rows[nan_at].v.is_finite() && !rows[nan_at].missed);
+    for r in &rows[at..nan_at] {
+        assert_eq!(r.cid, 2);
+    }
+    for r in rows[nan_at..].iter().filter(|r| !r.missed) {
+        assert_eq!(r.cid, 1, "back to the old controller at row {}", r.seq);
+    }
+    assert_eq!(excess_misses(sw), 0, "{sw}");
+}
+
+#[test]
+fn a_candidate_that_stalls_is_abandoned_before_it_drives() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("stall");
+    let cfg = config(dir.path(), "cfg", None, "");
+    let out = dir.path().join("run");
+    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=3".into()]);
+    wait_rows(&out, 500);
+    let (o, _) = swap(&g, &["--controller", "mrac", "--shadow-periods", "100", "--max-misses", "3", "--fault", "stall:0"]);
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missed 3 deadlines"), "{}", show(&o));
+    finish(up);
+    let s = summary(&out);
+    assert_eq!(s["swaps"][0]["outcome"], "abandoned");
+    assert_eq!(s["swaps"][0]["candidate_misses"], 3);
+    assert!(trace(&out).iter().filter(|r| !r.missed).all(|r| r.cid == 1));
+}
+
+const SCHEDULE: &str = "[[swap]]\nat_s = 0.5\ncontroller = \"l1\"\n\n[[swap]]\nat_s = 1.0\ncontroller = \"mrac\"\nshadow_periods = 100\n\n[[swap]]\nat_s = 1.5\ncontroller = \"l1\"\nshadow_periods = 200\n";
+
+#[test]
+fn lockstep_scheduled_swaps_are_deterministic() {
+    let dir = tempdir();
+    let cfg = config(dir.path(), "cfg", None, SCHEDULE);
+    let mut traces = Vec::new();
+    let mut at = Vec::new();
+    for run in ["a", "b"] {
+        let out = dir.path().join(run);
+        let o = up_cmd(
+            &cfg,
+            &out,
+            &[format!("group.name={}", group(&format!("det-{run}"))), "group.duration_s=2.5".into(), "group.mode=lockstep".into()],
+        )
+        .output()
+        .unwrap();
+        assert!(o.status.success(), "{}", show(&o));
+        let s = summary(&out);
+        let swaps = s["swaps"].as_array().unwrap();
+        assert_eq!(swaps.len(), 3);
+        assert!(swaps.iter().all(|w| w["outcome"] == "confirmed"), "{s}");
+        assert_eq!(s["deadline"]["misses"], 0);
+        at.push(swaps.iter().map(|w| (w["begin_seq"].clone(), w["at_seq"].clone())).collect::<Vec<_>>());
+        traces.push(std::fs::read(out.join("trace.csv")).unwrap());
+    }
+    assert_eq!(at[0], at[1]);
+    // Scheduled swaps begin exactly at their sequence in lockstep.
+    assert_eq!(at[0][0].0, 500);
+    assert_eq!(at[0][1].0, 1000);
+    assert!(traces[0] == traces[1], "lockstep traces with swaps differ run to run");
+}
+
+#[test]
+fn lockstep_same_kind_swap_leaves_the_trace_unchanged_but_for_the_controller_id() {
+    let dir = tempdir();
+    let with = config(dir.path(), "with", None, "[[swap]]\nat_s = 0.7\ncontroller = \"l1\"\n");
+    let without = config(dir.path(), "without", None, "");
+    let mut rows = Vec::new();
+    for (name, cfg) in [("with", &with), ("without", &without)] {
+        let out = dir.path().join(name);
+        let o = up_cmd(
+            cfg,
+            &out,
+            &[format!("group.name={}", group(&format!("same-{name}"))), "group.duration_s=1.5".into(), "group.mode=lockstep".into()],
+        )
+        .output()
+        .unwrap();
+        assert!(o.status.success(), "{}", show(&o));
+        rows.push(trace(&out));
+    }
+    let at = summary(&dir.path().join("with"))["swaps"][0]["at_seq"].as_u64().unwrap() as usize;
+    assert!(at > 700);
+    for (a, b) in rows[0].iter().zip(&rows[1]) {
+        assert_eq!(a.v.to_bits(), b.v.to_bits(), "field differs at {}", a.seq);
+        assert_eq!(a.y.to_bits(), b.y.to_bits(), "output differs at {}", a.seq);
+        assert_eq!(a.ym.to_bits(), b.ym.to_bits());
+        assert_eq!(a.cid, if (a.seq as usize) < at { 1 } else { 2 });
+    }
+}
+
+#[test]
+fn invalid_swap_configs_and_requests_are_refused() {
+    let dir = tempdir();
+    for (extra, key) in [
+        ("[[swap]]\ncontroller = \"l1\"\n", "swap[0].at_s"),
+        ("[[swap]]\nat_s = 1.0\ncontroller = \"pid\"\n", "swap[0].controller"),
+        ("[[swap]]\nat_s = 1.0\ncontroller = \"l1\"\noverrides = [\"plant.substeps=3\"]\n", "swap[0].overrides[0]"),
+        ("[[swap]]\nat_s = 1.0\ncontroller = \"mrac\"\nhandover = \"import\"\n", "swap[0].handover"),
+        ("[[swap]]\nat_s = 2.0\ncontroller = \"l1\"\n[[swap]]\nat_s = 1.0\ncontroller = \"l1\"\n", "swap[1].at_s"),
+        ("[[swap]]\nat_s = 1.0\ncontroller = \"l1\"\nshadow = 3\n", "swap[0].shadow"),
+    ] {
+        let cfg = config(dir.path(), "bad", None, extra);
+        let o = hysteron().arg("check").arg(&cfg).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{extra}: {}", show(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(key), "{extra}: expected {key} in {err}");
+    }
+    // No such group: exit 3 with a pointer to `hysteron status`.
+    let (o, _) = swap(&group("nobody"), &["--controller", "l1"]);
+    assert_eq!(o.status.code(), Some(3), "{}", show(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not running"), "{}", show(&o));
+    let o = hysteron().args(["swap", "--controller", "pid"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+}

@@ -266,8 +266,9 @@ mod tests {
 
     #[test]
     fn summary_fields() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("summary.json");
+        let dir = std::env::temp_dir().join(format!("bench-summary-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("summary.json");
         std::fs::write(
             &p,
             r#"{"cycles": 3000, "deadline": {"misses": 2, "miss_rate": 0.0007},
@@ -280,5 +281,6 @@ mod tests {
         assert_eq!(s.misses, Some(2));
         assert_eq!(s.samples_lost, Some(0));
         assert_eq!(s.nodes, vec![("plant".to_string(), 11)]);
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -437,3 +437,63 @@ fn invalid_swap_configs_and_requests_are_refused() {
     let o = hysteron().args(["swap", "--controller", "pid"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", show(&o));
 }
+
+/// The figures of issue 8's closing note: 20 consecutive live L1 → L1 swaps at 1 kHz.
+/// `cargo test --release -p runtime --test swap -- --ignored twenty --nocapture`
+#[test]
+#[ignore = "a 16 s measurement; run it by name"]
+fn twenty_consecutive_live_swaps_at_1khz() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("twenty");
+    let cfg = config(dir.path(), "cfg", None, "");
+    let out = std::env::var_os("HYSTERON_SWAP_OUT")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| dir.path().join("run"));
+    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=16".into()]);
+    wait_rows(&out, 1000);
+    let mut codes = Vec::new();
+    for _ in 0..20 {
+        let (o, _) = swap(&g, &["--controller", "l1"]);
+        codes.push(o.status.code());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    finish(up);
+    let s = summary(&out);
+    let swaps = s["swaps"].as_array().unwrap().clone();
+    let f = |k: &str| -> Vec<f64> {
+        let mut v: Vec<f64> = swaps.iter().filter_map(|w| w[k].as_f64()).collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let pct = |v: &[f64], p: f64| v[((p / 100.0) * (v.len() - 1) as f64).round() as usize];
+    let sum = |k: &str| swaps.iter().map(|w| w[k].as_u64().unwrap_or(0)).sum::<u64>();
+    let (h, b, st, j, jr) = (f("handover_us"), f("begin_to_switch_us"), f("start_us"), f("jump"), f("jump_rel"));
+    println!("run folder {}", out.display());
+    println!("swaps {} confirmed {}", swaps.len(), swaps.iter().filter(|w| w["outcome"] == "confirmed").count());
+    println!(
+        "loop misses during handovers (BEGIN..confirmation) {}; within ±50 periods of the switches {} of which the plant's timer explains {}; run total {} in {} periods",
+        sum("misses_during"),
+        sum("misses_around_switch"),
+        sum("timer_misses_around_switch"),
+        s["deadline"]["misses"],
+        s["cycles"]
+    );
+    println!("candidate misses {}", sum("candidate_misses"));
+    for (name, v) in [("handover_us (request → switch)", &h), ("start_us (request → new process ready)", &st), ("begin_to_switch_us", &b)] {
+        println!("{name}: p50 {:.0} p90 {:.0} p99 {:.0} max {:.0}", pct(v, 50.0), pct(v, 90.0), pct(v, 99.0), v[v.len() - 1]);
+    }
+    println!("largest jump {} V/m, largest relative jump {}", j[j.len() - 1], jr[jr.len() - 1]);
+    println!(
+        "latency µs p50 {} p99 {} max {}; timer wake-up p99 {} max {}",
+        s["latency_us"]["sensor_to_command"]["p50"],
+        s["latency_us"]["sensor_to_command"]["p99"],
+        s["latency_us"]["sensor_to_command"]["max"],
+        s["latency_us"]["timer_wake_late"]["p99"],
+        s["latency_us"]["timer_wake_late"]["max"]
+    );
+    assert!(codes.iter().all(|c| *c == Some(0)), "{codes:?}");
+    assert_eq!(swaps.len(), 20);
+    assert!(jr[jr.len() - 1] <= 1e-9);
+    assert_eq!(sum("misses_around_switch"), sum("timer_misses_around_switch"));
+}

@@ -42,7 +42,10 @@ fn show(o: &Output) -> String {
 /// The default config (or `base`) with `extra` TOML appended, written to `dir/name.toml`.
 fn config(dir: &Path, name: &str, base: Option<&str>, extra: &str) -> PathBuf {
     let text = match base {
-        Some(p) => std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)).unwrap(),
+        Some(p) => {
+            std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p))
+                .unwrap()
+        }
         None => runtime::config::DEFAULT_CONFIG.to_string(),
     };
     let path = dir.join(format!("{name}.toml"));
@@ -168,7 +171,11 @@ fn same_kind_l1_swap_at_1khz_is_bumpless_and_continuous() {
     let g = group("l1l1");
     let cfg = config(dir.path(), "cfg", None, "");
     let out = dir.path().join("run");
-    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=4".into()]);
+    let up = spawn_up(
+        &cfg,
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=4".into()],
+    );
     wait_rows(&out, 1000);
     let (o, rec) = swap(&g, &["--controller", "l1"]);
     assert!(o.status.success(), "{}", show(&o));
@@ -184,25 +191,42 @@ fn same_kind_l1_swap_at_1khz_is_bumpless_and_continuous() {
     assert_eq!(sw["trigger"], "live");
     // Bumpless: the old controller computed the same period; the new one's command equals it.
     assert!(sw["jump_rel"].as_f64().unwrap() <= 1e-9, "{sw}");
-    assert!(sw["warm_max_diff"].as_f64().unwrap() <= 1e-9 * 1.8e6, "{sw}");
-    assert_eq!(excess_misses(sw), 0, "misses near the switch beyond the timer's: {sw}");
+    assert!(
+        sw["warm_max_diff"].as_f64().unwrap() <= 1e-9 * 1.8e6,
+        "{sw}"
+    );
+    assert_eq!(
+        excess_misses(sw),
+        0,
+        "misses near the switch beyond the timer's: {sw}"
+    );
     assert_eq!(s["samples"]["lost"], 0);
 
     // Continuous trace: every period, the old instance up to the switch, the new one after.
     let rows = trace(&out);
     assert_contiguous(&rows, 4000);
     let at = sw["at_seq"].as_u64().unwrap();
-    let (from, to) = (sw["from_id"].as_u64().unwrap() as u32, sw["to_id"].as_u64().unwrap() as u32);
+    let (from, to) = (
+        sw["from_id"].as_u64().unwrap() as u32,
+        sw["to_id"].as_u64().unwrap() as u32,
+    );
     assert_eq!((from, to), (1, 2));
     for r in rows.iter().filter(|r| !r.missed) {
         let want = if r.seq < at { from } else { to };
         assert_eq!(r.cid, want, "row {} driven by {}", r.seq, r.cid);
     }
-    assert_ne!(rows[at as usize].flags & SWITCH, 0, "the switch row is marked");
+    assert_ne!(
+        rows[at as usize].flags & SWITCH,
+        0,
+        "the switch row is marked"
+    );
     // No step in the field at the switch beyond the loop's own period-to-period change.
     let dv = |k: usize| (rows[k].v - rows[k - 1].v).abs();
     let typical = (at as usize - 20..at as usize).map(dv).fold(0.0, f64::max);
-    assert!(dv(at as usize) <= typical.max(1e-9) * 1.5 + 1e-6, "field jump at the switch");
+    assert!(
+        dv(at as usize) <= typical.max(1e-9) * 1.5 + 1e-6,
+        "field jump at the switch"
+    );
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("## Swaps") && md.contains("confirmed"), "{md}");
 }
@@ -222,7 +246,11 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     let o = up_cmd(
         &cfg,
         &out,
-        &[format!("group.name={g}"), "group.duration_s=6".into(), "controller.kind=mrac".into()],
+        &[
+            format!("group.name={g}"),
+            "group.duration_s=6".into(),
+            "controller.kind=mrac".into(),
+        ],
     )
     .output()
     .unwrap();
@@ -230,12 +258,24 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     let s = summary(&out);
     let sw = &s["swaps"][0];
     assert_eq!(sw["outcome"], "confirmed", "{sw}");
-    assert_eq!((sw["from"].as_str(), sw["to"].as_str()), (Some("mrac"), Some("l1")));
+    assert_eq!(
+        (sw["from"].as_str(), sw["to"].as_str()),
+        (Some("mrac"), Some("l1"))
+    );
     assert_eq!(sw["handover"], "shadow");
     assert_eq!(sw["trigger"], "scheduled");
-    let (begin, at) = (sw["begin_seq"].as_u64().unwrap(), sw["at_seq"].as_u64().unwrap());
-    assert!(begin >= 1500, "a scheduled swap never begins before its at_s: {sw}");
-    assert!(at >= begin + 1000, "the warm-up lasts the shadow periods: {sw}");
+    let (begin, at) = (
+        sw["begin_seq"].as_u64().unwrap(),
+        sw["at_seq"].as_u64().unwrap(),
+    );
+    assert!(
+        begin >= 1500,
+        "a scheduled swap never begins before its at_s: {sw}"
+    );
+    assert!(
+        at >= begin + 1000,
+        "the warm-up lasts the shadow periods: {sw}"
+    );
     // Bounded jump: reported, finite, within the actuator's range.
     let jump = sw["jump"].as_f64().unwrap();
     assert!(jump.is_finite() && jump <= 2.0 * 1.8e6, "{sw}");
@@ -243,15 +283,28 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
 
     let rows = trace(&out);
     assert_contiguous(&rows, 6000);
-    assert!(rows.iter().all(|r| !r.safe || r.missed), "no safe state from the swap");
+    assert!(
+        rows.iter().all(|r| !r.safe || r.missed),
+        "no safe state from the swap"
+    );
     // Tracking recovers: the error after the switch shrinks.
     let rms = |a: usize, b: usize| {
-        let e: Vec<f64> = rows[a..b].iter().filter(|r| !r.missed).map(|r| r.y - r.ym).collect();
+        let e: Vec<f64> = rows[a..b]
+            .iter()
+            .filter(|r| !r.missed)
+            .map(|r| r.y - r.ym)
+            .collect();
         (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
     };
     let (first, last) = (rms(at as usize, at as usize + 250), rms(5000, 6000));
-    assert!(last.is_finite() && last < first, "tracking error after the switch {first}, at the end {last}");
-    assert!(rows[at as usize..].iter().all(|r| r.y.abs() < 10.0), "the stage stays bounded");
+    assert!(
+        last.is_finite() && last < first,
+        "tracking error after the switch {first}, at the end {last}"
+    );
+    assert!(
+        rows[at as usize..].iter().all(|r| r.y.abs() < 10.0),
+        "the stage stays bounded"
+    );
 }
 
 #[test]
@@ -261,7 +314,11 @@ fn a_candidate_that_crashes_at_start_is_abandoned_and_the_loop_goes_on() {
     let g = group("crash");
     let cfg = config(dir.path(), "cfg", None, "");
     let out = dir.path().join("run");
-    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=4".into()]);
+    let up = spawn_up(
+        &cfg,
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=4".into()],
+    );
     wait_rows(&out, 500);
     let (o, _) = swap(&g, &["--controller", "l1", "--fault", "crash_at_start:0"]);
     assert_eq!(o.status.code(), Some(1), "{}", show(&o));
@@ -297,17 +354,33 @@ fn a_candidate_that_sends_nan_is_rolled_back_in_the_same_period() {
     let g = group("nan");
     let cfg = config(dir.path(), "cfg", None, "");
     let out = dir.path().join("run");
-    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=3".into()]);
+    let up = spawn_up(
+        &cfg,
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=3".into()],
+    );
     wait_rows(&out, 500);
     // 10 verification periods, the switch at its 11th command, NaN from its 16th: it drives
     // five periods, then fails.
     let (o, _) = swap(
         &g,
-        &["--controller", "l1", "--verify-periods", "10", "--confirm-periods", "50", "--fault", "nan:15"],
+        &[
+            "--controller",
+            "l1",
+            "--verify-periods",
+            "10",
+            "--confirm-periods",
+            "50",
+            "--fault",
+            "nan:15",
+        ],
     );
     assert_eq!(o.status.code(), Some(1), "{}", show(&o));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("rolled_back") && err.contains("invalid command"), "{err}");
+    assert!(
+        err.contains("rolled_back") && err.contains("invalid command"),
+        "{err}"
+    );
     finish(up);
 
     let s = summary(&out);
@@ -321,8 +394,15 @@ fn a_candidate_that_sends_nan_is_rolled_back_in_the_same_period() {
         .find(|&k| rows[k].flags & FALLBACK != 0)
         .expect("a fallback period");
     assert_eq!(nan_at, at + 5, "the new controller drove five periods");
-    assert_ne!(rows[nan_at].flags & INVALID, 0, "the invalid command is recorded");
-    assert_eq!(rows[nan_at].cid, 1, "the old controller's command of the same period applied");
+    assert_ne!(
+        rows[nan_at].flags & INVALID,
+        0,
+        "the invalid command is recorded"
+    );
+    assert_eq!(
+        rows[nan_at].cid, 1,
+        "the old controller's command of the same period applied"
+    );
     assert!(rows[nan_at].v.is_finite() && !rows[nan_at].missed);
     for r in &rows[at..nan_at] {
         assert_eq!(r.cid, 2);
@@ -340,11 +420,31 @@ fn a_candidate_that_stalls_is_abandoned_before_it_drives() {
     let g = group("stall");
     let cfg = config(dir.path(), "cfg", None, "");
     let out = dir.path().join("run");
-    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=3".into()]);
+    let up = spawn_up(
+        &cfg,
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=3".into()],
+    );
     wait_rows(&out, 500);
-    let (o, _) = swap(&g, &["--controller", "mrac", "--shadow-periods", "100", "--max-misses", "3", "--fault", "stall:0"]);
+    let (o, _) = swap(
+        &g,
+        &[
+            "--controller",
+            "mrac",
+            "--shadow-periods",
+            "100",
+            "--max-misses",
+            "3",
+            "--fault",
+            "stall:0",
+        ],
+    );
     assert_eq!(o.status.code(), Some(1), "{}", show(&o));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("missed 3 deadlines"), "{}", show(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("missed 3 deadlines"),
+        "{}",
+        show(&o)
+    );
     finish(up);
     let s = summary(&out);
     assert_eq!(s["swaps"][0]["outcome"], "abandoned");
@@ -365,7 +465,11 @@ fn lockstep_scheduled_swaps_are_deterministic() {
         let o = up_cmd(
             &cfg,
             &out,
-            &[format!("group.name={}", group(&format!("det-{run}"))), "group.duration_s=2.5".into(), "group.mode=lockstep".into()],
+            &[
+                format!("group.name={}", group(&format!("det-{run}"))),
+                "group.duration_s=2.5".into(),
+                "group.mode=lockstep".into(),
+            ],
         )
         .output()
         .unwrap();
@@ -375,20 +479,33 @@ fn lockstep_scheduled_swaps_are_deterministic() {
         assert_eq!(swaps.len(), 3);
         assert!(swaps.iter().all(|w| w["outcome"] == "confirmed"), "{s}");
         assert_eq!(s["deadline"]["misses"], 0);
-        at.push(swaps.iter().map(|w| (w["begin_seq"].clone(), w["at_seq"].clone())).collect::<Vec<_>>());
+        at.push(
+            swaps
+                .iter()
+                .map(|w| (w["begin_seq"].clone(), w["at_seq"].clone()))
+                .collect::<Vec<_>>(),
+        );
         traces.push(std::fs::read(out.join("trace.csv")).unwrap());
     }
     assert_eq!(at[0], at[1]);
     // Scheduled swaps begin exactly at their sequence in lockstep.
     assert_eq!(at[0][0].0, 500);
     assert_eq!(at[0][1].0, 1000);
-    assert!(traces[0] == traces[1], "lockstep traces with swaps differ run to run");
+    assert!(
+        traces[0] == traces[1],
+        "lockstep traces with swaps differ run to run"
+    );
 }
 
 #[test]
 fn lockstep_same_kind_swap_leaves_the_trace_unchanged_but_for_the_controller_id() {
     let dir = tempdir();
-    let with = config(dir.path(), "with", None, "[[swap]]\nat_s = 0.7\ncontroller = \"l1\"\n");
+    let with = config(
+        dir.path(),
+        "with",
+        None,
+        "[[swap]]\nat_s = 0.7\ncontroller = \"l1\"\n",
+    );
     let without = config(dir.path(), "without", None, "");
     let mut rows = Vec::new();
     for (name, cfg) in [("with", &with), ("without", &without)] {
@@ -396,14 +513,20 @@ fn lockstep_same_kind_swap_leaves_the_trace_unchanged_but_for_the_controller_id(
         let o = up_cmd(
             cfg,
             &out,
-            &[format!("group.name={}", group(&format!("same-{name}"))), "group.duration_s=1.5".into(), "group.mode=lockstep".into()],
+            &[
+                format!("group.name={}", group(&format!("same-{name}"))),
+                "group.duration_s=1.5".into(),
+                "group.mode=lockstep".into(),
+            ],
         )
         .output()
         .unwrap();
         assert!(o.status.success(), "{}", show(&o));
         rows.push(trace(&out));
     }
-    let at = summary(&dir.path().join("with"))["swaps"][0]["at_seq"].as_u64().unwrap() as usize;
+    let at = summary(&dir.path().join("with"))["swaps"][0]["at_seq"]
+        .as_u64()
+        .unwrap() as usize;
     assert!(at > 700);
     for (a, b) in rows[0].iter().zip(&rows[1]) {
         assert_eq!(a.v.to_bits(), b.v.to_bits(), "field differs at {}", a.seq);
@@ -433,8 +556,15 @@ fn invalid_swap_configs_and_requests_are_refused() {
     // No such group: exit 3 with a pointer to `hysteron status`.
     let (o, _) = swap(&group("nobody"), &["--controller", "l1"]);
     assert_eq!(o.status.code(), Some(3), "{}", show(&o));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("not running"), "{}", show(&o));
-    let o = hysteron().args(["swap", "--controller", "pid"]).output().unwrap();
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("not running"),
+        "{}",
+        show(&o)
+    );
+    let o = hysteron()
+        .args(["swap", "--controller", "pid"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", show(&o));
 }
 
@@ -450,7 +580,11 @@ fn twenty_consecutive_live_swaps_at_1khz() {
     let out = std::env::var_os("HYSTERON_SWAP_OUT")
         .map(PathBuf::from)
         .unwrap_or_else(|| dir.path().join("run"));
-    let up = spawn_up(&cfg, &out, &[format!("group.name={g}"), "group.duration_s=16".into()]);
+    let up = spawn_up(
+        &cfg,
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=16".into()],
+    );
     wait_rows(&out, 1000);
     let mut codes = Vec::new();
     for _ in 0..20 {
@@ -467,10 +601,25 @@ fn twenty_consecutive_live_swaps_at_1khz() {
         v
     };
     let pct = |v: &[f64], p: f64| v[((p / 100.0) * (v.len() - 1) as f64).round() as usize];
-    let sum = |k: &str| swaps.iter().map(|w| w[k].as_u64().unwrap_or(0)).sum::<u64>();
-    let (h, b, st, j, jr) = (f("handover_us"), f("begin_to_switch_us"), f("start_us"), f("jump"), f("jump_rel"));
+    let sum = |k: &str| {
+        swaps
+            .iter()
+            .map(|w| w[k].as_u64().unwrap_or(0))
+            .sum::<u64>()
+    };
+    let (h, b, st, j, jr) = (
+        f("handover_us"),
+        f("begin_to_switch_us"),
+        f("start_us"),
+        f("jump"),
+        f("jump_rel"),
+    );
     println!("run folder {}", out.display());
-    println!("swaps {} confirmed {}", swaps.len(), swaps.iter().filter(|w| w["outcome"] == "confirmed").count());
+    println!(
+        "swaps {} confirmed {}",
+        swaps.len(),
+        swaps.iter().filter(|w| w["outcome"] == "confirmed").count()
+    );
     println!(
         "loop misses during handovers (BEGIN..confirmation) {}; within ±50 periods of the switches {} of which the plant's timer explains {}; run total {} in {} periods",
         sum("misses_during"),
@@ -480,10 +629,24 @@ fn twenty_consecutive_live_swaps_at_1khz() {
         s["cycles"]
     );
     println!("candidate misses {}", sum("candidate_misses"));
-    for (name, v) in [("handover_us (request → switch)", &h), ("start_us (request → new process ready)", &st), ("begin_to_switch_us", &b)] {
-        println!("{name}: p50 {:.0} p90 {:.0} p99 {:.0} max {:.0}", pct(v, 50.0), pct(v, 90.0), pct(v, 99.0), v[v.len() - 1]);
+    for (name, v) in [
+        ("handover_us (request → switch)", &h),
+        ("start_us (request → new process ready)", &st),
+        ("begin_to_switch_us", &b),
+    ] {
+        println!(
+            "{name}: p50 {:.0} p90 {:.0} p99 {:.0} max {:.0}",
+            pct(v, 50.0),
+            pct(v, 90.0),
+            pct(v, 99.0),
+            v[v.len() - 1]
+        );
     }
-    println!("largest jump {} V/m, largest relative jump {}", j[j.len() - 1], jr[jr.len() - 1]);
+    println!(
+        "largest jump {} V/m, largest relative jump {}",
+        j[j.len() - 1],
+        jr[jr.len() - 1]
+    );
     println!(
         "latency µs p50 {} p99 {} max {}; timer wake-up p99 {} max {}",
         s["latency_us"]["sensor_to_command"]["p50"],
@@ -495,5 +658,8 @@ fn twenty_consecutive_live_swaps_at_1khz() {
     assert!(codes.iter().all(|c| *c == Some(0)), "{codes:?}");
     assert_eq!(swaps.len(), 20);
     assert!(jr[jr.len() - 1] <= 1e-9);
-    assert_eq!(sum("misses_around_switch"), sum("timer_misses_around_switch"));
+    assert_eq!(
+        sum("misses_around_switch"),
+        sum("timer_misses_around_switch")
+    );
 }

@@ -90,22 +90,24 @@ fn open_or_create<T: Sample>(
         let verifier = AttributeVerifier::new()
             .require(&key, &val)
             .map_err(|e| anyhow!("{e:?}"))?;
-        builder.open_with_attributes(&verifier).map_err(|e| match e {
-            PublishSubscribeOpenError::IncompatibleAttributes
-            | PublishSubscribeOpenError::IncompatibleTypes => anyhow!(
-                "sample layout mismatch on {}: this process expects {} (hash {layout}); start \
+        builder
+            .open_with_attributes(&verifier)
+            .map_err(|e| match e {
+                PublishSubscribeOpenError::IncompatibleAttributes
+                | PublishSubscribeOpenError::IncompatibleTypes => anyhow!(
+                    "sample layout mismatch on {}: this process expects {} (hash {layout}); start \
                  every process of the group from the same hysteron binary",
-                name.as_str(),
-                T::LAYOUT_DESCRIPTOR
-            ),
-            PublishSubscribeOpenError::DoesNotExist => anyhow!(
-                "group {:?} is not running (no service {}); start it with `hysteron up`, see \
+                    name.as_str(),
+                    T::LAYOUT_DESCRIPTOR
+                ),
+                PublishSubscribeOpenError::DoesNotExist => anyhow!(
+                    "group {:?} is not running (no service {}); start it with `hysteron up`, see \
                  `hysteron status`",
-                ep.group,
-                name.as_str()
-            ),
-            other => anyhow!("cannot open service {}: {other:?}", name.as_str()),
-        })
+                    ep.group,
+                    name.as_str()
+                ),
+                other => anyhow!("cannot open service {}: {other:?}", name.as_str()),
+            })
     }
 }
 
@@ -230,7 +232,10 @@ pub fn remove_dead_nodes(group: &str) -> usize {
                 .details()
                 .as_ref()
                 .is_some_and(|d| d.name().as_str().starts_with(&prefix));
-            if ours && v.blocking_remove_stale_resources(Duration::from_secs(1)).is_ok() {
+            if ours
+                && v.blocking_remove_stale_resources(Duration::from_secs(1))
+                    .is_ok()
+            {
                 removed += 1;
             }
         }
@@ -243,7 +248,8 @@ pub fn remove_dead_nodes(group: &str) -> usize {
 /// of the transport's roles (`hysteron swap` is `swap`).
 pub fn endpoint(group: &str, role: &str, instance: u32) -> Result<Endpoint> {
     let name = format!("{PREFIX}/{group}/{role}/{instance}");
-    let node_name = NodeName::new(&name).map_err(|e| anyhow!("invalid node name {name:?}: {e:?}"))?;
+    let node_name =
+        NodeName::new(&name).map_err(|e| anyhow!("invalid node name {name:?}: {e:?}"))?;
     let node = NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)

@@ -24,9 +24,9 @@ pub const EXIT_REFUSED: u8 = 2;
 pub const EXIT_UNREACHABLE: u8 = 3;
 
 fn parse_kind(s: &str) -> Result<ControllerKind, String> {
-    toml::Value::String(s.to_string())
-        .try_into()
-        .map_err(|_| format!("unknown controller kind {s:?}; use one of: mrac, l1, pi, backstepping, open_loop"))
+    toml::Value::String(s.to_string()).try_into().map_err(|_| {
+        format!("unknown controller kind {s:?}; use one of: mrac, l1, pi, backstepping, open_loop")
+    })
 }
 
 fn parse_handover(s: &str) -> Result<HandoverMode, String> {
@@ -144,7 +144,10 @@ pub fn run(args: &SwapArgs) -> u8 {
     m.request = request;
     m.set_text(&text);
     if !channel::send(&publ, &m) {
-        eprintln!("hysteron swap: cannot send the request to group {:?}", args.group);
+        eprintln!(
+            "hysteron swap: cannot send the request to group {:?}",
+            args.group
+        );
         return EXIT_UNREACHABLE;
     }
     // The launcher answers within a few ms; the handover itself may take the warm-up, the
@@ -178,7 +181,11 @@ pub fn run(args: &SwapArgs) -> u8 {
             eprintln!(
                 "hysteron swap: no answer from group {:?} ({}); see `hysteron status`",
                 args.group,
-                if accepted { "the handover did not end in time" } else { "is its launcher running?" }
+                if accepted {
+                    "the handover did not end in time"
+                } else {
+                    "is its launcher running?"
+                }
             );
             return EXIT_UNREACHABLE;
         }
@@ -194,7 +201,14 @@ fn report(args: &SwapArgs, r: &Exchange) -> u8 {
     }
     let rec: serde_json::Value = serde_json::from_str(r.text()).unwrap_or(serde_json::Value::Null);
     if args.json {
-        println!("{}", if rec.is_null() { serde_json::json!({"outcome": label, "reason": r.text()}) } else { rec.clone() });
+        println!(
+            "{}",
+            if rec.is_null() {
+                serde_json::json!({"outcome": label, "reason": r.text()})
+            } else {
+                rec.clone()
+            }
+        );
     }
     let f = |k: &str| match &rec[k] {
         serde_json::Value::Null => "–".to_string(),
@@ -214,7 +228,10 @@ fn report(args: &SwapArgs, r: &Exchange) -> u8 {
         }
         EXIT_OK
     } else {
-        let why = rec["reason"].as_str().map(str::to_string).unwrap_or_else(|| r.text().to_string());
+        let why = rec["reason"]
+            .as_str()
+            .map(str::to_string)
+            .unwrap_or_else(|| r.text().to_string());
         eprintln!("hysteron swap: {label}: {why}");
         EXIT_ABANDONED
     }

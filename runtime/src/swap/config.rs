@@ -182,14 +182,22 @@ impl SwapSpec {
     }
 
     /// Range and consistency checks; `key` is `swap[i]` (or `swap` for a live request).
-    pub fn validate(&self, key: &str, cfg: &RunConfig, from: ControllerKind) -> Result<(), ParamError> {
+    pub fn validate(
+        &self,
+        key: &str,
+        cfg: &RunConfig,
+        from: ControllerKind,
+    ) -> Result<(), ParamError> {
         let g = &cfg.group;
         if let Some(t) = self.at_s {
             if !(t.is_finite() && t >= 0.0 && t < g.duration_s) {
                 return Err(ParamError::new(
                     format!("{key}.at_s"),
                     t,
-                    format!("give a plant time in [0, {}) s (group.duration_s)", g.duration_s),
+                    format!(
+                        "give a plant time in [0, {}) s (group.duration_s)",
+                        g.duration_s
+                    ),
                 ));
             }
         }
@@ -214,7 +222,8 @@ impl SwapSpec {
             ));
         }
         let min_timeout = self.budget_periods(from) as f64 / g.rate_hz;
-        if !(self.timeout_s.is_finite() && self.timeout_s > min_timeout && self.timeout_s <= 3600.0) {
+        if !(self.timeout_s.is_finite() && self.timeout_s > min_timeout && self.timeout_s <= 3600.0)
+        {
             return Err(ParamError::new(
                 format!("{key}.timeout_s"),
                 self.timeout_s,
@@ -249,7 +258,10 @@ impl SwapSpec {
             ParamError::new(
                 format!("{key}.overrides"),
                 format!("{:?}", self.overrides),
-                format!("the new controller cannot be built: `{}` = {}: {}", e.key, e.value, e.fix),
+                format!(
+                    "the new controller cannot be built: `{}` = {}: {}",
+                    e.key, e.value, e.fix
+                ),
             )
         })?;
         Ok(())
@@ -280,29 +292,47 @@ pub fn candidate_controller(
     }];
     for (j, o) in spec.overrides.iter().enumerate() {
         let okey = format!("{key}.overrides[{j}]");
-        let parsed = Override::parse(o).map_err(|e| ParamError::new(&okey, format!("{o:?}"), e.fix))?;
-        check_override_key(&parsed.key).map_err(|fix| ParamError::new(&okey, format!("{o:?}"), fix))?;
+        let parsed =
+            Override::parse(o).map_err(|e| ParamError::new(&okey, format!("{o:?}"), e.fix))?;
+        check_override_key(&parsed.key)
+            .map_err(|fix| ParamError::new(&okey, format!("{o:?}"), fix))?;
         overrides.push(parsed);
     }
     let text = toml::to_string(&ControllerTable {
         controller: base.clone(),
     })
-    .map_err(|e| ParamError::new(key, "[controller]", format!("cannot restate the controller table: {e}")))?;
+    .map_err(|e| {
+        ParamError::new(
+            key,
+            "[controller]",
+            format!("cannot restate the controller table: {e}"),
+        )
+    })?;
     let resolved = apply_overrides(&text, &overrides).map_err(|e| {
-        ParamError::new(format!("{key}.overrides"), e.value, format!("{}: {}", e.problem, e.fix))
+        ParamError::new(
+            format!("{key}.overrides"),
+            e.value,
+            format!("{}: {}", e.problem, e.fix),
+        )
     })?;
     let table: ControllerTable = toml::from_str(&resolved).map_err(|e| {
         ParamError::new(
             format!("{key}.overrides"),
             format!("{:?}", spec.overrides),
-            format!("the overridden [controller] table is invalid: {}", e.message().trim()),
+            format!(
+                "the overridden [controller] table is invalid: {}",
+                e.message().trim()
+            ),
         )
     })?;
     table.controller.validate().map_err(|e| {
         ParamError::new(
             format!("{key}.overrides"),
             format!("{:?}", spec.overrides),
-            format!("the new controller is invalid: `{}` = {}: {}", e.key, e.value, e.fix),
+            format!(
+                "the new controller is invalid: `{}` = {}: {}",
+                e.key, e.value, e.fix
+            ),
         )
     })?;
     Ok(table.controller)
@@ -311,7 +341,9 @@ pub fn candidate_controller(
 /// A swap may change only the controller: `controller.<…>`, not its kind (that is `controller`).
 pub fn check_override_key(k: &str) -> Result<(), String> {
     if k == "controller.kind" {
-        return Err("the kind is the swap's `controller` (--controller); remove this override".into());
+        return Err(
+            "the kind is the swap's `controller` (--controller); remove this override".into(),
+        );
     }
     if !k.starts_with("controller.") {
         return Err(format!(
@@ -372,15 +404,20 @@ mod tests {
         s.overrides = vec!["controller.l1.adaptation_gain=2.0e4".into()];
         let n = candidate_controller(&c.controller, &s, "swap").unwrap();
         assert_eq!(n.kind, ControllerKind::L1);
-        assert_eq!(serde_json::to_value(&n.l1).unwrap()["adaptation_gain"], 2.0e4);
+        assert_eq!(
+            serde_json::to_value(&n.l1).unwrap()["adaptation_gain"],
+            2.0e4
+        );
         // Without overrides the table round-trips to the running one (the bumpless check
         // compares them).
-        let same = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::L1), "swap").unwrap();
+        let same = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::L1), "swap")
+            .unwrap();
         assert_eq!(
             serde_json::to_value(&same).unwrap(),
             serde_json::to_value(&c.controller).unwrap()
         );
-        let m = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::Mrac), "swap").unwrap();
+        let m = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::Mrac), "swap")
+            .unwrap();
         assert_eq!(m.kind, ControllerKind::Mrac);
     }
 
@@ -388,12 +425,17 @@ mod tests {
     fn overrides_outside_the_controller_are_refused() {
         let c = cfg();
         let mut s = SwapSpec::live(ControllerKind::L1);
-        s.overrides = vec!["controller.l1.input_gain=2".into(), "plant.substeps=3".into()];
+        s.overrides = vec![
+            "controller.l1.input_gain=2".into(),
+            "plant.substeps=3".into(),
+        ];
         let e = candidate_controller(&c.controller, &s, "swap[0]").unwrap_err();
         assert_eq!(e.key, "swap[0].overrides[1]");
         s.overrides = vec!["controller.kind=mrac".into()];
         assert_eq!(
-            candidate_controller(&c.controller, &s, "swap").unwrap_err().key,
+            candidate_controller(&c.controller, &s, "swap")
+                .unwrap_err()
+                .key,
             "swap.overrides[0]"
         );
         s.overrides = vec!["controller.l1.no_such_key=1".into()];
@@ -437,9 +479,18 @@ mod tests {
     #[test]
     fn faults_round_trip() {
         for f in [
-            Fault { kind: FaultKind::Nan, after_commands: 15 },
-            Fault { kind: FaultKind::CrashAtStart, after_commands: 0 },
-            Fault { kind: FaultKind::Stall, after_commands: 3 },
+            Fault {
+                kind: FaultKind::Nan,
+                after_commands: 15,
+            },
+            Fault {
+                kind: FaultKind::CrashAtStart,
+                after_commands: 0,
+            },
+            Fault {
+                kind: FaultKind::Stall,
+                after_commands: 3,
+            },
         ] {
             assert_eq!(Fault::decode(&f.encode()), Some(f));
         }

@@ -84,7 +84,12 @@ impl ControllerSide {
     /// Open the swap ports. Call after the node's own ports exist and before its real-time
     /// set-up: a candidate locks its memory here at normal priority (the later `mlockall` of
     /// the set-up then finds nothing left to fault in while it holds the shared core).
-    pub fn new(ep: &Endpoint, cfg: &RunConfig, law: &dyn ControlLaw, instance: u32) -> Result<Self> {
+    pub fn new(
+        ep: &Endpoint,
+        cfg: &RunConfig,
+        law: &dyn ControlLaw,
+        instance: u32,
+    ) -> Result<Self> {
         let services = Services::new(ep, false)?;
         let candidate = env_u32(ENV_SWAP_ID).map(|swap_id| Candidate {
             swap_id,
@@ -306,7 +311,11 @@ impl ControllerSide {
                 }
             }
             Err(e) => {
-                self.fail(c.swap_id, s.seq, &format!("the exported state was rejected: {e}"));
+                self.fail(
+                    c.swap_id,
+                    s.seq,
+                    &format!("the exported state was rejected: {e}"),
+                );
                 Gate::Skip
             }
         }
@@ -348,7 +357,13 @@ impl ControllerSide {
         self.answered += 1;
     }
 
-    fn export_state(&mut self, law: &dyn ControlLaw, swap_id: u32, seq: u64, parameter_version: u64) {
+    fn export_state(
+        &mut self,
+        law: &dyn ControlLaw,
+        swap_id: u32,
+        seq: u64,
+        parameter_version: u64,
+    ) {
         let n = law.state_len();
         if n > self.state.len() {
             self.tell(kind::FAILED, swap_id, seq, &format!(

@@ -437,11 +437,23 @@ mod tests {
                 })
                 .sum()
         };
-        assert_eq!(size(SwapMsg::LAYOUT_DESCRIPTOR), core::mem::size_of::<SwapMsg>());
-        assert_eq!(size(StateChunk::LAYOUT_DESCRIPTOR), core::mem::size_of::<StateChunk>());
-        assert_eq!(size(Exchange::LAYOUT_DESCRIPTOR), core::mem::size_of::<Exchange>());
+        assert_eq!(
+            size(SwapMsg::LAYOUT_DESCRIPTOR),
+            core::mem::size_of::<SwapMsg>()
+        );
+        assert_eq!(
+            size(StateChunk::LAYOUT_DESCRIPTOR),
+            core::mem::size_of::<StateChunk>()
+        );
+        assert_eq!(
+            size(Exchange::LAYOUT_DESCRIPTOR),
+            core::mem::size_of::<Exchange>()
+        );
         assert_ne!(SwapMsg::LAYOUT_HASH, StateChunk::LAYOUT_HASH);
-        assert_ne!(SwapMsg::LAYOUT_HASH, crate::samples::ActuatorCommand::LAYOUT_HASH);
+        assert_ne!(
+            SwapMsg::LAYOUT_HASH,
+            crate::samples::ActuatorCommand::LAYOUT_HASH
+        );
     }
 
     #[test]

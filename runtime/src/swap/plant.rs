@@ -586,16 +586,17 @@ impl Switchboard {
                 mut drove,
             } => {
                 bits |= trace_bits::HANDOVER;
-                let fallback = |me: &mut Self, chosen: &mut Option<ActuatorCommand>, taken: &mut u64| -> u32 {
-                    if me.from_slot.state == SlotState::Valid {
-                        *chosen = Some(me.from_slot.cmd);
-                        *taken = me.from_slot.taken_ns;
-                        me.figures.fallbacks += 1;
-                        trace_bits::FALLBACK
-                    } else {
-                        0
-                    }
-                };
+                let fallback =
+                    |me: &mut Self, chosen: &mut Option<ActuatorCommand>, taken: &mut u64| -> u32 {
+                        if me.from_slot.state == SlotState::Valid {
+                            *chosen = Some(me.from_slot.cmd);
+                            *taken = me.from_slot.taken_ns;
+                            me.figures.fallbacks += 1;
+                            trace_bits::FALLBACK
+                        } else {
+                            0
+                        }
+                    };
                 match self.to_slot.state {
                     SlotState::Valid => {
                         good += 1;
@@ -882,7 +883,12 @@ mod tests {
         }
         let bits = sb.resolve(&mut chosen, &mut taken);
         ev.extend(sb.take_events().into_iter().flatten());
-        (chosen.map(|c| c.controller_id), chosen.map_or(f64::NAN, |c| c.v), bits, ev)
+        (
+            chosen.map(|c| c.controller_id),
+            chosen.map_or(f64::NAN, |c| c.v),
+            bits,
+            ev,
+        )
     }
 
     #[test]
@@ -916,7 +922,13 @@ mod tests {
             assert_eq!(period(&mut sb, k, &[(2, 1.0), (1, 1.0)]).0, Some(2));
         }
         let (_, _, _, ev) = period(&mut sb, 8, &[(2, 1.0), (1, 1.0)]);
-        assert!(matches!(ev[0], Event::Done { outcome: outcome::CONFIRMED, .. }));
+        assert!(matches!(
+            ev[0],
+            Event::Done {
+                outcome: outcome::CONFIRMED,
+                ..
+            }
+        ));
         assert!(!sb.in_handover());
         // The old one is retired: its late commands are dropped, the new one drives.
         assert_eq!(period(&mut sb, 9, &[(1, 9.0), (2, 3.0)]).1, 3.0);
@@ -934,7 +946,12 @@ mod tests {
         assert_eq!(id, Some(1));
         assert!(matches!(
             ev[0],
-            Event::Done { outcome: outcome::ABANDONED, reason: reason::NOT_REPRODUCED, seq: 1, .. }
+            Event::Done {
+                outcome: outcome::ABANDONED,
+                reason: reason::NOT_REPRODUCED,
+                seq: 1,
+                ..
+            }
         ));
         // Within 1e-9 relative would have passed.
         let mut sb = Switchboard::new(false, &[]);
@@ -958,11 +975,20 @@ mod tests {
         assert_eq!(id, Some(2));
         assert!((sb.figures().jump - 0.5).abs() < 1e-15);
         let (id, v, bits, ev) = period(&mut sb, 3, &[(2, f64::NAN), (1, 1.25)]);
-        assert_eq!((id, v), (Some(1), 1.25), "the old command of the same period is applied");
+        assert_eq!(
+            (id, v),
+            (Some(1), 1.25),
+            "the old command of the same period is applied"
+        );
         assert_ne!(bits & trace_bits::FALLBACK, 0);
         assert!(matches!(
             ev[0],
-            Event::Done { outcome: outcome::ROLLED_BACK, reason: reason::INVALID_COMMAND, seq: 3, .. }
+            Event::Done {
+                outcome: outcome::ROLLED_BACK,
+                reason: reason::INVALID_COMMAND,
+                seq: 3,
+                ..
+            }
         ));
         assert_eq!(sb.figures().misses_during, 0);
         // The abandoned one is dropped from now on.
@@ -978,7 +1004,11 @@ mod tests {
         let (.., ev) = period(&mut sb, 1, &[(1, 1.0)]);
         assert!(matches!(
             ev[0],
-            Event::Done { outcome: outcome::ABANDONED, reason: reason::MISSED_DEADLINES, .. }
+            Event::Done {
+                outcome: outcome::ABANDONED,
+                reason: reason::MISSED_DEADLINES,
+                ..
+            }
         ));
         assert_eq!(sb.figures().candidate_misses, 2);
     }
@@ -991,7 +1021,10 @@ mod tests {
         for k in 0..5 {
             let (id, _, _, ev) = period(&mut sb, k, &[]);
             assert_eq!(id, None);
-            assert!(ev.iter().all(|e| matches!(e, Event::Begin { .. })), "{ev:?}");
+            assert!(
+                ev.iter().all(|e| matches!(e, Event::Begin { .. })),
+                "{ev:?}"
+            );
         }
         assert_eq!(sb.figures().candidate_misses, 0);
         assert_eq!(sb.figures().misses_during, 5);
@@ -1031,7 +1064,13 @@ mod tests {
             sb.need_state(7);
         }
         let (.., ev) = period(&mut sb, 4, &[(1, 1.0)]);
-        assert!(matches!(ev[0], Event::Done { reason: reason::STATE_LOST, .. }));
+        assert!(matches!(
+            ev[0],
+            Event::Done {
+                reason: reason::STATE_LOST,
+                ..
+            }
+        ));
     }
 
     #[test]

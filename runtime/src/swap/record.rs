@@ -87,7 +87,13 @@ fn finite(x: f64) -> Option<f64> {
 
 impl SwapRecord {
     /// A swap whose process could not even be started.
-    pub fn not_started(spec: &SwapSpec, from: ControllerKind, from_id: u32, index: u32, why: String) -> Self {
+    pub fn not_started(
+        spec: &SwapSpec,
+        from: ControllerKind,
+        from_id: u32,
+        index: u32,
+        why: String,
+    ) -> Self {
         SwapRecord {
             at_seq: None,
             from: from.name().into(),
@@ -143,12 +149,19 @@ impl SwapRecord {
         r.to_id = to.1;
         r.to = to.0.name().into();
         r.same_kind = from.0 == to.0;
-        r.handover = if mode == HandoverMode::Import { "import" } else { "shadow" }.into();
+        r.handover = if mode == HandoverMode::Import {
+            "import"
+        } else {
+            "shadow"
+        }
+        .into();
         r.outcome = outcome::label(code).into();
         r.start_us = ready_ns.map(|t| t.saturating_sub(requested_ns) as f64 / 1e3);
         r.begin_seq = begin.map(|b| b.seq);
         if let Some(d) = done {
-            r.begin_seq = Some(d.counts[count::BEGIN_SEQ]).filter(|_| d.counts[count::BEGINS] > 0).or(r.begin_seq);
+            r.begin_seq = Some(d.counts[count::BEGIN_SEQ])
+                .filter(|_| d.counts[count::BEGINS] > 0)
+                .or(r.begin_seq);
             r.end_seq = Some(d.counts[count::END_SEQ]);
             r.misses_during = d.counts[count::MISSES_DURING];
             r.candidate_misses = d.counts[count::CANDIDATE_MISSES];
@@ -171,7 +184,8 @@ impl SwapRecord {
 
 /// `(seq, missed, wake_late_us)` of every row of a trace.csv.
 pub fn trace_misses(path: &Path) -> Result<Vec<(u64, bool, f64)>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     let col = |n: &str| header.iter().position(|h| *h == n);
@@ -185,7 +199,9 @@ pub fn trace_misses(path: &Path) -> Result<Vec<(u64, bool, f64)>> {
             (
                 c.get(seq).and_then(|s| s.parse().ok()).unwrap_or(0),
                 c.get(missed).is_some_and(|m| *m == "1"),
-                late.and_then(|i| c.get(i)).and_then(|s| s.parse().ok()).unwrap_or(0.0),
+                late.and_then(|i| c.get(i))
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(0.0),
             )
         })
         .collect())
@@ -195,8 +211,11 @@ pub fn trace_misses(path: &Path) -> Result<Vec<(u64, bool, f64)>> {
 /// (the plant woke more than `timer_us` late in that period or the previous one).
 pub fn misses_around(rows: &[(u64, bool, f64)], at: u64, timer_us: f64) -> (u64, u64) {
     let (a, b) = (at.saturating_sub(AROUND), at + AROUND);
-    let late: std::collections::HashSet<u64> =
-        rows.iter().filter(|r| r.2 > timer_us).map(|r| r.0).collect();
+    let late: std::collections::HashSet<u64> = rows
+        .iter()
+        .filter(|r| r.2 > timer_us)
+        .map(|r| r.0)
+        .collect();
     let mut all = 0;
     let mut timer = 0;
     for &(seq, missed, _) in rows.iter().filter(|r| r.0 >= a && r.0 < b) {
@@ -212,7 +231,12 @@ pub fn misses_around(rows: &[(u64, bool, f64)], at: u64, timer_us: f64) -> (u64,
 
 /// Add `swaps` (with the trace-derived counts) to the summary and rewrite `summary.json`.
 /// `timer_us`: half the command window, µs (see [`SwapRecord::timer_misses_around_switch`]).
-pub fn attach(out: &Path, summary: &mut Value, records: &[SwapRecord], timer_us: f64) -> Result<()> {
+pub fn attach(
+    out: &Path,
+    summary: &mut Value,
+    records: &[SwapRecord],
+    timer_us: f64,
+) -> Result<()> {
     let rate = summary["rate_hz"].as_f64().unwrap_or(1.0);
     let mut records = records.to_vec();
     let rows = if records.iter().any(|r| r.at_seq.is_some()) {

@@ -8,7 +8,7 @@
 //! ([`super::plant`]); the launcher acts on processes and on time-outs.
 
 use super::channel::{self, ExchangePub, ExchangeSub, MsgPub, MsgSub, Services};
-use super::config::{candidate_controller, at_seq, HandoverMode, SwapSpec};
+use super::config::{at_seq, candidate_controller, HandoverMode, SwapSpec};
 use super::controller::{ENV_FAULT, ENV_LIVE_PRIORITY, ENV_SWAP_ID};
 use super::messages::{count, flags as mflags, kind, outcome, reason, value, Exchange, SwapMsg};
 use super::record::SwapRecord;
@@ -213,7 +213,12 @@ impl Supervisor {
 
     /// Call from the launcher's loop (every few ms). `seq_end`: the recorder's position;
     /// `controller`: the instance of the launcher's controller entry and whether it runs.
-    pub fn poll(&mut self, seq_end: u64, controller: u32, controller_alive: bool) -> Option<Promotion> {
+    pub fn poll(
+        &mut self,
+        seq_end: u64,
+        controller: u32,
+        controller_alive: bool,
+    ) -> Option<Promotion> {
         if self.current.is_none() && controller != self.active.instance {
             // Restarted by the supervisor: same kind and config, new instance.
             self.active.instance = controller;
@@ -270,10 +275,13 @@ impl Supervisor {
                     }
                 }
             }
-            kind::DONE => {
-                if self.current.as_ref().is_some_and(|c| c.swap_id == m.swap_id) {
-                    self.done = Some(*m);
-                }
+            kind::DONE
+                if self
+                    .current
+                    .as_ref()
+                    .is_some_and(|c| c.swap_id == m.swap_id) =>
+            {
+                self.done = Some(*m);
             }
             _ => {}
         }
@@ -283,7 +291,10 @@ impl Supervisor {
         let spec: SwapSpec = match toml::from_str(m.text()) {
             Ok(s) => s,
             Err(e) => {
-                self.refuse(m.request, &format!("malformed swap request: {}", e.message().trim()));
+                self.refuse(
+                    m.request,
+                    &format!("malformed swap request: {}", e.message().trim()),
+                );
                 return;
             }
         };
@@ -299,7 +310,10 @@ impl Supervisor {
             return;
         }
         if self.queue.len() >= QUEUE {
-            self.refuse(m.request, &format!("{QUEUE} swaps are already waiting; try again later"));
+            self.refuse(
+                m.request,
+                &format!("{QUEUE} swaps are already waiting; try again later"),
+            );
             return;
         }
         self.queue.push_back(Pending {
@@ -315,7 +329,11 @@ impl Supervisor {
         let lockstep = self.cfg.group.mode == Mode::Lockstep;
         let next = if let Some(spec) = self.cfg.swap.get(self.next_scheduled) {
             let due = at_seq(spec.at_s.unwrap_or(0.0), rate);
-            let lead = if lockstep { 0 } else { (SCHEDULED_LEAD_S * rate) as u64 };
+            let lead = if lockstep {
+                0
+            } else {
+                (SCHEDULED_LEAD_S * rate) as u64
+            };
             if seq_end + lead >= due {
                 self.next_scheduled += 1;
                 Some(Pending {
@@ -370,7 +388,8 @@ impl Supervisor {
         let mode = p.spec.mode(from.kind);
         let import = mode == HandoverMode::Import;
         let identical = import
-            && serde_json::to_value(&controller).ok() == serde_json::to_value(&from.controller).ok();
+            && serde_json::to_value(&controller).ok()
+                == serde_json::to_value(&from.controller).ok();
         let prio = self.cfg.group.scheduling.fifo_priority;
         let mut sets = p.spec.sets();
         // The candidate shares the running controller's core: one priority below it until the
@@ -389,7 +408,11 @@ impl Supervisor {
         m.from_id = from.instance;
         m.to_id = instance;
         m.flags = if import { mflags::EXPORT } else { 0 }
-            | if identical { mflags::EXPECT_IDENTICAL } else { 0 };
+            | if identical {
+                mflags::EXPECT_IDENTICAL
+            } else {
+                0
+            };
         m.index = p.index;
         m.seq = if p.index > 0 {
             at_seq(p.spec.at_s.unwrap_or(0.0), self.cfg.group.rate_hz)
@@ -422,7 +445,14 @@ impl Supervisor {
         Ok(())
     }
 
-    fn spawn(&self, instance: u32, cfg_path: &Path, swap_id: u32, spec: &SwapSpec, prio: i32) -> Result<(Child, PathBuf)> {
+    fn spawn(
+        &self,
+        instance: u32,
+        cfg_path: &Path,
+        swap_id: u32,
+        spec: &SwapSpec,
+        prio: i32,
+    ) -> Result<(Child, PathBuf)> {
         let exe = std::env::current_exe().context("cannot find the hysteron executable")?;
         let logs = self.out.join("logs");
         std::fs::create_dir_all(&logs)?;
@@ -453,7 +483,9 @@ impl Supervisor {
                 Ok(())
             });
         }
-        let child = cmd.spawn().context("cannot start the new controller process")?;
+        let child = cmd
+            .spawn()
+            .context("cannot start the new controller process")?;
         Ok((child, log))
     }
 
@@ -481,7 +513,11 @@ impl Supervisor {
                 format!(
                     "the new controller did not start: it ended with {} ({}log {}: {})",
                     describe(&st),
-                    if text.is_empty() { String::new() } else { format!("{text}; ") },
+                    if text.is_empty() {
+                        String::new()
+                    } else {
+                        format!("{text}; ")
+                    },
                     c.log.display(),
                     log_tail(&c.log, 3)
                 )
@@ -556,12 +592,23 @@ impl Supervisor {
             reason_text,
         );
         let json = serde_json::to_string(&rec).unwrap_or_default();
-        self.reply(kind::RESULT, c.pending.request, code, c.swap_id, c.instance, &json);
+        self.reply(
+            kind::RESULT,
+            c.pending.request,
+            code,
+            c.swap_id,
+            c.instance,
+            &json,
+        );
         self.records.push(rec);
         if code == outcome::CONFIRMED {
             let restart_config = match self.write_config(c.swap_id, &c.pending.spec.sets(), "") {
                 Ok(p) => Some(p),
-                Err(_) => Some(self.out.join("swaps").join(format!("swap-{}-start.toml", c.swap_id))),
+                Err(_) => Some(
+                    self.out
+                        .join("swaps")
+                        .join(format!("swap-{}-start.toml", c.swap_id)),
+                ),
             };
             self.active = Active {
                 instance: c.instance,
@@ -636,7 +683,14 @@ impl Supervisor {
                 "the run ended before the handover did".into(),
             );
             let json = serde_json::to_string(&rec).unwrap_or_default();
-            self.reply(kind::RESULT, c.pending.request, outcome::INTERRUPTED, c.swap_id, c.instance, &json);
+            self.reply(
+                kind::RESULT,
+                c.pending.request,
+                outcome::INTERRUPTED,
+                c.swap_id,
+                c.instance,
+                &json,
+            );
             self.records.push(rec);
         }
         for p in std::mem::take(&mut self.queue) {
@@ -667,15 +721,19 @@ pub fn explain(d: &SwapMsg) -> String {
     let seq = d.counts[count::SEQ];
     let v = d.values[value::VALUE];
     match d.reason {
-        reason::INVALID_COMMAND => format!("the new controller sent an invalid command (v = {v}) at seq {seq}"),
-        reason::MISSED_DEADLINES => format!(
-            "the new controller missed {v} deadlines in a row (the last at seq {seq})"
-        ),
+        reason::INVALID_COMMAND => {
+            format!("the new controller sent an invalid command (v = {v}) at seq {seq}")
+        }
+        reason::MISSED_DEADLINES => {
+            format!("the new controller missed {v} deadlines in a row (the last at seq {seq})")
+        }
         reason::NOT_REPRODUCED => format!(
             "with the imported state and the same config the new controller's command differed \
              from the running one's by {v:e} relative at seq {seq} (tolerance 1e-9)"
         ),
-        reason::STATE_LOST => format!("the exported state did not reach the new controller ({v} attempts)"),
+        reason::STATE_LOST => {
+            format!("the exported state did not reach the new controller ({v} attempts)")
+        }
         reason::CANDIDATE_FAILED => "the new controller gave up".into(),
         reason::ABORTED => "aborted by the launcher".into(),
         _ => String::new(),

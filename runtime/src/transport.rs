@@ -125,10 +125,12 @@ struct PubSubShape {
 fn shape<T: Sample>(qos: &Qos) -> PubSubShape {
     match T::SERVICE {
         // plant → controllers (2), estimator, launcher-side tools
+        // (the controller keeps 4 and answers the newest; the estimator, at normal priority,
+        // keeps 64 so a scheduling hiccup does not cost it samples)
         s if s == SensorSample::SERVICE => PubSubShape {
             publishers: 2,
             subscribers: 8,
-            buffer: 4,
+            buffer: 64,
             history: 0,
             safe_overflow: true,
         },

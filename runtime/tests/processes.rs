@@ -85,9 +85,19 @@ fn realtime_1khz_3s_loses_nothing_and_runs_three_processes() {
         .iter()
         .map(|n| n["pid"].as_u64().unwrap())
         .collect();
-    assert_eq!(pids.len(), 2);
-    assert_ne!(pids[0], pids[1]);
+    // plant, controller, estimator: three processes, none of them this test or the launcher
+    assert_eq!(pids.len(), 3, "{}", s["nodes"]);
+    let mut distinct = pids.clone();
+    distinct.sort();
+    distinct.dedup();
+    assert_eq!(distinct.len(), 3, "pids not distinct: {pids:?}");
     assert!(!pids.contains(&(std::process::id() as u64)));
+    let est = &s["nodes"][2];
+    assert_eq!(est["name"], "estimator");
+    assert!(
+        s["parameters"]["versions_applied"].as_u64().unwrap() > 0,
+        "no estimator update reached the controller"
+    );
     for key in ["p50", "p99", "p999", "p9999", "max"] {
         assert!(s["latency_us"]["sensor_to_command"][key].as_f64().unwrap() > 0.0);
     }

@@ -56,7 +56,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let sensor_sub = ep
         .pubsub::<SensorSample>(&qos, false)?
         .subscriber_builder()
-        .buffer_size(4)
+        .buffer_size(64)
         .create()
         .map_err(|e| anyhow!("sensor subscriber: {e:?}"))?;
     let params_pub = ep

@@ -212,6 +212,7 @@ fn report(args: &SwapArgs, r: &Exchange) -> u8 {
     }
     let f = |k: &str| match &rec[k] {
         serde_json::Value::Null => "–".to_string(),
+        serde_json::Value::String(s) => s.clone(),
         v => v.to_string(),
     };
     if r.code == outcome::CONFIRMED {

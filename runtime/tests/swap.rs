@@ -1,7 +1,8 @@
 //! Live controller swaps as real processes (issue 8): `hysteron up` with `hysteron swap` or
-//! `[[swap]]`. Each test has its own group name. The realtime tests take a lock so they do
-//! not share the two cores with each other (the deadline checks compare with the plant's own
-//! timer in the same run, never with a fixed time).
+//! `[[swap]]`. Each test has its own group name. The tests that start a group take a lock so
+//! they do not share the two cores with each other — a lockstep group runs flat out at
+//! SCHED_FIFO on the same cores (the deadline checks compare with the plant's own timer in the
+//! same run, never with a fixed time).
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -222,7 +223,9 @@ fn same_kind_l1_swap_at_1khz_is_bumpless_and_continuous() {
     );
     // The applied field is what the old controller computed for the same period (jump 0
     // above); no period around the switch lacks one.
-    assert!(rows[at as usize - 50..at as usize + 50].iter().all(|r| r.v.is_finite()));
+    assert!(rows[at as usize - 50..at as usize + 50]
+        .iter()
+        .all(|r| r.v.is_finite()));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("## Swaps") && md.contains("confirmed"), "{md}");
 }
@@ -452,6 +455,7 @@ const SCHEDULE: &str = "[[swap]]\nat_s = 0.5\ncontroller = \"l1\"\n\n[[swap]]\na
 
 #[test]
 fn lockstep_scheduled_swaps_are_deterministic() {
+    let _rt = realtime_lock();
     let dir = tempdir();
     let cfg = config(dir.path(), "cfg", None, SCHEDULE);
     let mut traces = Vec::new();
@@ -495,6 +499,7 @@ fn lockstep_scheduled_swaps_are_deterministic() {
 
 #[test]
 fn lockstep_same_kind_swap_leaves_the_trace_unchanged_but_for_the_controller_id() {
+    let _rt = realtime_lock();
     let dir = tempdir();
     let with = config(
         dir.path(),

@@ -395,7 +395,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             stop_sent = true;
         }
         let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
-        progress.draw(recorder.rows(), 0, total_restarts, false);
+        progress.draw(recorder.rows(), recorder.misses(), total_restarts, false);
         if signals::stop_requested() {
             outcome = Some(Outcome::Interrupted);
             break;
@@ -484,7 +484,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     stop_all(&mut nodes, &trace_sub, Some(&mut recorder), &send_stop);
     swaps.shutdown();
     let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
-    progress.draw(recorder.rows(), 0, total_restarts, true);
+    progress.draw(recorder.rows(), recorder.misses(), total_restarts, true);
     progress.finish();
     let stats = recorder.finish()?;
 

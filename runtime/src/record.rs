@@ -109,6 +109,11 @@ impl Recorder {
         self.stats.rows
     }
 
+    /// Deadline misses so far.
+    pub fn misses(&self) -> u64 {
+        self.stats.misses
+    }
+
     /// The row flagged LAST has arrived: the plant has published everything.
     pub fn saw_last(&self) -> bool {
         self.stats.saw_last

@@ -74,6 +74,19 @@ fn finite_range(series: &[&[f64]]) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Plain decimals where they read well, engineering notation elsewhere.
+fn axis_label(v: f64) -> String {
+    let a = v.abs();
+    if a < 1e-12 {
+        "0".into()
+    } else if (1e-2..1e4).contains(&a) {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
 const COLORS: [RGBColor; 4] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -121,7 +134,7 @@ pub fn plot_lines_marked(
         .x_desc(xlabel)
         .y_desc(ylabel)
         .label_style(("sans-serif", 14))
-        .y_label_formatter(&|v| format!("{v:.3e}"))
+        .y_label_formatter(&|v| axis_label(*v))
         .draw()
         .map_err(|e| anyhow!("{e:?}"))?;
     for &m in marks {
@@ -173,9 +186,9 @@ pub fn plot_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Result<()
     let (hi_us, counts) = if h.is_empty() {
         (1.0, vec![0u64; bins])
     } else {
-        // Show up to p99.99 (×1.2) so the body is visible; everything beyond lands in the
+        // Show up to p99.9 (×1.5) so the body is visible; everything beyond lands in the
         // last bin, and the title says how far the maximum went.
-        let top = (h.value_at_quantile(0.9999) as f64 * 1.2).max(1.0) / 1e3;
+        let top = (h.value_at_quantile(0.999) as f64 * 1.5).max(1.0) / 1e3;
         let mut counts = vec![0u64; bins];
         for v in h.iter_recorded() {
             let x = v.value_iterated_to() as f64 / 1e3;
@@ -231,6 +244,15 @@ pub fn plot_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Result<()
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axis_labels_read_well() {
+        assert_eq!(axis_label(0.0), "0");
+        assert_eq!(axis_label(0.25), "0.25");
+        assert_eq!(axis_label(-3.0), "-3");
+        assert_eq!(axis_label(1.5e-6), "1.50e-6");
+        assert_eq!(axis_label(1.8e6), "1.80e6");
+    }
 
     #[test]
     fn plots_are_written_without_system_fonts() {

@@ -59,6 +59,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let period_ns = g.period_ns();
     let lockstep = g.mode == Mode::Lockstep;
     let with_estimator = cfg.estimator_enabled();
+    let launcher_pid = std::os::unix::process::parent_id();
     let mut sim = PlantSimulator::new(&cfg.plant, g.period_s()).map_err(|e| anyhow!("{e}"))?;
 
     let ep = Endpoint::new(&g.name, Role::Plant, args.instance)?;
@@ -386,8 +387,8 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
                 break 'wait;
             }
         }
-        if std::os::unix::process::parent_id() == 1 {
-            break; // the launcher died
+        if std::os::unix::process::parent_id() != launcher_pid {
+            break; // the launcher died (we were re-parented)
         }
         let _ = control_ev.timed_wait(|_| {}, Duration::from_millis(20));
     }

@@ -220,6 +220,7 @@ pub struct Endpoint {
 impl Endpoint {
     /// Create this process's node. Signal handling stays ours ([`crate::signals`]).
     pub fn new(group: &str, role: Role, instance: u32) -> Result<Self> {
+        quiet_iceoryx();
         let name = node_name(group, role, instance);
         let node_name =
             NodeName::new(&name).map_err(|e| anyhow!("invalid node name {name:?}: {e:?}"))?;
@@ -397,6 +398,7 @@ pub struct CleanupReport {
 /// the group is alive — every service of the group, whose static config could otherwise be
 /// incompatible with this binary (#1584). Fails when the group is running.
 pub fn cleanup_group(group: &str) -> Result<CleanupReport> {
+    quiet_iceoryx();
     let mut report = CleanupReport::default();
     let mut alive = Vec::new();
     let mut failures = Vec::new();

@@ -291,6 +291,8 @@ pub fn write_report(
                 let x = n.as_f64().unwrap_or(0.0);
                 if n.is_u64() {
                     format!("{}", n)
+                } else if (1e-2..1e5).contains(&x.abs()) {
+                    format!("{x:.4}")
                 } else {
                     format!("{x:.4e}")
                 }
@@ -314,13 +316,16 @@ pub fn write_report(
     md.push_str("| figure | value |\n|---|---|\n");
     for (label, path) in [
         ("tracking RMSE (y − ym)", &["tracking", "rmse"][..]),
-        ("tracking max |y − ym|", &["tracking", "max_abs"]),
+        ("tracking max abs(y − ym)", &["tracking", "max_abs"]),
         (
             "tracking RMSE, last quarter",
             &["tracking", "rmse_last_quarter"],
         ),
         ("inversion RMSE (u − u_d)", &["inversion_error", "rmse"]),
-        ("inversion max |u − u_d|", &["inversion_error", "max_abs"]),
+        (
+            "inversion max abs(u − u_d)",
+            &["inversion_error", "max_abs"],
+        ),
         ("deadline misses", &["deadline", "misses"]),
         ("miss rate", &["deadline", "miss_rate"]),
         (

@@ -1,7 +1,8 @@
 //! The plant node: the clock of the group.
 //!
 //! Each period k (deadline D_k on the absolute grid): publish sensor sample k, wait for the
-//! command answering k — realtime: until D_k + `command_window`·period, then it is a counted
+//! command answering k — realtime: for `command_window`·period after the sample went out (a
+//! late wake-up of the plant itself is a timer overrun, counted apart), then it is a counted
 //! miss and the simulator holds the last field (entering its safe state after
 //! `plant.silent_periods` silent periods); lockstep: until it comes (and, with an estimator,
 //! until the estimator has acknowledged k) — integrate one period with it and publish the
@@ -242,7 +243,9 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         let give_up = if lockstep {
             now_ns() + lockstep_timeout_ns
         } else {
-            deadline_ns + window_ns
+            // The window opens when the sample is out: a plant that woke late is a timer
+            // overrun (counted and recorded as such), not a command that missed its period.
+            stamp_ns + window_ns
         };
         let mut chosen: Option<ActuatorCommand> = None;
         let mut answered_invalid = false;

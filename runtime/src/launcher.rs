@@ -7,9 +7,10 @@
 
 use crate::config::group::{Mode, Policy, RestartPolicy};
 use crate::config::{self, Loaded, RunConfig};
+use crate::estimation::ParameterRecorder;
 use crate::node::report_path;
 use crate::record::Recorder;
-use crate::samples::{control_kind, Control, Sample, TraceRow};
+use crate::samples::{control_kind, Control, ParameterUpdate, Sample, TraceRow};
 use crate::signals;
 use crate::summary::{self, NodeSummary, RestartRecord, RunInfo};
 use crate::transport::{self, events, Endpoint, Event, PubSub, Qos, Role};
@@ -265,6 +266,13 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         .buffer_size(qos.trace_buffer)
         .create()
         .map_err(|e| anyhow!("trace subscriber: {e:?}"))?;
+    // The estimator's updates, for parameters.csv (see `estimation`).
+    let params_sub = svc
+        ._params
+        .subscriber_builder()
+        .buffer_size(transport::PARAMETER_RECORD_BUFFER)
+        .create()
+        .map_err(|e| anyhow!("parameter subscriber: {e:?}"))?;
     let control_pub = svc
         .control
         .publisher_builder()
@@ -368,6 +376,13 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     let rec_path = out.join("trace.csv");
     let lockstep = g.mode == Mode::Lockstep;
     let mut recorder = Recorder::create(&rec_path, !lockstep)?;
+    let mut params_rec = match cfg.estimator_model().filter(|_| cfg.estimator_enabled()) {
+        Some(m) => Some(ParameterRecorder::create(
+            &out.join(crate::estimation::PARAMETERS_FILE),
+            m.galerkin_len(),
+        )?),
+        None => None,
+    };
     control_pub
         .send_copy(Control::new(control_kind::START))
         .map_err(|e| anyhow!("control send: {e:?}"))?;
@@ -389,6 +404,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             let _ = control_pub.send_copy(c);
             let _ = control_ev.notify();
         }
+        drain_parameters(&params_sub, params_rec.as_mut())?;
         if recorder.saw_last() && !stop_sent {
             // Every row is here: the plant may release its shared memory and exit.
             send_stop();
@@ -482,6 +498,11 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     }
     let outcome = outcome.expect("loop ends with an outcome");
     stop_all(&mut nodes, &trace_sub, Some(&mut recorder), &send_stop);
+    // A stopped publisher's undelivered updates stay receivable.
+    drain_parameters(&params_sub, params_rec.as_mut())?;
+    if let Some(p) = params_rec {
+        p.finish()?;
+    }
     swaps.shutdown();
     let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
     progress.draw(recorder.rows(), recorder.misses(), total_restarts, true);
@@ -533,6 +554,24 @@ fn drain(
         n += 1;
     }
     Ok(n)
+}
+
+fn drain_parameters(
+    sub: &iceoryx2::port::subscriber::Subscriber<transport::Svc, ParameterUpdate, ()>,
+    rec: Option<&mut ParameterRecorder>,
+) -> Result<()> {
+    let Some(rec) = rec else {
+        // no estimator: keep the queue empty
+        while let Ok(Some(_)) = sub.receive() {}
+        return Ok(());
+    };
+    while let Some(p) = sub
+        .receive()
+        .map_err(|e| anyhow!("parameter receive: {e:?}"))?
+    {
+        rec.push(&p)?;
+    }
+    Ok(())
 }
 
 fn wait_exit(n: &mut NodeProc, timeout: Duration, sub: &TraceSub, rec: &mut Option<&mut Recorder>) {

@@ -6,6 +6,7 @@
 pub mod bench_cmd;
 pub mod clock;
 pub mod config;
+pub mod estimation;
 pub mod launcher;
 pub mod model_cmd;
 pub mod node;

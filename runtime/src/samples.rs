@@ -157,6 +157,9 @@ sample! {
         pub u_measured: f64,
         /// Field the plant applied over the previous period (for the estimator).
         pub field_applied: f64,
+        /// Estimator parameter version of the command applied in the previous period (0: the
+        /// configured model): a restarted estimator continues its version numbers after it.
+        pub parameter_version: u64,
         /// See [`sensor_flags`].
         pub flags: u32,
         /// Controller whose command was applied in the previous period (0: none).
@@ -207,6 +210,16 @@ sample! {
         pub flags: u32,
         /// Galerkin coefficients (§6, eq. (6.8)); only the first `len` are meaningful.
         pub coefficients: [f64; MAX_COEFFICIENTS],
+        /// Σ e² of the a-priori prediction error e = û − u (6.7) over every sample this
+        /// estimator instance processed up to `source_seq`. Cumulative, so a lost update costs
+        /// the recorder resolution, never data.
+        pub prediction_error_sq_sum: f64,
+        /// Number of samples (finite e) in `prediction_error_sq_sum`.
+        pub prediction_error_samples: u64,
+        /// Estimator instance (1, 2, … across restarts): the cumulative sums restart with it.
+        pub estimator_instance: u32,
+        /// Explicit padding so the layout has no implicit holes.
+        pub reserved: u32,
     }
 }
 
@@ -281,6 +294,7 @@ impl SensorSample {
             ydot: 0.0,
             u_measured: f64::NAN,
             field_applied: 0.0,
+            parameter_version: 0,
             flags: 0,
             controller_id: 0,
         }
@@ -334,6 +348,10 @@ impl ParameterUpdate {
             len: 0,
             flags: parameter_flags::ACK_ONLY,
             coefficients: [0.0; MAX_COEFFICIENTS],
+            prediction_error_sq_sum: 0.0,
+            prediction_error_samples: 0,
+            estimator_instance: 0,
+            reserved: 0,
         }
     }
 

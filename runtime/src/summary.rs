@@ -3,6 +3,7 @@
 
 use crate::config::group::Mode;
 use crate::config::RunConfig;
+use crate::estimation;
 use crate::record::{read_trace, ErrorStats, Percentiles, RecordStats};
 use crate::report::{plot_histogram, plot_lines_marked};
 use anyhow::{Context, Result};
@@ -70,11 +71,15 @@ struct TraceStats {
     tracking: ErrorStats,
     tracking_last_quarter: ErrorStats,
     inversion: ErrorStats,
+    inversion_first_tenth: ErrorStats,
+    inversion_last_tenth: ErrorStats,
 }
 
 fn analyze(path: &Path, rows: u64) -> Result<TraceStats> {
     let mut s = TraceStats::default();
     let quarter_from = rows - rows / 4;
+    // the tenths of issue 6, by sequence as the estimator's prediction-error tenths
+    let tenth = (rows / 10).max(1);
     let mut i = 0u64;
     read_trace(path, |r| {
         let e = r.y - r.ym;
@@ -83,6 +88,12 @@ fn analyze(path: &Path, rows: u64) -> Result<TraceStats> {
             s.tracking_last_quarter.push(e);
         }
         s.inversion.push(r.u - r.u_d);
+        if r.seq < tenth {
+            s.inversion_first_tenth.push(r.u - r.u_d);
+        }
+        if r.seq + tenth >= rows {
+            s.inversion_last_tenth.push(r.u - r.u_d);
+        }
         i += 1;
     })?;
     s.rows = i;
@@ -108,6 +119,36 @@ fn node_counter(nodes: &[NodeSummary], name: &str, key: &str) -> Option<u64> {
         .as_u64()
 }
 
+/// The `estimator` block (issue 6's keys; null without an estimator), from `parameters.csv`.
+fn estimator_block(
+    cfg: &RunConfig,
+    out: &Path,
+    cycles: u64,
+    nodes: &[NodeSummary],
+) -> Result<Value> {
+    let path = out.join(estimation::PARAMETERS_FILE);
+    if !cfg.estimator_enabled() || !path.exists() {
+        return Ok(Value::Null);
+    }
+    let rows = estimation::read_parameters(&path)?;
+    let tenths = estimation::ErrorTenths::of(&rows, cycles);
+    let published: Vec<&estimation::ParameterRow> =
+        rows.iter().filter(|r| !r.coefficients.is_empty()).collect();
+    let opt = |x: Option<f64>| x.map_or(Value::Null, num);
+    Ok(json!({
+        "updates": published.len(),
+        "prediction_error_rms_first_tenth": opt(tenths.first_rms),
+        "prediction_error_rms_last_tenth": opt(tenths.last_rms),
+        "prediction_error_rms": opt(tenths.all_rms),
+        "prediction_error_samples": tenths.samples,
+        "coefficients_final": published.last().map(|r| r.coefficients.clone()).unwrap_or_default(),
+        "version_final": published.last().map_or(0, |r| r.version),
+        "samples_missed": node_counter(nodes, "estimator", "samples_missed"),
+        "of": "û - u (a priori, eq. (6.7))",
+        "file": estimation::PARAMETERS_FILE,
+    }))
+}
+
 /// Build and write `summary.json`; returns it.
 pub fn write(
     cfg: &RunConfig,
@@ -127,6 +168,7 @@ pub fn write(
         stats.misses as f64 / recorded as f64
     };
     let lat = |h| serde_json::to_value(Percentiles::of(h)).expect("serializable");
+    let estimator = estimator_block(cfg, &info.out, recorded, nodes)?;
     let realtime = g.mode == Mode::Realtime;
     let v = json!({
         "group": g.name,
@@ -147,6 +189,8 @@ pub fn write(
         "inversion_error": {
             "rmse": num(trace.inversion.rmse()),
             "max_abs": num(trace.inversion.max_abs()),
+            "rmse_first_tenth": num(trace.inversion_first_tenth.rmse()),
+            "rmse_last_tenth": num(trace.inversion_last_tenth.rmse()),
             "of": "u - u_d",
             "u_measured": cfg.plant.u_measurable,
         },
@@ -172,6 +216,7 @@ pub fn write(
         },
         "safe_state": { "periods": stats.safe_state_rows },
         "parameters": { "versions_applied": stats.parameter_updates },
+        "estimator": estimator,
         "restarts": restarts,
         "stale_cleanup": {
             "dead_nodes_removed": info.stale_nodes_removed,

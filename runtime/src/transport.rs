@@ -120,17 +120,28 @@ struct PubSubShape {
     safe_overflow: bool,
 }
 
+/// Sensor samples the estimator keeps. It runs at normal priority beside two real-time
+/// processes on two cores and must see every sample: a skipped turning point of the field
+/// desynchronizes its hysteresis model from the actuator for good (311 samples were lost in
+/// realtime with a buffer of 4). 2048 are 0.2 s at 10 kHz, about 1.7 MB of shared memory.
+pub const ESTIMATOR_SENSOR_BUFFER: usize = 2048;
+
+/// Subscriber buffer of the launcher's parameter recorder: in lockstep the estimator answers
+/// every sample and the loop runs flat out, so the launcher (normal priority, polling every
+/// few ms) needs tens of ms of updates in hand. Only the service maximum: the nodes keep 64.
+pub const PARAMETER_RECORD_BUFFER: usize = 4096;
+
 /// Sizes: a live swap runs two controllers, and a killed process leaves its port behind
 /// until its node is cleaned up, so every count has room for both plus one stale.
 fn shape<T: Sample>(qos: &Qos) -> PubSubShape {
     match T::SERVICE {
         // plant → controllers (2), estimator, launcher-side tools
         // (the controller keeps 4 and answers the newest; the estimator, at normal priority,
-        // keeps 64 so a scheduling hiccup does not cost it samples)
+        // keeps ESTIMATOR_SENSOR_BUFFER so a scheduling hiccup does not cost it samples)
         s if s == SensorSample::SERVICE => PubSubShape {
             publishers: 2,
             subscribers: 8,
-            buffer: 64,
+            buffer: ESTIMATOR_SENSOR_BUFFER,
             history: 0,
             safe_overflow: true,
         },
@@ -142,12 +153,13 @@ fn shape<T: Sample>(qos: &Qos) -> PubSubShape {
             history: 0,
             safe_overflow: true,
         },
-        // estimator → controllers (2) and plant (lockstep pacing); history 1 so a restarted
+        // estimator → controllers (2), plant (lockstep pacing) and the launcher's recorder
+        // (`parameters.csv`, which needs the deep buffer); history 1 so a restarted
         // controller starts from the newest coefficients.
         s if s == ParameterUpdate::SERVICE => PubSubShape {
             publishers: 3,
             subscribers: 6,
-            buffer: 64,
+            buffer: PARAMETER_RECORD_BUFFER,
             history: 1,
             safe_overflow: true,
         },

@@ -6,6 +6,13 @@
 //! can wait for the estimator before the next period.
 //!
 //! Runs at normal priority and unpinned by default: a slow estimator delays no command.
+//!
+//! A restarted instance (instance > 1) continues the version numbers after the version the
+//! plant reports in use (`SensorSample::parameter_version`), so the controller does not take
+//! its vectors for stale ones, and its model — which starts in the configured initial state,
+//! not in the actuator's — is only driven for `warmup_samples` (default
+//! [`RESTART_WARMUP_S`] of samples) before it may update or publish. Every update also
+//! carries the cumulative Σe² and count of the prediction error, which the launcher records.
 
 use super::{write_report, NodeArgs};
 use crate::config::group::Mode;
@@ -14,10 +21,15 @@ use crate::rt::{self, RtRequest};
 use crate::samples::{
     parameter_flags, sensor_flags, ParameterUpdate, Sample, SensorSample, MAX_COEFFICIENTS,
 };
-use crate::transport::{events, Endpoint, Qos, Role};
+use crate::transport::{events, Endpoint, Qos, Role, ESTIMATOR_SENSOR_BUFFER};
 use crate::wake::{wait_for, Waited, WakeStrategy};
 use anyhow::{anyhow, bail, Result};
 use serde::Serialize;
+
+/// Warm-up of a restarted estimator when the config gives none, s of plant time: the model
+/// resynchronizes with the actuator once the field has swept each node's switching range
+/// again (wiping out); the scenarios' slowest reference, r = cos t, needs one period, 2π s.
+pub const RESTART_WARMUP_S: f64 = 7.0;
 
 /// What the estimator node counted.
 #[derive(Debug, Default, Serialize)]
@@ -32,6 +44,14 @@ pub struct EstimatorNodeCounters {
     pub library: String,
     /// Last a-priori prediction error û − u.
     pub last_prediction_error: f64,
+    /// RMS of the prediction error over this instance's samples.
+    pub prediction_error_rms: f64,
+    /// Samples the model was only driven with before it could update (after a restart).
+    pub warmup_samples: u64,
+    /// Version numbers continue after this one (0 at a first start).
+    pub resumed_after_version: u64,
+    /// Θ̂ at the end.
+    pub coefficients_final: Vec<f64>,
 }
 
 /// Run the estimator node.
@@ -41,7 +61,11 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         bail!("the config has no enabled [estimator]; the launcher should not have started one");
     };
     let fallback = cfg.controller.inverse.as_ref().map(|i| &i.model);
-    let mut est = estimator::Estimator::new(ecfg, fallback)
+    let mut ecfg = ecfg.clone();
+    if args.instance > 1 && ecfg.warmup_samples == 0 {
+        ecfg.warmup_samples = (RESTART_WARMUP_S * g.rate_hz).ceil() as u64;
+    }
+    let mut est = estimator::Estimator::new(&ecfg, fallback)
         .map_err(|e| anyhow!("{}", e.prefixed("estimator")))?;
     if est.galerkin_len() > MAX_COEFFICIENTS {
         bail!(
@@ -56,7 +80,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let sensor_sub = ep
         .pubsub::<SensorSample>(&qos, false)?
         .subscriber_builder()
-        .buffer_size(64)
+        .buffer_size(ESTIMATOR_SENSOR_BUFFER)
         .create()
         .map_err(|e| anyhow!("sensor subscriber: {e:?}"))?;
     let params_pub = ep
@@ -94,6 +118,8 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let mut counters = EstimatorNodeCounters::default();
     let mut next_seq: Option<u64> = None;
     let mut update = ParameterUpdate::new();
+    update.estimator_instance = args.instance;
+    let mut resumed_after = 0u64;
     let mut done = false;
     while !done {
         let w = wait_for(WakeStrategy::Event, &sensor_ev, None, u64::MAX, || {
@@ -115,14 +141,24 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
             }
             next_seq = Some(s.seq + 1);
             counters.samples += 1;
-            done |= s.flags & sensor_flags::LAST != 0;
+            let last = s.flags & sensor_flags::LAST != 0;
+            done |= last;
+            if est.counters().publications == 0 && s.parameter_version > resumed_after {
+                // Until this instance publishes, the versions in use may still grow (updates of
+                // a killed instance that were pending in the controller).
+                resumed_after = s.parameter_version;
+                est.resume_versions_from(resumed_after);
+            }
             // Sample 0 follows no period: there is no applied field to learn from yet.
-            let published = if s.seq > 0 {
-                est.update(s.field_applied, s.u_measured, dt)
-            } else {
-                None
-            };
-            match published {
+            let published = s.seq > 0 && est.update(s.field_applied, s.u_measured, dt).is_some();
+            if s.seq > 0 {
+                let e = est.last_prediction_error();
+                if e.is_finite() {
+                    update.prediction_error_sq_sum += e * e;
+                    update.prediction_error_samples += 1;
+                }
+            }
+            match published.then(|| est.published()) {
                 Some(c) => {
                     update.len = c.len() as u32;
                     update.coefficients[..c.len()].copy_from_slice(c);
@@ -130,7 +166,8 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
                     update.version = est.version();
                     counters.updates_published += 1;
                 }
-                None if lockstep => {
+                // the last sample is always answered: the recorder gets the final sums
+                None if lockstep || last => {
                     update.flags = parameter_flags::ACK_ONLY;
                     update.len = 0;
                 }
@@ -149,5 +186,13 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     }
     counters.library = format!("{:?}", est.counters());
     counters.last_prediction_error = est.last_prediction_error();
+    counters.prediction_error_rms = if update.prediction_error_samples > 0 {
+        (update.prediction_error_sq_sum / update.prediction_error_samples as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    counters.warmup_samples = ecfg.warmup_samples;
+    counters.resumed_after_version = resumed_after;
+    counters.coefficients_final = est.coefficients().to_vec();
     write_report(&args.out, "estimator", args.instance, rt_outcome, counters)
 }

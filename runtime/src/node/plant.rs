@@ -228,6 +228,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
                 0
             } | if last { sensor_flags::LAST } else { 0 },
             controller_id: last_controller,
+            parameter_version: last_parameter_version,
             ..SensorSample::new()
         };
         let loan = sensor_pub

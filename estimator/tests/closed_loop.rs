@@ -103,7 +103,7 @@ fn pi_estimator_peak_error_at_the_discontinuity() {
 #[test]
 fn drift_the_estimate_follows_the_moving_truth_in_closed_loop() {
     let s = Scenario::load("drift.toml");
-    // the drift of the commented [plant.drift] block of configs/drift.toml
+    // the drift of the [plant.drift] block of configs/drift.toml
     let d = Drift {
         from: vec![0.6, 0.1, 0.3],
         to: vec![0.2, 0.3, 0.5],

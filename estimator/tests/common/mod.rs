@@ -190,6 +190,9 @@ pub fn run_loop(s: &Scenario, opts: &LoopOptions) -> LoopOutcome {
         set_coefficients(&mut p, &d.from);
         truth = Some((HysteresisActuator::new(&p).unwrap(), d.from.clone()));
         plant_cfg.input = InputPath::Force;
+        // This loop drives the drift itself (through its own truth actuator), so the
+        // scenario's [plant.drift] must not move a second one.
+        plant_cfg.drift = None;
     }
     let mut plant = PlantSimulator::new(&plant_cfg, dt).unwrap();
     let mut law: Box<dyn ControlLaw> = controllers::build(&s.controller, dt, &s.reference).unwrap();

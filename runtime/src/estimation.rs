@@ -239,6 +239,91 @@ impl ErrorTenths {
     }
 }
 
+/// The estimator's plots for `report.md`: the coefficients over time (from the sample they
+/// take effect at) and the prediction-error RMS between consecutive updates (log₁₀, since it
+/// falls by orders of magnitude). Returns (file, title) of each plot written; none without
+/// `parameters.csv`.
+pub fn write_plots(
+    out: &Path,
+    rate_hz: f64,
+    marks: &[f64],
+) -> anyhow::Result<Vec<(&'static str, &'static str)>> {
+    let path = out.join(PARAMETERS_FILE);
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let rows = read_parameters(&path)?;
+    let published: Vec<&ParameterRow> =
+        rows.iter().filter(|r| !r.coefficients.is_empty()).collect();
+    let mut plots = Vec::new();
+    if !published.is_empty() {
+        let stride = published.len().div_ceil(4000).max(1);
+        let n = published
+            .iter()
+            .map(|r| r.coefficients.len())
+            .max()
+            .unwrap_or(0);
+        let kept: Vec<&&ParameterRow> = published.iter().step_by(stride).collect();
+        let t: Vec<f64> = kept
+            .iter()
+            .map(|r| r.effective_seq as f64 / rate_hz)
+            .collect();
+        let columns: Vec<Vec<f64>> = (0..n)
+            .map(|i| {
+                kept.iter()
+                    .map(|r| r.coefficients.get(i).copied().unwrap_or(f64::NAN))
+                    .collect()
+            })
+            .collect();
+        let names: Vec<String> = (0..n).map(|i| format!("Θ̂{}", i + 1)).collect();
+        let series: Vec<(&str, &[f64])> = names
+            .iter()
+            .zip(&columns)
+            .map(|(name, c)| (name.as_str(), c.as_slice()))
+            .collect();
+        let plot = ("coefficients.png", "Galerkin coefficients Θ̂ (6.8) in use");
+        crate::report::plot_lines_marked(
+            &out.join(plot.0),
+            plot.1,
+            "t (s)",
+            "",
+            &t,
+            &series,
+            marks,
+        )?;
+        plots.push(plot);
+    }
+    let inc = increments(&rows);
+    if !inc.is_empty() {
+        // bins of whole increments, at most 4000 points
+        let per_bin = inc.len().div_ceil(4000).max(1);
+        let (mut t, mut log_rms) = (Vec::new(), Vec::new());
+        for bin in inc.chunks(per_bin) {
+            let (s, k) = bin
+                .iter()
+                .fold((0.0, 0u64), |(s, k), i| (s + i.sq_sum, k + i.samples));
+            let rms = (s / k as f64).sqrt();
+            t.push(bin[bin.len() - 1].end_seq as f64 / rate_hz);
+            log_rms.push(if rms > 0.0 { rms.log10() } else { f64::NAN });
+        }
+        let plot = (
+            "prediction_error.png",
+            "Prediction error û − u (6.7): log₁₀ RMS between updates",
+        );
+        crate::report::plot_lines_marked(
+            &out.join(plot.0),
+            plot.1,
+            "t (s)",
+            "log₁₀ |û − u|",
+            &t,
+            &[("log₁₀ RMS(û − u)", &log_rms)],
+            marks,
+        )?;
+        plots.push(plot);
+    }
+    Ok(plots)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -283,6 +368,33 @@ mod tests {
         let t = ErrorTenths::of(&rows, 100);
         assert_eq!(t.first_rms, Some(1.0));
         assert!((t.last_rms.unwrap() - (0.04f64 / 39.0).sqrt()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn plots_are_written_from_the_file() {
+        let dir = std::env::temp_dir().join(format!("hysteron-params-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(write_plots(&dir, 1000.0, &[]).unwrap().is_empty());
+        let mut rec = ParameterRecorder::create(&dir.join(PARAMETERS_FILE), 3).unwrap();
+        for k in 1..200u64 {
+            let mut p = ParameterUpdate::new();
+            p.flags = 0;
+            p.len = 3;
+            p.version = k;
+            p.source_seq = k * 10;
+            p.effective_seq = k * 10 + 2;
+            p.coefficients[..3].copy_from_slice(&[0.6, 1.0 / k as f64, 0.3]);
+            p.estimator_instance = 1;
+            p.prediction_error_samples = k * 10;
+            p.prediction_error_sq_sum = (1.0 - 1.0 / k as f64) * 1e-2;
+            rec.push(&p).unwrap();
+        }
+        rec.finish().unwrap();
+        let plots = write_plots(&dir, 1000.0, &[0.5]).unwrap();
+        assert_eq!(plots.len(), 2);
+        for (file, _) in plots {
+            assert!(std::fs::metadata(dir.join(file)).unwrap().len() > 1000);
+        }
     }
 
     #[test]

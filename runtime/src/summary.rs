@@ -325,6 +325,7 @@ pub fn write_report(
         &marks,
     )?;
     plot_histogram(&out.join(plots[5].0), plots[5].1, &stats.latency)?;
+    let estimator_plots = estimation::write_plots(out, cfg.group.rate_hz, &marks)?;
 
     let f = |p: &[&str]| {
         let mut v = summary;
@@ -401,6 +402,23 @@ pub fn write_report(
         ("samples recorded", &["samples", "recorded"]),
         ("samples lost", &["samples", "lost"]),
         ("safe-state periods", &["safe_state", "periods"]),
+        (
+            "inversion RMSE, first tenth",
+            &["inversion_error", "rmse_first_tenth"],
+        ),
+        (
+            "inversion RMSE, last tenth",
+            &["inversion_error", "rmse_last_tenth"],
+        ),
+        ("estimator updates", &["estimator", "updates"]),
+        (
+            "prediction error RMS (û − u), first tenth",
+            &["estimator", "prediction_error_rms_first_tenth"],
+        ),
+        (
+            "prediction error RMS (û − u), last tenth",
+            &["estimator", "prediction_error_rms_last_tenth"],
+        ),
     ] {
         md.push_str(&format!("| {label} | {} |\n", f(path)));
     }
@@ -419,7 +437,7 @@ pub fn write_report(
     }
     md.push_str(&crate::swap::record::report_section(summary));
     md.push_str("\n## Plots\n\n");
-    for (file, title) in plots {
+    for (file, title) in plots.into_iter().chain(estimator_plots) {
         md.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
     }
     std::fs::write(out.join("report.md"), md)?;

@@ -49,7 +49,9 @@ use crate::config::{AlgebraicLoop, ControllerConfig, InverseConfig, InverseMetho
 use crate::inverse::InverseFilter;
 use crate::projection::Projection;
 use crate::state::{self, Reader, Writer};
-use crate::{Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError};
+use crate::{
+    Applied, Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError,
+};
 
 /// Adaptive backstepping controller with its forward HEM model.
 pub struct Backstepping {
@@ -250,6 +252,39 @@ impl Backstepping {
         }
         0.5 * (a + b)
     }
+
+    /// Model and (7.11) to k + 1 once the field v of period k (own or applied) is known.
+    fn advance(&mut self, x: [f64; 2], z2: f64, v: f64, v_r: f64, xd: f64) -> Command {
+        let u_model = self.model.follow(v);
+        // (7.11)
+        self.a_hat[0] += self.gamma_a_dt * x[0] * z2;
+        self.a_hat[1] += self.gamma_a_dt * x[1] * z2;
+        let mut p = [self.phi_hat];
+        self.phi_set.step(&mut p, &[-v_r * z2], self.gamma_phi_dt);
+        self.phi_hat = p[0];
+        if self.gamma_density_dt > 0.0 && !self.regressor.is_empty() {
+            self.model
+                .actuator()
+                .hem()
+                .galerkin_regressor(&mut self.regressor);
+            self.model.export_coefficients(&mut self.coefficients);
+            let g = self.gamma_density_dt * z2 * self.b * self.output_slope;
+            for (c, r) in self.coefficients.iter_mut().zip(&self.regressor) {
+                *c = (*c + g * r).max(0.0);
+            }
+            // the coefficients are finite and ≥ 0, so the model takes them
+            let _ = self
+                .model
+                .apply_parameters(ControllerKind::Backstepping, &self.coefficients);
+        }
+        self.last = Command {
+            v,
+            u_d: u_model,
+            ym: xd,
+            sigma: f64::NAN,
+        };
+        self.last
+    }
 }
 
 impl ControlLaw for Backstepping {
@@ -286,35 +321,26 @@ impl ControlLaw for Backstepping {
                 )
             }
         };
-        let u_model = self.model.follow(v);
-        // (7.11)
-        self.a_hat[0] += self.gamma_a_dt * x[0] * z2;
-        self.a_hat[1] += self.gamma_a_dt * x[1] * z2;
-        let mut p = [self.phi_hat];
-        self.phi_set.step(&mut p, &[-v_r * z2], self.gamma_phi_dt);
-        self.phi_hat = p[0];
-        if self.gamma_density_dt > 0.0 && !self.regressor.is_empty() {
-            self.model
-                .actuator()
-                .hem()
-                .galerkin_regressor(&mut self.regressor);
-            self.model.export_coefficients(&mut self.coefficients);
-            let g = self.gamma_density_dt * z2 * self.b * self.output_slope;
-            for (c, r) in self.coefficients.iter_mut().zip(&self.regressor) {
-                *c = (*c + g * r).max(0.0);
-            }
-            // the coefficients are finite and ≥ 0, so the model takes them
-            let _ = self
-                .model
-                .apply_parameters(ControllerKind::Backstepping, &self.coefficients);
+        self.advance(x, z2, v, v_r, xd)
+    }
+
+    /// Tracking mode: the forward model follows the applied field (its hysteresis state stays
+    /// the actuator's) and (7.11) adapts as in `step`, with v_r = v/φ̂ the signal that would
+    /// have given the applied field. Backstepping has no u_d, so `applied.u_d` is not used.
+    fn track(&mut self, obs: &Observation, applied: &Applied) {
+        if !applied.v.is_finite() {
+            return;
         }
-        self.last = Command {
-            v,
-            u_d: u_model,
-            ym: xd,
-            sigma: f64::NAN,
-        };
-        self.last
+        if !(obs.y.is_finite() && obs.ydot.is_finite() && obs.t.is_finite()) {
+            let _ = self.model.track(applied.v);
+            return;
+        }
+        let [xd, xd1, _] = self.reference.derivatives(obs.t);
+        let x = [obs.y, obs.ydot];
+        let z1 = x[0] - xd;
+        let z2 = x[1] - xd1 + self.c1 * z1;
+        let v = applied.v;
+        let _ = self.advance(x, z2, v, v / self.phi_hat, xd);
     }
 
     fn reset(&mut self) {

@@ -144,6 +144,18 @@ impl LowPass {
         self.state[..self.order].copy_from_slice(&z[..self.order]);
     }
 
+    /// Tracking mode: puts the filter at the steady state whose output is `u` — the state it
+    /// settles in with its input held at `u`. C(0) = 1 for both realizations, so that state is
+    /// z = u for the first-order lag and w₁ = w₂ = w₃ = u for the cascade (output
+    /// 3u − 2u = u); for the third order it is the one consistent state with the output at
+    /// `u` and every internal derivative zero, so the next outputs move off `u` only as the
+    /// filter's own step response to the input.
+    pub fn set_output(&mut self, u: f64) {
+        for z in self.state.iter_mut().take(self.order) {
+            *z = u;
+        }
+    }
+
     /// Zero state.
     pub fn reset(&mut self) {
         self.state = [0.0; 3];
@@ -181,6 +193,19 @@ mod tests {
             let q3 = 1.0 - e * (1.0 + x + x * x / 2.0);
             let exact = 3.0 * q2 - 2.0 * q3;
             assert!((f.output() - exact).abs() < 1e-12, "n={n}");
+        }
+    }
+
+    #[test]
+    fn set_output_is_a_steady_state_at_that_output() {
+        for kind in [FilterKind::FirstOrder, FilterKind::ThirdOrder] {
+            let mut f = LowPass::new(kind, 80.0, 1e-3);
+            f.advance(3.0);
+            f.set_output(-2.5);
+            assert!((f.output() + 2.5).abs() < 1e-14, "{kind:?}");
+            // held input = the output: nothing moves
+            f.advance(-2.5);
+            assert!((f.output() + 2.5).abs() < 1e-13, "{kind:?}");
         }
     }
 

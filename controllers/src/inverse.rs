@@ -132,6 +132,17 @@ impl InverseFilter {
         self.last.model_output
     }
 
+    /// Tracking mode: the model follows a field another law applied, so its hysteresis state
+    /// stays the actuator's; returns the model's output û there (the last one when the field
+    /// is not finite: the plant rejects such a field and applies none).
+    pub fn track(&mut self, field: f64) -> f64 {
+        if field.is_finite() {
+            self.follow(field)
+        } else {
+            self.last.model_output
+        }
+    }
+
     /// The last inversion.
     pub fn last(&self) -> InverseOutput {
         self.last

@@ -37,7 +37,9 @@ use crate::filter::{FilterKind, LowPass};
 use crate::inverse::InverseFilter;
 use crate::projection::Projection;
 use crate::state::{self, Reader, Writer};
-use crate::{Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError};
+use crate::{
+    Applied, Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError,
+};
 
 /// Runs the design check of an `[controller.l1]` table.
 pub fn design_report(c: &L1Config) -> DesignReport {
@@ -165,17 +167,11 @@ impl L1 {
     pub fn inverse(&self) -> &InverseFilter {
         &self.inverse
     }
-}
 
-impl ControlLaw for L1 {
-    fn kind(&self) -> ControllerKind {
-        ControllerKind::L1
-    }
-
-    fn step(&mut self, obs: &Observation) -> Command {
-        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
-            return self.last;
-        }
+    /// The rest of a period once u_d (the filter output, or the applied one in tracking mode)
+    /// and the field are known: predictor, adaptation and filter advance to k + 1 on the
+    /// values at k.
+    fn advance(&mut self, obs: &Observation, u_d: f64, field: f64) -> Command {
         let x = [obs.y, obs.ydot];
         // time-delay compensation r(t + t₀) (§5.5.1)
         let r = if self.delay > 0.0 {
@@ -185,9 +181,6 @@ impl ControlLaw for L1 {
         };
         let x_tilde = [self.x_hat[0] - x[0], self.x_hat[1] - x[1]];
         let ym = self.x_hat[0];
-        // (5.7)–(5.9): u_d = C(s) η, η = k_g r − θ̂ᵀx − σ̂
-        let u_d = self.filter.output();
-        let out = self.inverse.invert(u_d);
         let theta_x = self.theta[0] * x[0] + self.theta[1] * x[1];
         let eta = self.kg * r - theta_x - self.sigma;
         // (5.5): predictor, exact ZOH on u_d + θ̂ᵀx + σ̂
@@ -205,12 +198,49 @@ impl ControlLaw for L1 {
         self.sigma = s[0];
         self.filter.advance(eta);
         self.last = Command {
-            v: out.field,
+            v: field,
             u_d,
             ym,
             sigma: self.sigma,
         };
         self.last
+    }
+}
+
+impl ControlLaw for L1 {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::L1
+    }
+
+    fn step(&mut self, obs: &Observation) -> Command {
+        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+            return self.last;
+        }
+        // (5.7)–(5.9): u_d = C(s) η, η = k_g r − θ̂ᵀx − σ̂
+        let u_d = self.filter.output();
+        let out = self.inverse.invert(u_d);
+        self.advance(obs, u_d, out.field)
+    }
+
+    /// Tracking mode: the inverse filter's model follows the applied field; the filter is put
+    /// at its steady state at the applied u_d (so the first own u_d after the switch is one
+    /// filter step from it, [`LowPass::set_output`]); the predictor (5.5) integrates the
+    /// applied u_d — the signal it integrates when L1 drives, σ̂ then carries the applied
+    /// command's inversion error as it does its own — and the adaptation (5.6) runs on the
+    /// prediction error as in `step`. The applied u_d is the driving law's when known, else the
+    /// model's output at the applied field (the u_d an exact inversion of this model would have
+    /// had to ask for).
+    fn track(&mut self, obs: &Observation, applied: &Applied) {
+        let model_output = self.inverse.track(applied.v);
+        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+            return;
+        }
+        let u_d = applied.u_d_or(model_output);
+        if !u_d.is_finite() {
+            return;
+        }
+        self.filter.set_output(u_d);
+        self.advance(obs, u_d, applied.v);
     }
 
     fn reset(&mut self) {

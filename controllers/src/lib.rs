@@ -80,6 +80,30 @@ pub struct Command {
     pub sigma: f64,
 }
 
+/// The command that was applied to the plant in one period while this law did not drive
+/// (shadow warm-up of a live swap, or any other law driving): the input of
+/// [`ControlLaw::track`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Applied {
+    /// Field the actuator received over the period (V/m), after the plant's clamp.
+    pub v: f64,
+    /// Desired actuator output u_d of the law that drove, NaN when unknown (then a law uses
+    /// its own inverse-filter model's output at `v`, û = Ĥ(v), in its place).
+    pub u_d: f64,
+}
+
+impl Applied {
+    /// The applied u_d, or `model_output` (the model's û at the applied field) when unknown.
+    #[inline]
+    pub fn u_d_or(&self, model_output: f64) -> f64 {
+        if self.u_d.is_finite() {
+            self.u_d
+        } else {
+            model_output
+        }
+    }
+}
+
 /// `controller.kind`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -158,6 +182,18 @@ pub trait ControlLaw: Send {
     /// One control period: sample in, command out (including the inverse filter). A sample
     /// with a non-finite r, y or ẏ changes no state and repeats the previous command.
     fn step(&mut self, obs: &Observation) -> Command;
+    /// Tracking mode (bumpless transfer): one control period on `obs` in which `applied`, not
+    /// this law's own command, drove the actuator. Every state that integrates the law's own
+    /// command (predictor, filter, integrator, the inverse filter's hysteresis model) is run on
+    /// the applied one instead, so that a later `step` continues from a state consistent with
+    /// the plant — the tracking mode of industrial PID stations. What each law does is in its
+    /// module. No allocation.
+    ///
+    /// The default, for a law that keeps no such state, is a `step` whose command is dropped.
+    fn track(&mut self, obs: &Observation, applied: &Applied) {
+        let _ = applied;
+        let _ = self.step(obs);
+    }
     /// Back to the state right after `build`.
     fn reset(&mut self);
     /// Number of values `export_state` writes.

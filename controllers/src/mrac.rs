@@ -25,7 +25,9 @@ use plant::ParamError;
 use crate::config::ControllerConfig;
 use crate::inverse::InverseFilter;
 use crate::state::{self, Reader, Writer};
-use crate::{Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError};
+use crate::{
+    Applied, Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError,
+};
 
 /// Modified MRAC with its inverse filter.
 pub struct Mrac {
@@ -92,24 +94,13 @@ impl Mrac {
     pub fn inverse(&self) -> &InverseFilter {
         &self.inverse
     }
-}
 
-impl ControlLaw for Mrac {
-    fn kind(&self) -> ControllerKind {
-        ControllerKind::Mrac
-    }
-
-    fn step(&mut self, obs: &Observation) -> Command {
-        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
-            return self.last;
-        }
+    /// Adaptation and reference model to k + 1 once u_d and the field of period k are known.
+    fn advance(&mut self, obs: &Observation, u_d: f64, field: f64) -> Command {
         let phi = [obs.r, obs.y, obs.ydot, -1.0]; // Φ of (4.5), erratum 3
         let ym = self.xm[0];
         let edot = obs.ydot - self.xm[1]; // bᵀe with b = [0, 1]
-                                          // (4.4): u_d = Θ̂ᵀΦ
-        let u_d: f64 = (0..4).map(|i| self.theta[i] * phi[i]).sum();
-        let out = self.inverse.invert(u_d);
-        // (4.11)–(4.12): switching σ-modification on ‖Θ̂‖₂
+                                          // (4.11)–(4.12): switching σ-modification on ‖Θ̂‖₂
         let norm = self.theta.iter().map(|t| t * t).sum::<f64>().sqrt();
         let zeta = if norm <= self.norm_bound {
             0.0
@@ -126,12 +117,50 @@ impl ControlLaw for Mrac {
                 self.phi_m[i][0] * xm[0] + self.phi_m[i][1] * xm[1] + self.gamma_m[i] * obs.r;
         }
         self.last = Command {
-            v: out.field,
+            v: field,
             u_d,
             ym,
             sigma: self.theta[3],
         };
         self.last
+    }
+}
+
+impl ControlLaw for Mrac {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Mrac
+    }
+
+    fn step(&mut self, obs: &Observation) -> Command {
+        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+            return self.last;
+        }
+        let phi = [obs.r, obs.y, obs.ydot, -1.0]; // Φ of (4.5), erratum 3
+                                                  // (4.4): u_d = Θ̂ᵀΦ
+        let u_d: f64 = (0..4).map(|i| self.theta[i] * phi[i]).sum();
+        let out = self.inverse.invert(u_d);
+        self.advance(obs, u_d, out.field)
+    }
+
+    /// Tracking mode: the inverse filter's model follows the applied field, and d̂ is
+    /// back-calculated so that Θ̂ᵀΦ equals the applied u_d at this sample (the bias term is
+    /// MRAC's integrator: the same back-calculation as a PI's in tracking mode), then (4.11)–
+    /// (4.12) and the reference model advance as in `step`. The other estimates keep adapting
+    /// on the model-following error, which does not depend on who drives. The applied u_d is
+    /// the driving law's when known, else the model's output at the applied field.
+    fn track(&mut self, obs: &Observation, applied: &Applied) {
+        let model_output = self.inverse.track(applied.v);
+        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+            return;
+        }
+        let u_d = applied.u_d_or(model_output);
+        if !u_d.is_finite() {
+            return;
+        }
+        // (4.4) solved for d̂: u_d = â_r r + â_x x + â_ẋ ẋ − d̂
+        self.theta[3] =
+            self.theta[0] * obs.r + self.theta[1] * obs.y + self.theta[2] * obs.ydot - u_d;
+        self.advance(obs, u_d, applied.v);
     }
 
     fn reset(&mut self) {

@@ -15,7 +15,9 @@ use plant::ParamError;
 use crate::config::{ControllerConfig, OpenLoopInput};
 use crate::inverse::InverseFilter;
 use crate::state::{self, Reader, Writer};
-use crate::{Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError};
+use crate::{
+    Applied, Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError,
+};
 
 /// Open-loop drive.
 pub struct OpenLoop {
@@ -84,6 +86,22 @@ impl ControlLaw for OpenLoop {
             }
         };
         self.last
+    }
+
+    /// Tracking mode: the model, when there is one, follows the applied field.
+    fn track(&mut self, obs: &Observation, applied: &Applied) {
+        let u = match self.inverse.as_mut() {
+            Some(m) => m.track(applied.v),
+            None => f64::NAN,
+        };
+        if applied.v.is_finite() {
+            self.last = Command {
+                v: applied.v,
+                u_d: applied.u_d_or(u),
+                ym: obs.r,
+                sigma: f64::NAN,
+            };
+        }
     }
 
     fn reset(&mut self) {

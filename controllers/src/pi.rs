@@ -19,7 +19,9 @@ use plant::ParamError;
 use crate::config::ControllerConfig;
 use crate::inverse::InverseFilter;
 use crate::state::{self, Reader, Writer};
-use crate::{Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError};
+use crate::{
+    Applied, Command, ControlLaw, ControllerKind, Observation, ParamUpdateError, StateError,
+};
 
 /// PI with the inverse filter.
 pub struct Pi {
@@ -93,6 +95,34 @@ impl ControlLaw for Pi {
             sigma: f64::NAN,
         };
         self.last
+    }
+
+    /// Tracking mode: the inverse filter's model follows the applied field and the integral is
+    /// back-calculated so that k_P e + k_I I equals the applied u_d (the driving law's when
+    /// known, else the model's output at the applied field): the next `step` then starts from
+    /// the applied command plus one period of its own action. With k_I = 0 the integral plays
+    /// no part and keeps summing as in `step`.
+    fn track(&mut self, obs: &Observation, applied: &Applied) {
+        let model_output = self.inverse.track(applied.v);
+        if !(obs.r.is_finite() && obs.y.is_finite()) {
+            return;
+        }
+        let u_d = applied.u_d_or(model_output);
+        if !u_d.is_finite() {
+            return;
+        }
+        let e = obs.r - obs.y;
+        self.integral = if self.ki != 0.0 {
+            (u_d - self.kp * e) / self.ki
+        } else {
+            self.integral + self.dt * e
+        };
+        self.last = Command {
+            v: applied.v,
+            u_d,
+            ym: obs.r,
+            sigma: f64::NAN,
+        };
     }
 
     fn reset(&mut self) {

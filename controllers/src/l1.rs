@@ -90,6 +90,9 @@ pub struct L1 {
     filter: LowPass,
     last: Command,
     inverse: InverseFilter,
+    /// The last period was a `track` (exported with the state, so a re-run from an exported
+    /// state sees the same mode).
+    tracking: bool,
 }
 
 impl L1 {
@@ -140,6 +143,7 @@ impl L1 {
                 sigma: 0.0,
             },
             inverse,
+            tracking: false,
         })
     }
 
@@ -219,6 +223,7 @@ impl ControlLaw for L1 {
         // (5.7)–(5.9): u_d = C(s) η, η = k_g r − θ̂ᵀx − σ̂
         let u_d = self.filter.output();
         let out = self.inverse.invert(u_d);
+        self.tracking = false;
         self.advance(obs, u_d, out.field)
     }
 
@@ -229,7 +234,11 @@ impl ControlLaw for L1 {
     /// command's inversion error as it does its own — and the adaptation (5.6) runs on the
     /// prediction error as in `step`. The applied u_d is the driving law's when known, else the
     /// model's output at the applied field (the u_d an exact inversion of this model would have
-    /// had to ask for).
+    /// had to ask for). Entering tracking mode (the first `track` after construction or a
+    /// `step`) puts the predictor at the measured state, x̂ = x: a predictor started far from
+    /// the plant (x̂ = 0 at build while another law has the stage moving) leaves an x̃ that the
+    /// A_m dynamics and the adaptation take seconds to work off — L1 from t = 0 starts with
+    /// x̂(0) = x(0) too.
     fn track(&mut self, obs: &Observation, applied: &Applied) {
         let model_output = self.inverse.track(applied.v);
         if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
@@ -238,6 +247,10 @@ impl ControlLaw for L1 {
         let u_d = applied.u_d_or(model_output);
         if !u_d.is_finite() {
             return;
+        }
+        if !self.tracking {
+            self.x_hat = [obs.y, obs.ydot];
+            self.tracking = true;
         }
         self.filter.set_output(u_d);
         self.advance(obs, u_d, applied.v);
@@ -249,6 +262,7 @@ impl ControlLaw for L1 {
         self.sigma = 0.0;
         self.filter.reset();
         self.inverse.reset();
+        self.tracking = false;
         self.last = Command {
             v: 0.0,
             u_d: 0.0,
@@ -258,7 +272,7 @@ impl ControlLaw for L1 {
     }
 
     fn state_len(&self) -> usize {
-        1 + 2 + 2 + 1 + self.filter.order() + 3 + self.inverse.state_len()
+        1 + 2 + 2 + 1 + self.filter.order() + 3 + 1 + self.inverse.state_len()
     }
 
     fn export_state(&self, out: &mut [f64]) {
@@ -268,6 +282,7 @@ impl ControlLaw for L1 {
         w.put(self.sigma);
         w.put_all(self.filter.state());
         w.put_all(&[self.last.v, self.last.u_d, self.last.ym]);
+        w.put(if self.tracking { 1.0 } else { 0.0 });
         let n = self.inverse.state_len();
         let slots = w.slots(n);
         if slots.len() == n {
@@ -283,8 +298,10 @@ impl ControlLaw for L1 {
         let sigma = r.get();
         let z = r.take(self.filter.order());
         let last = [r.get(), r.get(), r.get()];
+        let tracking = r.get() != 0.0;
         self.inverse
             .import_state(r.take(self.inverse.state_len()))?;
+        self.tracking = tracking;
         self.filter.set_state(z);
         self.x_hat = x_hat;
         self.theta = theta;

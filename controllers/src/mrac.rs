@@ -42,6 +42,8 @@ pub struct Mrac {
     theta: [f64; 4],
     last: Command,
     inverse: InverseFilter,
+    /// The last period was a `track` (exported with the state).
+    tracking: bool,
 }
 
 impl Mrac {
@@ -77,6 +79,7 @@ impl Mrac {
                 sigma: c.initial_estimates[3],
             },
             inverse,
+            tracking: false,
         })
     }
 
@@ -139,6 +142,7 @@ impl ControlLaw for Mrac {
                                                   // (4.4): u_d = Θ̂ᵀΦ
         let u_d: f64 = (0..4).map(|i| self.theta[i] * phi[i]).sum();
         let out = self.inverse.invert(u_d);
+        self.tracking = false;
         self.advance(obs, u_d, out.field)
     }
 
@@ -147,7 +151,10 @@ impl ControlLaw for Mrac {
     /// MRAC's integrator: the same back-calculation as a PI's in tracking mode), then (4.11)–
     /// (4.12) and the reference model advance as in `step`. The other estimates keep adapting
     /// on the model-following error, which does not depend on who drives. The applied u_d is
-    /// the driving law's when known, else the model's output at the applied field.
+    /// the driving law's when known, else the model's output at the applied field. Entering
+    /// tracking mode (the first `track` after construction or a `step`) starts the reference
+    /// model at the measured state, x_m = [y, ẏ], as MRAC from rest starts with x_m(0) = x(0):
+    /// a model started at rest beside a moving stage would feed (4.11) a large ė for seconds.
     fn track(&mut self, obs: &Observation, applied: &Applied) {
         let model_output = self.inverse.track(applied.v);
         if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
@@ -156,6 +163,10 @@ impl ControlLaw for Mrac {
         let u_d = applied.u_d_or(model_output);
         if !u_d.is_finite() {
             return;
+        }
+        if !self.tracking {
+            self.xm = [obs.y, obs.ydot];
+            self.tracking = true;
         }
         // (4.4) solved for d̂: u_d = â_r r + â_x x + â_ẋ ẋ − d̂
         self.theta[3] =
@@ -167,6 +178,7 @@ impl ControlLaw for Mrac {
         self.xm = [0.0; 2];
         self.theta = self.initial_estimates;
         self.inverse.reset();
+        self.tracking = false;
         self.last = Command {
             v: 0.0,
             u_d: 0.0,
@@ -176,7 +188,7 @@ impl ControlLaw for Mrac {
     }
 
     fn state_len(&self) -> usize {
-        1 + 2 + 4 + 3 + self.inverse.state_len()
+        1 + 2 + 4 + 3 + 1 + self.inverse.state_len()
     }
 
     fn export_state(&self, out: &mut [f64]) {
@@ -184,6 +196,7 @@ impl ControlLaw for Mrac {
         w.put_all(&self.xm);
         w.put_all(&self.theta);
         w.put_all(&[self.last.v, self.last.u_d, self.last.ym]);
+        w.put(if self.tracking { 1.0 } else { 0.0 });
         let n = self.inverse.state_len();
         let slots = w.slots(n);
         if slots.len() == n {
@@ -197,8 +210,10 @@ impl ControlLaw for Mrac {
         let xm = [r.get(), r.get()];
         let theta = [r.get(), r.get(), r.get(), r.get()];
         let last = [r.get(), r.get(), r.get()];
+        let tracking = r.get() != 0.0;
         self.inverse
             .import_state(r.take(self.inverse.state_len()))?;
+        self.tracking = tracking;
         self.xm = xm;
         self.theta = theta;
         self.last = Command {

@@ -135,14 +135,15 @@ fn tracking_makes_the_mrac_to_l1_switch_bumpless() {
     eprintln!("tracking, field:   {field:?}");
     for (t, what) in [(&ud, "with u_d"), (&field, "field only")] {
         assert!(
-            t.field_jump < 0.25 * no.field_jump,
+            t.field_jump < 0.01 * no.field_jump,
             "{what}: jump {t:?} vs {no:?}"
         );
-        assert!(t.ud_jump < 0.25 * no.ud_jump, "{what}: {t:?} vs {no:?}");
-        assert!(t.first_rms < 0.25 * no.first_rms, "{what}: {t:?} vs {no:?}");
+        assert!(t.ud_jump < 0.01 * no.ud_jump, "{what}: {t:?} vs {no:?}");
+        // as good as L1 that drove from t = 0, within a few times
         assert!(
-            t.last_rms < 0.5 * no.last_rms,
-            "{what}: last second {t:?} vs {no:?} (plain L1 {plain:?})"
+            t.first_rms < 3.0 * plain.0 && t.last_rms < 3.0 * plain.1,
+            "{what}: {t:?}, plain L1 {plain:?}"
         );
+        assert!(t.last_rms < 0.1 * no.last_rms, "{what}: {t:?} vs {no:?}");
     }
 }

@@ -1,11 +1,13 @@
-//! `step` does not allocate: a counting global allocator around every law's steps.
+//! `step` and `track` do not allocate: a counting global allocator around every law's
+//! periods (periods 500–999 in tracking mode with the swap's export/import before each, as a
+//! shadow candidate runs them).
 
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-use controllers::{build, ControllerKind, Observation, OpenLoopInput};
+use controllers::{build, Applied, ControllerKind, Observation, OpenLoopInput};
 
 struct Counting;
 
@@ -58,14 +60,25 @@ fn no_law_allocates_in_step() {
         for k in 0..2000u64 {
             let t = k as f64 * dt;
             let r = s.reference.value(t);
-            let c = law.step(&Observation {
+            let obs = Observation {
                 seq: k,
                 t,
                 r,
                 y: 0.5 * (t).sin(),
                 ydot: 0.5 * (t).cos(),
                 u_measured: f64::NAN,
-            });
+            };
+            if (500..1000).contains(&k) {
+                law.export_state(&mut state);
+                law.import_state(&state).unwrap();
+                let applied = Applied {
+                    v: 1.0e5 * (3.0 * t).sin(),
+                    u_d: if k % 2 == 0 { f64::NAN } else { 0.5 },
+                };
+                law.track(&obs, &applied);
+                continue;
+            }
+            let c = law.step(&obs);
             std::hint::black_box(c);
             if k == 1000 {
                 law.export_state(&mut state);

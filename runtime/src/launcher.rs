@@ -533,6 +533,21 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         summary::write_report(cfg, &out, &summary, &stats, &restarts)?;
     }
     summary::print(&summary);
+    // The nodes' real-time set-up went to their logs; say once here what was not granted.
+    let mut warned = std::collections::BTreeSet::new();
+    for n in &node_summaries {
+        let warnings = n
+            .report
+            .as_ref()
+            .and_then(|r| r["rt"]["warnings"].as_array().cloned());
+        for w in warnings.unwrap_or_default() {
+            if let Some(w) = w.as_str() {
+                if warned.insert(w.to_string()) {
+                    eprintln!("hysteron: warning: {} node: {w}", n.name);
+                }
+            }
+        }
+    }
     Ok(UpResult { out, outcome })
 }
 

@@ -286,8 +286,10 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
         rows.iter().all(|r| !r.safe || r.missed),
         "no safe state from the swap"
     );
-    // Tracking recovers: the error after the switch shrinks.
-    let rms = |a: usize, b: usize| {
+    // Tracking recovers: the candidate ran its predictor, filter and inverse-filter model on
+    // the applied field in shadow (ControlLaw::track), so right after the switch it tracks
+    // about as well as L1 that drove from t = 0 (same config, same windows, run below).
+    let rms = |rows: &[Row], a: usize, b: usize| {
         let e: Vec<f64> = rows[a..b]
             .iter()
             .filter(|r| !r.missed)
@@ -295,10 +297,36 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
             .collect();
         (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
     };
-    let (first, last) = (rms(at as usize, at as usize + 250), rms(5000, 6000));
+    let (first, last) = (
+        rms(&rows, at as usize, at as usize + 250),
+        rms(&rows, 5000, 6000),
+    );
+    let plain_cfg = config(dir.path(), "plain", Some("configs/l1_vs_mrac.toml"), "");
+    let plain_out = dir.path().join("plain");
+    let o = up_cmd(
+        &plain_cfg,
+        &plain_out,
+        &[format!("group.name={g}-plain"), "group.duration_s=6".into()],
+    )
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "{}", show(&o));
+    let plain_rows = trace(&plain_out);
+    let (plain_first, plain_last) = (
+        rms(&plain_rows, at as usize, at as usize + 250),
+        rms(&plain_rows, 5000, 6000),
+    );
+    eprintln!(
+        "MRAC -> L1 at seq {at} (jump {jump} V/m): RMS(y - ym) first 250 periods {first:.5}, \
+         last second {last:.5}; plain L1 {plain_first:.5}, {plain_last:.5}"
+    );
     assert!(
-        last.is_finite() && last < first,
-        "tracking error after the switch {first}, at the end {last}"
+        first.is_finite() && first < 5.0 * plain_first.max(1e-3),
+        "right after the switch {first}, plain L1 {plain_first}"
+    );
+    assert!(
+        last.is_finite() && last < 3.0 * plain_last.max(1e-3),
+        "last second {last}, plain L1 {plain_last}"
     );
     assert!(
         rows[at as usize..].iter().all(|r| r.y.abs() < 10.0),

@@ -188,14 +188,17 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
             }
             continue;
         }
-        let mut c = law.step(&Observation {
+        let obs = Observation {
             seq: s.seq,
             t: s.t,
             r: s.r,
             y: s.y,
             ydot: s.ydot,
             u_measured: s.u_measured,
-        });
+        };
+        // a shadow candidate keeps the state to re-run this period on the applied command
+        swap.before_step(&*law, &obs);
+        let mut c = law.step(&obs);
         swap.after_step(&*law, &s, &mut c, parameter_version);
         let cmd = ActuatorCommand {
             seq: s.seq,

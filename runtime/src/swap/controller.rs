@@ -12,8 +12,19 @@
 //!   start-up never delays the command that drives the plant, and takes the configured
 //!   priority when the plant confirms the switch.
 //!
+//! - **Tracking in shadow** (bumpless transfer): a shadow candidate's own commands never reach
+//!   the plant, so states that integrate them (L1's predictor and filter, the inverse filter's
+//!   hysteresis model, a PI integrator) would drift away from the plant's. Before each shadow
+//!   step it keeps its state ([`ControllerSide::before_step`]); when the next sample says
+//!   another controller's command was applied (`controller_id`), it goes back to that state and
+//!   re-runs the period with `ControlLaw::track` on the field the plant applied
+//!   (`field_applied`), so at the switch its state is the one it would have had if it had been
+//!   watching the applied command all along. The sample carries the applied field but not the
+//!   driving law's u_d, so the laws take their model's output at that field in its place.
+//!
 //! Nothing here allocates after [`ControllerSide::new`]; the periodic calls are iceoryx2
-//! receives and, once per swap, the export or import.
+//! receives, in shadow one state export and (after a period another controller drove) one
+//! import per period, and, once per swap, the handover export or import.
 
 use super::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
 use super::config::{Fault, FaultKind};
@@ -24,7 +35,7 @@ use crate::config::RunConfig;
 use crate::samples::{Sample, SensorSample};
 use crate::transport::Endpoint;
 use anyhow::Result;
-use controllers::{Command, ControlLaw};
+use controllers::{Applied, Command, ControlLaw, Observation};
 
 /// Environment of a candidate: its swap id.
 pub const ENV_SWAP_ID: &str = "HYSTERON_SWAP_ID";
@@ -72,8 +83,14 @@ pub struct ControllerSide {
     fault: Option<Fault>,
     live_priority: i32,
     answered: u64,
+    /// Shadow tracking: the law's state before its step on `prev_obs`.
+    snapshot: Vec<f64>,
+    snapshot_seq: Option<u64>,
+    prev_obs: Observation,
     /// Exports written (for the node report).
     pub exports: u64,
+    /// Shadow periods re-run in tracking mode on the applied command (for the node report).
+    pub tracked: u64,
 }
 
 fn env_u32(name: &str) -> Option<u32> {
@@ -134,7 +151,18 @@ impl ControllerSide {
             fault,
             live_priority: env_u32(ENV_LIVE_PRIORITY).unwrap_or(0) as i32,
             answered: 0,
+            snapshot: vec![0.0; if candidate.is_some() { state_len } else { 0 }],
+            snapshot_seq: None,
+            prev_obs: Observation {
+                seq: 0,
+                t: f64::NAN,
+                r: f64::NAN,
+                y: f64::NAN,
+                ydot: f64::NAN,
+                u_measured: f64::NAN,
+            },
             exports: 0,
+            tracked: 0,
         })
     }
 
@@ -262,6 +290,7 @@ impl ControllerSide {
         };
         if !import {
             return if s.seq >= begin {
+                self.track_previous(law, s);
                 Gate::Answer {
                     parameter_version: None,
                 }
@@ -319,6 +348,55 @@ impl ControllerSide {
                 Gate::Skip
             }
         }
+    }
+
+    /// True while this process answers in shadow (a candidate of a cross-kind swap that has
+    /// begun and is not confirmed, abandoned or importing).
+    fn shadowing(&self) -> bool {
+        matches!(
+            self.candidate,
+            Some(Candidate {
+                begin: Some((_, false)),
+                failed: false,
+                ..
+            })
+        )
+    }
+
+    /// Shadow: the previous period was driven by another controller (or by none: the plant
+    /// held its field), so re-run it in tracking mode on the field the plant applied. Only when
+    /// the state before that step was kept and the sample is the next one (a skipped sample
+    /// leaves the state as it is).
+    fn track_previous(&mut self, law: &mut dyn ControlLaw, s: &SensorSample) {
+        let Some(q) = self.snapshot_seq.take() else {
+            return;
+        };
+        if q + 1 != s.seq || s.controller_id == self.id || !s.field_applied.is_finite() {
+            return;
+        }
+        if law.import_state(&self.snapshot).is_err() {
+            return; // its own export: refused only if the law changed underneath; keep going
+        }
+        law.track(
+            &self.prev_obs,
+            &Applied {
+                v: s.field_applied,
+                u_d: f64::NAN,
+            },
+        );
+        self.tracked += 1;
+    }
+
+    /// Right before the law steps on `obs` (after the estimator updates due at this sample):
+    /// in shadow, keep the state so the period can be re-run on the applied command.
+    pub fn before_step(&mut self, law: &dyn ControlLaw, obs: &Observation) {
+        if !self.shadowing() || self.snapshot.len() != law.state_len() {
+            self.snapshot_seq = None;
+            return;
+        }
+        law.export_state(&mut self.snapshot);
+        self.snapshot_seq = Some(obs.seq);
+        self.prev_obs = *obs;
     }
 
     fn fail(&mut self, swap_id: u32, seq: u64, why: &str) {

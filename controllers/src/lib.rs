@@ -4,6 +4,8 @@
 //!   desired output y_m it tracks; `export_state`/`import_state` of everything it adapts or
 //!   filters (the live swap needs it); `apply_parameters` for the estimator's Galerkin
 //!   coefficients, taken at a sample boundary.
+//!   `track` is the tracking mode of bumpless transfer: a period in which another law's command
+//!   drove, run on that applied command (a live swap's shadow warm-up uses it).
 //! - [`mrac`]: modified MRAC, eqs. (4.4)–(4.12), with d̂ and the switching σ-modification.
 //! - [`l1`]: L1 adaptive control, eqs. (5.5)–(5.9), with the projection of Def. 5.15
 //!   ([`projection`]), the filters of [`filter`] and the design check of [`design`].

@@ -147,3 +147,74 @@ fn tracking_makes_the_mrac_to_l1_switch_bumpless() {
         assert!(t.last_rms < 0.1 * no.last_rms, "{what}: {t:?} vs {no:?}");
     }
 }
+
+/// The first command of `new` after `shadow` periods beside `driver` (which drove from t = 0):
+/// |Δu_d| and |Δv| against the driver's command at the switch sample, with tracking and with
+/// the old shadow (`step`, commands dropped); and the driver's own |Δu_d| over that period
+/// (a tracking law learns the applied command one period late, so that is its floor).
+fn first_command_jump(
+    s: &Scenario,
+    driver: ControllerKind,
+    new: ControllerKind,
+    tracking: bool,
+) -> (f64, f64, f64) {
+    let dt = 1.0 / s.rate_hz;
+    let mut dc = s.controller.clone();
+    dc.kind = driver;
+    let mut nc = s.controller.clone();
+    nc.kind = new;
+    let mut a = build(&dc, dt, &s.reference).unwrap();
+    let mut b = build(&nc, dt, &s.reference).unwrap();
+    let mut sim = PlantSimulator::new(&s.plant, dt).unwrap();
+    let mut m = sim.measurement();
+    let mut prev_ud = f64::NAN;
+    for k in 0..=2500usize {
+        let o = Observation {
+            seq: k as u64,
+            t: m.t,
+            r: s.reference.value(m.t),
+            y: m.y,
+            ydot: m.ydot,
+            u_measured: m.u_measured,
+        };
+        let c = a.step(&o);
+        if k == 2500 {
+            let n = b.step(&o);
+            return (
+                (n.u_d - c.u_d).abs(),
+                (n.v - c.v).abs(),
+                (c.u_d - prev_ud).abs(),
+            );
+        }
+        prev_ud = c.u_d;
+        if k >= 1500 {
+            if tracking {
+                b.track(&o, &Applied { v: c.v, u_d: c.u_d });
+            } else {
+                let _ = b.step(&o);
+            }
+        }
+        m = sim.step(Some(c.v));
+    }
+    unreachable!()
+}
+
+#[test]
+fn pi_and_mrac_take_over_from_l1_without_a_bump() {
+    let mut s = load("l1_vs_mrac");
+    s.controller.pi.proportional_gain = 5.0;
+    s.controller.pi.integral_gain = 20.0;
+    for new in [ControllerKind::Pi, ControllerKind::Mrac] {
+        let with = first_command_jump(&s, ControllerKind::L1, new, true);
+        let without = first_command_jump(&s, ControllerKind::L1, new, false);
+        eprintln!("L1 -> {new}: |du_d|, |dv| with tracking {with:?}, without {without:?}");
+        // back-calculated integrator / bias: the first own u_d is the applied one of the
+        // period before plus one period of the law's own action
+        assert!(with.0 < 0.5 * without.0, "{new}: {with:?} vs {without:?}");
+        assert!(
+            with.0 < 1.5 * with.2 + 0.05,
+            "{new}: {with:?}, the driver's own step {}",
+            with.2
+        );
+    }
+}

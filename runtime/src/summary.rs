@@ -372,7 +372,14 @@ pub fn write_report(
             "inversion max abs(u − u_d)",
             &["inversion_error", "max_abs"],
         ),
-        ("deadline misses", &["deadline", "misses"]),
+        (
+            "deadline misses (no valid command in the window)",
+            &["deadline", "misses"],
+        ),
+        (
+            "timer overruns (plant woke > 1 period late)",
+            &["deadline", "overruns"],
+        ),
         ("miss rate", &["deadline", "miss_rate"]),
         (
             "latency p50 (µs)",
@@ -395,8 +402,20 @@ pub fn write_report(
             &["latency_us", "sensor_to_command", "max"],
         ),
         (
+            "timer wake-up p50 (µs, baseline)",
+            &["latency_us", "timer_wake_late", "p50"],
+        ),
+        (
             "timer wake-up p99 (µs, baseline)",
             &["latency_us", "timer_wake_late", "p99"],
+        ),
+        (
+            "timer wake-up p99.9 (µs, baseline)",
+            &["latency_us", "timer_wake_late", "p999"],
+        ),
+        (
+            "timer wake-up max (µs, baseline)",
+            &["latency_us", "timer_wake_late", "max"],
         ),
         ("samples published", &["samples", "published"]),
         ("samples recorded", &["samples", "recorded"]),
@@ -449,12 +468,13 @@ pub fn print(v: &Value) {
     let p = |a: &str, b: &str| v[a][b].clone();
     let lat = &v["latency_us"]["sensor_to_command"];
     println!(
-        "hysteron: group {} ({} controller, {} mode): {} cycles, {} misses, outcome {}",
+        "hysteron: group {} ({} controller, {} mode): {} cycles, {} misses, {} timer overruns, outcome {}",
         v["group"].as_str().unwrap_or(""),
         v["controller"].as_str().unwrap_or(""),
         v["mode"].as_str().unwrap_or(""),
         v["cycles"],
         p("deadline", "misses"),
+        p("deadline", "overruns"),
         v["outcome"].as_str().unwrap_or("")
     );
     println!(

@@ -18,9 +18,6 @@ use anyhow::{anyhow, bail, Result};
 use controllers::Observation;
 use serde::Serialize;
 
-/// Pending estimator updates kept for a future `effective_seq`.
-const PENDING: usize = 8;
-
 /// What the controller counted.
 #[derive(Debug, Default, Serialize)]
 pub struct ControllerNodeCounters {
@@ -96,8 +93,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let realtime = g.mode == crate::config::group::Mode::Realtime;
     let period_ns = g.period_ns();
     let mut counters = ControllerNodeCounters::default();
-    let mut pending = [ParameterUpdate::new(); PENDING];
-    let mut n_pending = 0usize;
+    let mut pending = super::pending::PendingUpdates::new();
     let mut expected: Option<u64> = None;
     let mut parameter_version = 0u64;
 
@@ -141,7 +137,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
 
         // A swap candidate imports the running controller's state here (before the updates
         // due at this sample, which the exporter has not applied yet) or sits this one out.
-        let gate = swap.gate(&mut *law, &s);
+        let gate = swap.gate(&mut *law, &s, &mut pending);
         if let crate::swap::controller::Gate::Answer {
             parameter_version: Some(v),
         } = gate
@@ -150,37 +146,11 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         }
 
         // Estimator updates: queue them, apply those due at this sample boundary in order.
+        let mut apply = |c: &[f64]| law.apply_parameters(c).is_ok();
         while let Ok(Some(p)) = params_sub.receive() {
-            if p.coefficients().is_none() || p.len == 0 || p.version <= parameter_version {
-                continue; // acknowledgement only, stale, or malformed
-            }
-            if n_pending < PENDING {
-                pending[n_pending] = *p;
-                n_pending += 1;
-            } else {
-                counters.parameter_updates_dropped += 1;
-            }
+            pending.receive(&p, s.seq, &mut parameter_version, &mut apply);
         }
-        let mut i = 0;
-        while i < n_pending {
-            // Versions at or below the one in use came with an imported state: drop them.
-            if pending[i].effective_seq <= s.seq || pending[i].version <= parameter_version {
-                let p = pending[i];
-                if let Some(c) = p.coefficients().filter(|_| p.version > parameter_version) {
-                    match law.apply_parameters(c) {
-                        Ok(()) => {
-                            parameter_version = p.version;
-                            counters.parameter_updates_applied += 1;
-                        }
-                        Err(_) => counters.parameter_updates_rejected += 1,
-                    }
-                }
-                pending.copy_within(i + 1..n_pending, i);
-                n_pending -= 1;
-            } else {
-                i += 1;
-            }
-        }
+        pending.apply_due(s.seq, &mut parameter_version, &mut apply);
 
         if gate == crate::swap::controller::Gate::Skip {
             if s.flags & sensor_flags::LAST != 0 {
@@ -199,7 +169,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         // a shadow candidate keeps the state to re-run this period on the applied command
         swap.before_step(&*law, &obs);
         let mut c = law.step(&obs);
-        swap.after_step(&*law, &s, &mut c, parameter_version);
+        swap.after_step(&*law, &s, &mut c, parameter_version, &pending);
         let cmd = ActuatorCommand {
             seq: s.seq,
             v: c.v,
@@ -231,5 +201,8 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
         }
     }
     counters.parameter_version = parameter_version;
+    counters.parameter_updates_applied = pending.applied;
+    counters.parameter_updates_rejected = pending.rejected;
+    counters.parameter_updates_dropped = pending.dropped;
     write_report(&args.out, "controller", args.instance, rt_outcome, counters)
 }

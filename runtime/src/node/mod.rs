@@ -9,6 +9,7 @@
 
 pub mod controller;
 pub mod estimator;
+pub mod pending;
 pub mod plant;
 
 use crate::config::{self, Input, RunConfig};

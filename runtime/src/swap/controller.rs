@@ -32,6 +32,7 @@ use super::messages::{
     flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
 };
 use crate::config::RunConfig;
+use crate::node::pending::{PendingUpdates, MAX_HANDOVER_VALUES};
 use crate::samples::{Sample, SensorSample};
 use crate::transport::Endpoint;
 use anyhow::Result;
@@ -66,6 +67,8 @@ struct Candidate {
     failed: bool,
     chunk_mask: u32,
     parameter_version: u64,
+    /// Values of the exporter's pending estimator updates after the state.
+    pending_values: usize,
 }
 
 /// Swap ports and buffers of one controller process.
@@ -115,6 +118,7 @@ impl ControllerSide {
             failed: false,
             chunk_mask: 0,
             parameter_version: 0,
+            pending_values: 0,
         });
         let fault = candidate
             .and_then(|_| std::env::var(ENV_FAULT).ok())
@@ -144,7 +148,8 @@ impl ControllerSide {
             chunk_pub: services.chunk_pub()?,
             chunk_sub,
             _services: services,
-            state: vec![0.0; state_len.clamp(1, MAX_STATE_VALUES)],
+            // the state, then the pending estimator updates
+            state: vec![0.0; state_len.clamp(1, MAX_STATE_VALUES) + MAX_HANDOVER_VALUES],
             state_len,
             export: None,
             candidate,
@@ -241,9 +246,12 @@ impl ControllerSide {
             return Ok(false);
         };
         let n = self.state_len;
-        let chunks = n.div_ceil(CHUNK_VALUES).max(1);
         while let Ok(Some(ch)) = sub.receive() {
-            if !ch.layout_ok() || ch.swap_id != swap_id || ch.seq != seq {
+            if !ch.layout_ok()
+                || ch.swap_id != swap_id
+                || ch.seq != seq
+                || ch.pending_values as usize > MAX_HANDOVER_VALUES
+            {
                 continue;
             }
             if ch.total as usize != n {
@@ -254,19 +262,31 @@ impl ControllerSide {
                 ));
             }
             let (off, len) = (ch.offset as usize, ch.len as usize);
-            if off % CHUNK_VALUES != 0 || len > CHUNK_VALUES || off + len > n {
+            let all = n + ch.pending_values as usize;
+            if off % CHUNK_VALUES != 0 || len > CHUNK_VALUES || off + len > all {
                 continue;
+            }
+            if c.chunk_mask != 0 && c.pending_values != ch.pending_values as usize {
+                c.chunk_mask = 0; // chunks of another export of this sample: start over
             }
             self.state[off..off + len].copy_from_slice(&ch.data[..len]);
             c.chunk_mask |= 1 << (off / CHUNK_VALUES);
             c.parameter_version = ch.parameter_version;
+            c.pending_values = ch.pending_values as usize;
         }
+        let chunks = (n + c.pending_values).div_ceil(CHUNK_VALUES).max(1);
         Ok(c.chunk_mask == (1u32 << chunks) - 1)
     }
 
-    /// Before the law steps on sample `s`: take messages, import a state, decide whether to
-    /// answer.
-    pub fn gate(&mut self, law: &mut dyn ControlLaw, s: &SensorSample) -> Gate {
+    /// Before the law steps on sample `s` (and before the estimator updates received for it
+    /// are queued): take messages, import a state and the exporter's pending updates into
+    /// `pending`, decide whether to answer.
+    pub fn gate(
+        &mut self,
+        law: &mut dyn ControlLaw,
+        s: &SensorSample,
+        pending: &mut PendingUpdates,
+    ) -> Gate {
         self.take_messages();
         if let Some(Fault {
             kind: FaultKind::Stall,
@@ -306,10 +326,10 @@ impl ControllerSide {
         if s.seq <= begin {
             return Gate::Skip;
         }
-        if self.state_len > MAX_STATE_VALUES {
+        if self.state_len + MAX_HANDOVER_VALUES > MAX_STATE_VALUES {
             self.fail(c.swap_id, s.seq, &format!(
-                "this controller's state has {} values, a handover carries at most {MAX_STATE_VALUES}; swap with handover = \"shadow\"",
-                self.state_len
+                "this controller's state has {} values, a handover carries at most {}; swap with handover = \"shadow\"",
+                self.state_len, MAX_STATE_VALUES - MAX_HANDOVER_VALUES
             ));
             return Gate::Skip;
         }
@@ -329,9 +349,27 @@ impl ControllerSide {
             }
             return Gate::Skip;
         }
-        match law.import_state(&self.state[..self.state_len]) {
+        // `c` is the copy from before the chunks came: the version and the pending values
+        // were set by `take_chunks`.
+        let Some(Candidate {
+            parameter_version: v,
+            pending_values: m,
+            ..
+        }) = self.candidate
+        else {
+            return Gate::Skip;
+        };
+        let n = self.state_len;
+        if !pending.seed_from(&self.state[n..n + m], v) {
+            self.fail(
+                c.swap_id,
+                s.seq,
+                "the estimator updates handed over with the state were malformed",
+            );
+            return Gate::Skip;
+        }
+        match law.import_state(&self.state[..n]) {
             Ok(()) => {
-                let v = c.parameter_version;
                 if let Some(c) = &mut self.candidate {
                     c.imported = true;
                 }
@@ -407,17 +445,19 @@ impl ControllerSide {
     }
 
     /// After the law stepped on `s` and before its command is published: export the state
-    /// when asked to (the running controller), inject a fault (a test candidate).
+    /// with the estimator updates still `pending` when asked to (the running controller),
+    /// inject a fault (a test candidate).
     pub fn after_step(
         &mut self,
         law: &dyn ControlLaw,
         s: &SensorSample,
         cmd: &mut Command,
         parameter_version: u64,
+        pending: &PendingUpdates,
     ) {
         if let Some((swap_id, seq)) = self.export {
             if seq == s.seq {
-                self.export_state(law, swap_id, seq, parameter_version);
+                self.export_state(law, swap_id, seq, parameter_version, pending);
             }
             if seq <= s.seq {
                 self.export = None;
@@ -441,18 +481,25 @@ impl ControllerSide {
         swap_id: u32,
         seq: u64,
         parameter_version: u64,
+        pending: &PendingUpdates,
     ) {
         let n = law.state_len();
-        if n > self.state.len() {
+        if n + MAX_HANDOVER_VALUES > self.state.len().min(MAX_STATE_VALUES) {
             self.tell(kind::FAILED, swap_id, seq, &format!(
-                "the running controller's state has {n} values, a handover carries at most {MAX_STATE_VALUES}; swap with handover = \"shadow\""
+                "the running controller's state has {n} values, a handover carries at most {}; swap with handover = \"shadow\"",
+                MAX_STATE_VALUES - MAX_HANDOVER_VALUES
             ));
             return;
         }
         law.export_state(&mut self.state[..n]);
+        // Updates received, not in effect yet: the candidate cannot be sure to have them all
+        // (a slow start, the service's history of one), and one missing is a command that
+        // differs from the next boundary on.
+        let m = pending.write_to(&mut self.state[n..]);
+        let all = n + m;
         let mut off = 0;
-        while off < n.max(1) {
-            let len = (n - off).min(CHUNK_VALUES);
+        while off < all.max(1) {
+            let len = (all - off).min(CHUNK_VALUES);
             if let Ok(loan) = self.chunk_pub.loan_uninit() {
                 let mut ch = StateChunk {
                     swap_id,
@@ -462,6 +509,7 @@ impl ControllerSide {
                     total: n as u32,
                     offset: off as u32,
                     len: len as u32,
+                    pending_values: m as u32,
                     ..StateChunk::new()
                 };
                 ch.data[..len].copy_from_slice(&self.state[off..off + len]);

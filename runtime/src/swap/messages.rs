@@ -221,9 +221,11 @@ pub struct StateChunk {
     pub offset: u32,
     /// Values in this chunk.
     pub len: u32,
-    /// Explicit padding.
-    pub reserved: u32,
-    /// The values; only the first `len` are meaningful.
+    /// Values after the `total` of the state: the exporter's estimator updates received but
+    /// not yet in effect ([`crate::node::pending::PendingUpdates::write_to`]), so the
+    /// candidate applies the same coefficients at the same boundaries.
+    pub pending_values: u32,
+    /// The values (state, then pending updates); only the first `len` are meaningful.
     pub data: [f64; CHUNK_VALUES],
 }
 
@@ -241,7 +243,7 @@ impl Sample for SwapMsg {
 }
 
 impl Sample for StateChunk {
-    const LAYOUT_DESCRIPTOR: &'static str = "StateChunk{layout:u64;swap_id:u32;from_id:u32;seq:u64;parameter_version:u64;total:u32;offset:u32;len:u32;reserved:u32;data:[f64;512];}";
+    const LAYOUT_DESCRIPTOR: &'static str = "StateChunk{layout:u64;swap_id:u32;from_id:u32;seq:u64;parameter_version:u64;total:u32;offset:u32;len:u32;pending_values:u32;data:[f64;512];}";
     const LAYOUT_HASH: u64 = layout_hash(
         Self::LAYOUT_DESCRIPTOR,
         core::mem::size_of::<Self>(),
@@ -383,7 +385,7 @@ impl StateChunk {
             total: 0,
             offset: 0,
             len: 0,
-            reserved: 0,
+            pending_values: 0,
             data: [0.0; CHUNK_VALUES],
         }
     }

@@ -358,11 +358,22 @@ impl Initiator {
             }
             seq += 1;
         }
-        // Tell the responder to leave; it may already be gone, which is fine.
+        // Tell the responder to leave, and keep the ports open until it echoes the stop:
+        // samples still queued for a subscriber vanish when their publisher is dropped, so
+        // leaving at once could strand the responder waiting for a stop it never sees. It may
+        // already be gone, which is fine: then the wait ends after a second.
         let _ = ports.send(Ping {
             seq: STOP_SEQ,
             ..Ping::default()
         });
+        let give_up = rt::monotonic_ns() + 1_000_000_000;
+        while rt::monotonic_ns() < give_up {
+            match ports.receive(10_000_000, None) {
+                Ok(Some(p)) if p.seq == STOP_SEQ => break,
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
         if rt_outcome.sched_fifo {
             rt::sched_other();
         }
@@ -465,6 +476,8 @@ pub fn run_responder(
         let received = rt::monotonic_ns();
         last_ping = received;
         if ping.seq == STOP_SEQ {
+            // Echo it so the initiator knows it may drop its ports (see `Initiator::run`).
+            let _ = ports.send(ping);
             return Ok(rt_outcome);
         }
         ports.send(Ping {

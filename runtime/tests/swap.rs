@@ -231,6 +231,77 @@ fn same_kind_l1_swap_at_1khz_is_bumpless_and_continuous() {
 }
 
 #[test]
+fn same_kind_swap_reproduces_the_running_controller_while_the_estimator_publishes_every_sample() {
+    // Every sample a new coefficient version, each in effect 5 samples later: at the export
+    // the running controller holds about five updates not in effect yet, and the candidate's
+    // start (mlockall, real-time set-up: far more than 8 periods) leaves it tens of updates to
+    // drain at once. Both must apply the same versions at the same boundaries, or the commands
+    // differ from the first sample after the import (CI once: 1.9e-7 relative). Before the fix
+    // the candidate's queue kept the oldest 8 of that backlog and dropped the updates still to
+    // come, and took parameter version 0 from the import.
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("l1est");
+    let cfg = config(dir.path(), "cfg", None, "");
+    let out = dir.path().join("run");
+    let up = spawn_up(
+        &cfg,
+        &out,
+        &[
+            format!("group.name={g}"),
+            "group.duration_s=3".into(),
+            "estimator.publish_every=1".into(),
+            "estimator.apply_delay=5".into(),
+        ],
+    );
+    wait_rows(&out, 500);
+    let (o, rec) = swap(&g, &["--controller", "l1"]);
+    assert!(o.status.success(), "{}", show(&o));
+    assert_eq!(rec["outcome"], "confirmed");
+    finish(up);
+
+    let s = summary(&out);
+    let sw = &s["swaps"][0];
+    assert_eq!(sw["handover"], "import");
+    assert!(sw["jump_rel"].as_f64().unwrap() <= 1e-9, "{sw}");
+    assert!(
+        sw["warm_max_diff"].as_f64().unwrap() <= 1e-9 * 1.8e6,
+        "{sw}"
+    );
+    // The estimator did publish across the handover (else this tests nothing) …
+    let begin = sw["begin_seq"].as_u64().unwrap();
+    let params = std::fs::read_to_string(out.join("parameters.csv")).unwrap();
+    let published_near = params
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c.get(4) == Some(&"0")).then(|| c[2].parse::<u64>().unwrap())
+        })
+        .filter(|&src| src + 20 >= begin && src <= begin + 20)
+        .count();
+    assert!(
+        published_near >= 20,
+        "{published_near} versions within ±20 samples of BEGIN"
+    );
+    // … and the new controller applied versions of its own and dropped none.
+    let node: Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            out.join("nodes")
+                .join(format!("controller-{}.json", sw["to_id"].as_u64().unwrap())),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let counters = &node["counters"];
+    assert!(
+        counters["parameter_updates_applied"].as_u64().unwrap() > 100,
+        "{node}"
+    );
+    assert_eq!(counters["parameter_updates_dropped"], 0, "{node}");
+}
+
+#[test]
 fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     let _rt = realtime_lock();
     let dir = tempdir();

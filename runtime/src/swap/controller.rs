@@ -1,13 +1,14 @@
 //! The controller's side of a swap, in every controller process.
 //!
 //! - As the **running** controller: when `BEGIN` names it as `from` with an export, it writes
-//!   its state (`ControlLaw::export_state`) right after the step that answers `BEGIN`'s
-//!   sample and *before* publishing that command, so the whole state is in the candidate's
-//!   queue before the plant can publish the next sample.
+//!   its state (`ControlLaw::export_state`) and the estimator updates it has received but
+//!   not applied yet ([`PendingUpdates`]) right after the step that answers `BEGIN`'s sample
+//!   and *before* publishing that command, so the whole state is in the candidate's queue
+//!   before the plant can publish the next sample.
 //! - As the **candidate** (started by the launcher with `HYSTERON_SWAP_ID` in its
 //!   environment): it announces itself once its ports and real-time set-up are done, answers
-//!   nothing until `BEGIN`, then either imports the state exported after sample `seq` and
-//!   answers from `seq + 1` (same kind), or answers from `seq` on in shadow. It starts one
+//!   nothing until `BEGIN`, then either imports the state exported after sample `seq`, adds
+//!   the handed-over updates to its own queue and answers from `seq + 1` (same kind), or answers from `seq` on in shadow. It starts one
 //!   SCHED_FIFO priority below the running controller (which shares its core), so its
 //!   start-up never delays the command that drives the plant, and takes the configured
 //!   priority when the plant confirms the switch.

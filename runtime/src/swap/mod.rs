@@ -8,8 +8,8 @@
 //!    coming (`PREPARE`).
 //! 2. B opens the group's services and announces itself (`READY`). P names the sample at
 //!    which the handover begins (`BEGIN` k, published before sample k). Same kind: A exports
-//!    its state right after answering k and before publishing that command, B imports it and
-//!    answers from k + 1 — bumpless: with the same config its commands are bit-identical to
+//!    its state, with the estimator updates it holds that are not in effect yet, right after
+//!    answering k and before publishing that command, B imports both and answers from k + 1 — bumpless: with the same config its commands are bit-identical to
 //!    A's, and P checks that (1e-9 relative) for `verify_periods`. Another kind: B answers
 //!    from k in shadow, for `shadow_periods`.
 //! 3. P switches the accepted command source at the next sample boundary after the warm-up:

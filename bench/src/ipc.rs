@@ -213,7 +213,13 @@ impl Ports {
             WakeMode::Event => 0,
             WakeMode::Hybrid { lead_ns, spin_ns } => {
                 let wake = expected_ns.map_or(start, |e| e.saturating_sub(lead_ns).max(start));
-                if wake > start && self.peek()?.is_none() {
+                if wake > start {
+                    // Taking a sample consumes it: one that is already here is the answer,
+                    // not a reason to skip the sleep (dropping it lost pings and even the
+                    // stop, which stranded the responder).
+                    if let Some(p) = self.peek()? {
+                        return Ok(Some(p));
+                    }
                     rt::sleep_until_ns(wake.min(deadline));
                 }
                 wake.max(rt::monotonic_ns()) + spin_ns

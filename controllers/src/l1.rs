@@ -217,7 +217,7 @@ impl ControlLaw for L1 {
     }
 
     fn step(&mut self, obs: &Observation) -> Command {
-        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+        if !obs.state_is_finite() {
             return self.last;
         }
         // (5.7)–(5.9): u_d = C(s) η, η = k_g r − θ̂ᵀx − σ̂
@@ -241,7 +241,7 @@ impl ControlLaw for L1 {
     /// x̂(0) = x(0) too.
     fn track(&mut self, obs: &Observation, applied: &Applied) {
         let model_output = self.inverse.track(applied.v);
-        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+        if !obs.state_is_finite() {
             return;
         }
         let u_d = applied.u_d_or(model_output);

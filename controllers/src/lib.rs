@@ -69,6 +69,15 @@ pub struct Observation {
     pub u_measured: f64,
 }
 
+impl Observation {
+    /// r, y and ẏ are all finite: a sample a state-feedback law may act on (a sample that is
+    /// not repeats the last command and changes no state).
+    #[inline]
+    pub fn state_is_finite(&self) -> bool {
+        self.r.is_finite() && self.y.is_finite() && self.ydot.is_finite()
+    }
+}
+
 /// What the controller answers.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Command {

@@ -135,7 +135,7 @@ impl ControlLaw for Mrac {
     }
 
     fn step(&mut self, obs: &Observation) -> Command {
-        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+        if !obs.state_is_finite() {
             return self.last;
         }
         let phi = [obs.r, obs.y, obs.ydot, -1.0]; // Φ of (4.5), erratum 3
@@ -157,7 +157,7 @@ impl ControlLaw for Mrac {
     /// a model started at rest beside a moving stage would feed (4.11) a large ė for seconds.
     fn track(&mut self, obs: &Observation, applied: &Applied) {
         let model_output = self.inverse.track(applied.v);
-        if !(obs.r.is_finite() && obs.y.is_finite() && obs.ydot.is_finite()) {
+        if !obs.state_is_finite() {
             return;
         }
         let u_d = applied.u_d_or(model_output);

@@ -14,16 +14,11 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// CLOCK_MONOTONIC in nanoseconds (vDSO, no syscall on Linux).
+/// CLOCK_MONOTONIC in nanoseconds (vDSO, no syscall on Linux): the harness's clock, so the
+/// runtime's stamps and the bench's are the same reading.
 #[inline]
 pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid pointer to a timespec on the stack.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    bench::rt::monotonic_ns()
 }
 
 /// Sleep until the absolute CLOCK_MONOTONIC time `deadline_ns`; returns early only when

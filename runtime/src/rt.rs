@@ -53,12 +53,7 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
         }
     }
     if req.fifo_priority > 0 {
-        let param = libc::sched_param {
-            sched_priority: req.fifo_priority,
-        };
-        // SAFETY: plain syscall on the calling thread with a valid sched_param.
-        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-        if rc == 0 {
+        if bench::rt::try_sched_fifo(req.fifo_priority) {
             out.fifo = true;
             out.priority = req.fifo_priority;
         } else {
@@ -70,9 +65,7 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
         }
     }
     if req.mlockall {
-        // SAFETY: plain syscall.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        if rc == 0 {
+        if bench::rt::try_mlockall() {
             out.mlocked = true;
         } else {
             out.warnings.push(format!(

@@ -256,7 +256,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
 
     let cleanup = transport::cleanup_group(&g.name)?;
     let ep = Endpoint::new(&g.name, Role::Launcher, 0)?;
-    let qos = Qos::for_group(g);
+    let qos = g.qos();
     let svc = create_services(&ep, &qos)?;
     // Live swap (issue 8): requests, scheduled swaps, candidate processes.
     let mut swaps = crate::swap::supervisor::Supervisor::new(&ep, loaded, &cfg_path, &out)?;

@@ -1,22 +1,24 @@
-//! The hysteron runtime: fixed-layout samples over iceoryx2 shared memory, the fixed-rate
-//! clock, the plant/controller/estimator node processes and the `hysteron` launcher.
+//! The `hysteron` binary's library: the commands (`up`, `check`, `status`, `model`, `bench`,
+//! `swap`), the launcher and its supervision, the recorder, `summary.json` and `report.md`.
+//!
+//! The layers below are their own crates, so the compiler keeps the direction:
+//! `hysteron-base` (clock, real-time set-up, signals, the wait, samples, transport) ←
+//! `hysteron-config` (the run config) ← `hysteron-nodes` (the node processes and their
+//! periods) ← this crate. They are re-exported under their old paths (`runtime::samples`,
+//! `runtime::config`, `runtime::node`, …) for the commands and the tests.
 //!
 //! See `ARCHITECTURE.md` at the workspace root for the process and sample map.
 
+pub use hysteron_base::{clock, rt, samples, signals, transport, wake};
+pub use hysteron_config as config;
+pub use hysteron_nodes as node;
+
 pub mod bench_cmd;
-pub mod clock;
-pub mod config;
 pub mod estimation;
 pub mod launcher;
 pub mod model_cmd;
-pub mod node;
 pub mod record;
 pub mod report;
-pub mod rt;
-pub mod samples;
-pub mod signals;
 pub mod summary;
 pub mod swap;
-pub mod transport;
 pub mod util;
-pub mod wake;

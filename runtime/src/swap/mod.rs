@@ -25,21 +25,10 @@
 //! Files: [`messages`] (samples), [`channel`] (services), [`config`] (`[[swap]]`), [`plant`],
 //! [`controller`], [`supervisor`] (launcher), [`record`], [`cli`].
 
-pub mod channel;
+pub use hysteron_base::swap::{channel, messages, trace_bits};
+pub use hysteron_config::swap as config;
+pub use hysteron_nodes::swap::{controller, plant};
+
 pub mod cli;
-pub mod config;
-pub mod controller;
-pub mod messages;
-pub mod plant;
 pub mod record;
 pub mod supervisor;
-
-/// Bits the swap adds to `TraceRow::flags` (high bits, clear of the runtime's own).
-pub mod trace_bits {
-    /// A handover is under way this period (BEGIN to its end).
-    pub const HANDOVER: u32 = 1 << 16;
-    /// The first period the new controller's command was applied.
-    pub const SWITCH: u32 = 1 << 17;
-    /// The old controller's command was applied because the new one's was missing or invalid.
-    pub const FALLBACK: u32 = 1 << 18;
-}

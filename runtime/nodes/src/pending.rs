@@ -17,8 +17,8 @@
 //! ends where applying only the newest would. Nothing here allocates.
 //!
 //! ```
-//! use runtime::node::pending::PendingUpdates;
-//! use runtime::samples::ParameterUpdate;
+//! use hysteron_nodes::pending::PendingUpdates;
+//! use hysteron_base::samples::ParameterUpdate;
 //! let mut q = PendingUpdates::new();
 //! let mut p = ParameterUpdate::new();
 //! (p.version, p.effective_seq, p.len, p.flags) = (1, 5, 1, 0);
@@ -31,7 +31,7 @@
 //! assert_eq!((applied, version), (0.5, 1));
 //! ```
 
-use crate::samples::{ParameterUpdate, MAX_COEFFICIENTS};
+use hysteron_base::samples::{ParameterUpdate, MAX_COEFFICIENTS};
 
 /// Updates kept for a future `effective_seq`.
 pub const PENDING: usize = 8;

@@ -27,17 +27,17 @@
 //! receives, in shadow one state export and (after a period another controller drove) one
 //! import per period, and, once per swap, the handover export or import.
 
-use super::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
-use super::config::{Fault, FaultKind};
-use super::messages::{
-    flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
-};
-use crate::config::RunConfig;
-use crate::node::pending::{PendingUpdates, MAX_HANDOVER_VALUES};
-use crate::samples::{Sample, SensorSample};
-use crate::transport::Endpoint;
+use crate::pending::{PendingUpdates, MAX_HANDOVER_VALUES};
 use anyhow::Result;
 use controllers::{Applied, Command, ControlLaw, Observation};
+use hysteron_base::samples::{Sample, SensorSample};
+use hysteron_base::swap::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
+use hysteron_base::swap::messages::{
+    flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
+};
+use hysteron_base::transport::Endpoint;
+use hysteron_config::swap::{Fault, FaultKind};
+use hysteron_config::RunConfig;
 
 /// Environment of a candidate: its swap id.
 pub const ENV_SWAP_ID: &str = "HYSTERON_SWAP_ID";
@@ -133,8 +133,8 @@ impl ControllerSide {
             std::process::abort();
         }
         if candidate.is_some() && cfg.group.scheduling.mlockall {
-            // SAFETY: plain syscall; failure is reported again by the real-time set-up.
-            unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+            // A refusal is reported again by the real-time set-up.
+            hysteron_base::rt::try_mlockall();
         }
         let state_len = law.state_len();
         let chunk_sub = if candidate.is_some() {
@@ -221,11 +221,8 @@ impl ControllerSide {
                             if m.code == outcome::CONFIRMED {
                                 self.candidate = None;
                                 if self.live_priority > 0 {
-                                    let p = libc::sched_param {
-                                        sched_priority: self.live_priority,
-                                    };
-                                    // SAFETY: plain syscall, once, when this process takes over.
-                                    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) };
+                                    // Once, when this process takes over.
+                                    hysteron_base::rt::try_sched_fifo(self.live_priority);
                                 }
                             } else {
                                 c.failed = true;

@@ -7,7 +7,7 @@
 //! window, then block — gets close to the spin's latency at a CPU cost of about window/period.
 //!
 //! ```
-//! use runtime::wake::WakeStrategy;
+//! use hysteron_base::wake::WakeStrategy;
 //! let s = WakeStrategy::Hybrid { lead_ns: 20_000, spin_ns: 100_000 };
 //! assert_eq!(s.spin_window_ns(), 100_000);
 //! ```

@@ -8,7 +8,7 @@
 //! missing table — becomes a [`ConfigError`] naming the key, the value, the line and the fix.
 //!
 //! ```
-//! use runtime::config::{load, Input};
+//! use hysteron_config::{load, Input};
 //! let loaded = load(&Input::Embedded, &["group.duration_s=2".into()]).unwrap();
 //! assert_eq!(loaded.config.group.cycles(), 2 * loaded.config.group.rate_hz as u64);
 //! let err = load(&Input::Embedded, &["group.rate_hz=-5".into()]).unwrap_err();
@@ -17,6 +17,7 @@
 
 pub mod group;
 pub mod source;
+pub mod swap;
 
 use group::{GroupConfig, RecordConfig};
 use plant::ParamError;
@@ -57,7 +58,7 @@ pub struct RunConfig {
     pub record: RecordConfig,
     /// `[[swap]]`: scheduled live swaps of the controller process (issue 8).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub swap: Vec<crate::swap::config::SwapSpec>,
+    pub swap: Vec<crate::swap::SwapSpec>,
 }
 
 impl RunConfig {
@@ -207,7 +208,7 @@ pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
     plant::simulator::PlantSimulator::new(&cfg.plant, period).map_err(|e| normalize(e, "plant"))?;
     controllers::build(&cfg.controller, period, &cfg.reference)
         .map_err(|e| normalize(e, "controller"))?;
-    crate::swap::config::validate(cfg)?;
+    crate::swap::validate(cfg)?;
     Ok(())
 }
 

@@ -9,15 +9,15 @@
 //! `shadow_periods` before it drives); `auto` picks `import` for the same kind.
 //!
 //! ```
-//! use runtime::swap::config::{SwapSpec, HandoverMode};
+//! use hysteron_config::swap::{SwapSpec, HandoverMode};
 //! let s: SwapSpec = toml::from_str("at_s = 2.0\ncontroller = \"mrac\"\nshadow_periods = 300").unwrap();
 //! assert_eq!(s.handover, HandoverMode::Auto);
 //! assert_eq!(s.shadow_periods, 300);
 //! assert_eq!(s.confirm_periods, 50);
 //! ```
 
-use crate::config::source::{apply_overrides, Override};
-use crate::config::RunConfig;
+use crate::source::{apply_overrides, Override};
+use crate::RunConfig;
 use controllers::{ControllerConfig, ControllerKind};
 use plant::ParamError;
 use serde::{Deserialize, Serialize};
@@ -353,7 +353,7 @@ pub fn check_override_key(k: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// Checks of `[[swap]]` for [`crate::config::validate`]: each spec, in increasing `at_s`, each
+/// Checks of `[[swap]]` for [`crate::validate`]: each spec, in increasing `at_s`, each
 /// one's controller buildable.
 pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
     let mut from = cfg.controller.kind;
@@ -391,7 +391,7 @@ pub fn at_seq(at_s: f64, rate_hz: f64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{load, Input};
+    use crate::{load, Input};
 
     fn cfg() -> RunConfig {
         load(&Input::Embedded, &[]).unwrap().config

@@ -7,7 +7,7 @@
 //! of this file fails with a clear error instead of reading garbage.
 //!
 //! ```
-//! use runtime::samples::{Sample, SensorSample};
+//! use hysteron_base::samples::{Sample, SensorSample};
 //! let s = SensorSample::new();
 //! assert!(s.layout_ok());
 //! assert_eq!(s.layout, SensorSample::LAYOUT_HASH);

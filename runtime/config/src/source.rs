@@ -5,7 +5,7 @@
 //! the libraries, which carry only the key).
 //!
 //! ```
-//! use runtime::config::source::{apply_overrides, line_of, Override};
+//! use hysteron_config::source::{apply_overrides, line_of, Override};
 //! let text = "[group]\nname = \"a\"\nrate_hz = 1000\n";
 //! let o = Override::parse("group.rate_hz=2000").unwrap();
 //! let resolved = apply_overrides(text, &[o]).unwrap();

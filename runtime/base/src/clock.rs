@@ -5,7 +5,7 @@
 //! `TIMER_ABSTIME` is the only syscall of the wait.
 //!
 //! ```
-//! use runtime::clock::{now_ns, PeriodicClock};
+//! use hysteron_base::clock::{now_ns, PeriodicClock};
 //! let mut clock = PeriodicClock::new(1_000_000, now_ns()); // 1 kHz
 //! let w = clock.wait_next();
 //! assert_eq!(w.seq, 0);
@@ -18,7 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// runtime's stamps and the bench's are the same reading.
 #[inline]
 pub fn now_ns() -> u64 {
-    bench::rt::monotonic_ns()
+    crate::rt::monotonic_ns()
 }
 
 /// Sleep until the absolute CLOCK_MONOTONIC time `deadline_ns`; returns early only when

@@ -2,19 +2,20 @@
 //! the launcher. Each is a thin shell over its library: ports in, library call, ports out.
 //!
 //! ```no_run
-//! use runtime::node::{NodeArgs, NodeKind};
+//! use hysteron_nodes::{NodeArgs, NodeKind};
 //! let args = NodeArgs { kind: NodeKind::Plant, config: "runs/x/config.toml".into(), out: "runs/x".into(), instance: 1 };
-//! runtime::node::run(&args).unwrap();
+//! hysteron_nodes::run(&args).unwrap();
 //! ```
 
 pub mod controller;
 pub mod estimator;
 pub mod pending;
 pub mod plant;
+pub mod swap;
 
-use crate::config::{self, Input, RunConfig};
-use crate::rt::RtOutcome;
 use anyhow::{Context, Result};
+use hysteron_base::rt::RtOutcome;
+use hysteron_config::{self as config, Input, RunConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -48,8 +49,8 @@ pub struct NodeArgs {
 
 /// Run a node to completion.
 pub fn run(args: &NodeArgs) -> Result<()> {
-    crate::signals::install();
-    crate::transport::quiet_iceoryx();
+    hysteron_base::signals::install();
+    hysteron_base::transport::quiet_iceoryx();
     let loaded =
         config::load(&Input::File(args.config.clone()), &[]).map_err(|e| anyhow::anyhow!("{e}"))?;
     match args.kind {

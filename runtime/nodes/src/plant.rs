@@ -8,19 +8,19 @@
 //! until the estimator has acknowledged k) — integrate one period with it and publish the
 //! period's trace row for the recorder. Nothing in the loop allocates, locks or logs.
 
-use super::{write_report, NodeArgs};
-use crate::clock::{now_ns, PeriodicClock};
-use crate::config::group::Mode;
-use crate::config::RunConfig;
-use crate::rt::{self, RtRequest};
-use crate::samples::{
+use crate::{write_report, NodeArgs};
+use anyhow::{anyhow, bail, Result};
+use hysteron_base::clock::{now_ns, PeriodicClock};
+use hysteron_base::rt::{self, RtRequest};
+use hysteron_base::samples::{
     command_flags, control_kind, sensor_flags, trace_flags, ActuatorCommand, Control,
     ParameterUpdate, Sample, SensorSample, TraceRow,
 };
-use crate::signals;
-use crate::transport::{events, Endpoint, Qos, Role};
-use crate::wake::{wait_for, Waited, WakeStrategy};
-use anyhow::{anyhow, bail, Result};
+use hysteron_base::signals;
+use hysteron_base::transport::{events, Endpoint, Role};
+use hysteron_base::wake::{wait_for, Waited, WakeStrategy};
+use hysteron_config::group::Mode;
+use hysteron_config::RunConfig;
 use plant::simulator::PlantSimulator;
 use serde::Serialize;
 use std::time::Duration;
@@ -64,7 +64,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let mut sim = PlantSimulator::new(&cfg.plant, g.period_s()).map_err(|e| anyhow!("{e}"))?;
 
     let ep = Endpoint::new(&g.name, Role::Plant, args.instance)?;
-    let qos = Qos::for_group(g);
+    let qos = g.qos();
     let sensor_svc = ep.pubsub::<SensorSample>(&qos, false)?;
     let command_svc = ep.pubsub::<ActuatorCommand>(&qos, false)?;
     let params_svc = ep.pubsub::<ParameterUpdate>(&qos, false)?;

@@ -14,16 +14,16 @@
 //! [`RESTART_WARMUP_S`] of samples) before it may update or publish. Every update also
 //! carries the cumulative Σe² and count of the prediction error, which the launcher records.
 
-use super::{write_report, NodeArgs};
-use crate::config::group::Mode;
-use crate::config::RunConfig;
-use crate::rt::{self, RtRequest};
-use crate::samples::{
+use crate::{write_report, NodeArgs};
+use anyhow::{anyhow, bail, Result};
+use hysteron_base::rt::{self, RtRequest};
+use hysteron_base::samples::{
     parameter_flags, sensor_flags, ParameterUpdate, Sample, SensorSample, MAX_COEFFICIENTS,
 };
-use crate::transport::{events, Endpoint, Qos, Role, ESTIMATOR_SENSOR_BUFFER};
-use crate::wake::{wait_for, Waited, WakeStrategy};
-use anyhow::{anyhow, bail, Result};
+use hysteron_base::transport::{events, Endpoint, Role, ESTIMATOR_SENSOR_BUFFER};
+use hysteron_base::wake::{wait_for, Waited, WakeStrategy};
+use hysteron_config::group::Mode;
+use hysteron_config::RunConfig;
 use serde::Serialize;
 
 /// Warm-up of a restarted estimator when the config gives none, s of plant time: the model
@@ -76,7 +76,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let lockstep = g.mode == Mode::Lockstep;
     let dt = g.period_s();
     let ep = Endpoint::new(&g.name, Role::Estimator, args.instance)?;
-    let qos = Qos::for_group(g);
+    let qos = g.qos();
     let sensor_sub = ep
         .pubsub::<SensorSample>(&qos, false)?
         .subscriber_builder()

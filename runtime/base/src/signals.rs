@@ -1,8 +1,8 @@
 //! SIGINT/SIGTERM → a flag the periodic loops poll (an atomic load, no syscall).
 //!
 //! ```
-//! runtime::signals::install();
-//! assert!(!runtime::signals::stop_requested());
+//! hysteron_base::signals::install();
+//! assert!(!hysteron_base::signals::stop_requested());
 //! ```
 
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};

@@ -22,7 +22,7 @@
 //! old controller computes every period and its command is at hand.
 //!
 //! ```
-//! use runtime::swap::plant::{Plan, Switchboard};
+//! use hysteron_nodes::swap::plant::{Plan, Switchboard};
 //! let mut sb = Switchboard::new(false, &[]);
 //! sb.prepare(Plan { swap_id: 1, from: 1, to: 2, import: false, expect_identical: false,
 //!     at_seq: 0, index: 0, warm: 2, confirm: 2, max_misses: 3 });
@@ -31,15 +31,17 @@
 //! assert!(sb.in_handover());
 //! ```
 
-use super::channel::{self, MsgPub, MsgSub, Services};
-use super::messages::{count, flags as mflags, kind, outcome, reason, value, SwapMsg};
-use super::trace_bits;
-use crate::clock::now_ns;
-use crate::config::group::Mode;
-use crate::config::RunConfig;
-use crate::samples::{ActuatorCommand, Sample};
-use crate::transport::Endpoint;
 use anyhow::Result;
+use hysteron_base::clock::now_ns;
+use hysteron_base::samples::{ActuatorCommand, Sample};
+use hysteron_base::swap::channel::{self, MsgPub, MsgSub, Services};
+use hysteron_base::swap::messages::{
+    count, flags as mflags, kind, outcome, reason, value, SwapMsg,
+};
+use hysteron_base::swap::trace_bits;
+use hysteron_base::transport::Endpoint;
+use hysteron_config::group::Mode;
+use hysteron_config::RunConfig;
 
 /// Relative tolerance of "the command at the switch equals what the old controller would
 /// have sent" (issue 8).
@@ -723,7 +725,7 @@ impl Handover {
             .swap
             .iter()
             .filter_map(|s| s.at_s)
-            .map(|t| super::config::at_seq(t, cfg.group.rate_hz))
+            .map(|t| hysteron_config::swap::at_seq(t, cfg.group.rate_hz))
             .collect();
         Ok(Handover {
             board: Switchboard::new(cfg.group.mode == Mode::Lockstep, &scheduled),
@@ -752,7 +754,7 @@ impl Handover {
         if self.board.must_wait(k) {
             let give_up = now_ns() + self.wait_timeout_ns;
             while self.board.must_wait(k) {
-                if crate::signals::stop_requested() {
+                if hysteron_base::signals::stop_requested() {
                     break;
                 }
                 if now_ns() > give_up {

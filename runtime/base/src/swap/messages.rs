@@ -15,8 +15,8 @@
 //! version of this file is refused when it opens the service.
 //!
 //! ```
-//! use runtime::samples::Sample;
-//! use runtime::swap::messages::{kind, Exchange, SwapMsg};
+//! use hysteron_base::samples::Sample;
+//! use hysteron_base::swap::messages::{kind, Exchange, SwapMsg};
 //! let mut m = Exchange::new(kind::REQUEST);
 //! m.set_text("controller = \"l1\"");
 //! assert_eq!(m.text(), "controller = \"l1\"");
@@ -40,7 +40,7 @@ pub const MAX_STATE_VALUES: usize = CHUNK_VALUES * MAX_CHUNKS;
 /// Values of [`SwapMsg::kind`] and [`Exchange::kind`]. Direction in brackets: L launcher, P plant, A running
 /// controller, B candidate controller, C the `hysteron swap` command.
 pub mod kind {
-    /// [C → L] Swap request; `text` = the [`crate::swap::config::SwapSpec`] as TOML.
+    /// [C → L] Swap request; `text` = the `SwapSpec` of the config as TOML.
     pub const REQUEST: u32 = 1;
     /// [L → C] The request was taken: `swap_id`, `to_id` of the new process.
     pub const ACCEPTED: u32 = 2;
@@ -222,7 +222,7 @@ pub struct StateChunk {
     /// Values in this chunk.
     pub len: u32,
     /// Values after the `total` of the state: the exporter's estimator updates received but
-    /// not yet in effect ([`crate::node::pending::PendingUpdates::write_to`]), so the
+    /// not yet in effect (the nodes' `PendingUpdates::write_to`), so the
     /// candidate applies the same coefficients at the same boundaries.
     pub pending_values: u32,
     /// The values (state, then pending updates); only the first `len` are meaningful.

@@ -7,15 +7,17 @@
 //! their `effective_seq`, never in the middle of a period; a slow or dead estimator only
 //! means the previous coefficients stay in use.
 
-use super::{write_report, NodeArgs};
-use crate::clock::now_ns;
-use crate::config::RunConfig;
-use crate::rt::{self, RtRequest};
-use crate::samples::{sensor_flags, ActuatorCommand, ParameterUpdate, Sample, SensorSample};
-use crate::transport::{events, Endpoint, Qos, Role};
-use crate::wake::{wait_for, Waited};
+use crate::{write_report, NodeArgs};
 use anyhow::{anyhow, bail, Result};
 use controllers::Observation;
+use hysteron_base::clock::now_ns;
+use hysteron_base::rt::{self, RtRequest};
+use hysteron_base::samples::{
+    sensor_flags, ActuatorCommand, ParameterUpdate, Sample, SensorSample,
+};
+use hysteron_base::transport::{events, Endpoint, Role};
+use hysteron_base::wake::{wait_for, Waited};
+use hysteron_config::RunConfig;
 use serde::Serialize;
 
 /// What the controller counted.
@@ -41,7 +43,7 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     let mut law = controllers::build(&cfg.controller, g.period_s(), &cfg.reference)
         .map_err(|e| anyhow!("{e}"))?;
     let ep = Endpoint::new(&g.name, Role::Controller, args.instance)?;
-    let qos = Qos::for_group(g);
+    let qos = g.qos();
     let sensor_sub = ep
         .pubsub::<SensorSample>(&qos, false)?
         .subscriber_builder()
@@ -90,10 +92,10 @@ pub fn run(cfg: &RunConfig, args: &NodeArgs) -> Result<()> {
     swap.announce();
 
     let strategy = g.wake.strategy();
-    let realtime = g.mode == crate::config::group::Mode::Realtime;
+    let realtime = g.mode == hysteron_config::group::Mode::Realtime;
     let period_ns = g.period_ns();
     let mut counters = ControllerNodeCounters::default();
-    let mut pending = super::pending::PendingUpdates::new();
+    let mut pending = crate::pending::PendingUpdates::new();
     let mut expected: Option<u64> = None;
     let mut parameter_version = 0u64;
 

@@ -2,14 +2,15 @@
 //! supervision) and `[record]`.
 //!
 //! ```
-//! use runtime::config::group::{GroupConfig, Mode};
+//! use hysteron_config::group::{GroupConfig, Mode};
 //! let g: GroupConfig = toml::from_str("name = \"a\"\nrate_hz = 1000\nduration_s = 2\nmode = \"lockstep\"").unwrap();
 //! assert_eq!(g.mode, Mode::Lockstep);
 //! assert_eq!(g.cycles(), 2000);
 //! g.validate().unwrap();
 //! ```
 
-use crate::wake::WakeStrategy;
+use hysteron_base::transport::Qos;
+use hysteron_base::wake::WakeStrategy;
 use plant::ParamError;
 use serde::de::{self, Deserializer, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
@@ -309,6 +310,11 @@ fn err(key: &str, value: impl fmt::Display, fix: &str) -> ParamError {
 }
 
 impl GroupConfig {
+    /// The iceoryx2 QoS of this group, identical in every process of it.
+    pub fn qos(&self) -> Qos {
+        Qos::for_mode(self.rate_hz, self.mode == Mode::Lockstep)
+    }
+
     /// Control period, s.
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz

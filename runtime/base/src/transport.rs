@@ -3,8 +3,8 @@
 //! resource clean-up and the list of running groups.
 //!
 //! ```no_run
-//! use runtime::transport::{Endpoint, Qos, Role};
-//! use runtime::samples::SensorSample;
+//! use hysteron_base::transport::{Endpoint, Qos, Role};
+//! use hysteron_base::samples::SensorSample;
 //! let ep = Endpoint::new("demo", Role::Launcher, 0).unwrap();
 //! let sensor = ep.pubsub::<SensorSample>(&Qos::for_rate(1000.0), true).unwrap();
 //! let _sub = sensor.subscriber_builder().create().unwrap();
@@ -103,11 +103,11 @@ impl Qos {
         }
     }
 
-    /// The QoS of a group: [`Qos::for_rate`], lossless in lockstep.
-    pub fn for_group(g: &crate::config::group::GroupConfig) -> Self {
+    /// [`Qos::for_rate`], lossless in lockstep (the config's `GroupConfig::qos`).
+    pub fn for_mode(rate_hz: f64, lockstep: bool) -> Self {
         Qos {
-            lossless_trace: g.mode == crate::config::group::Mode::Lockstep,
-            ..Qos::for_rate(g.rate_hz)
+            lossless_trace: lockstep,
+            ..Qos::for_rate(rate_hz)
         }
     }
 }

@@ -2,7 +2,7 @@
 //! when the process is permitted and reported (one warning per process) when it is not.
 //!
 //! ```
-//! use runtime::rt::{apply, RtRequest};
+//! use hysteron_base::rt::{apply, RtRequest};
 //! let got = apply("doc", &RtRequest { core: None, fifo_priority: 0, mlockall: false });
 //! assert!(!got.fifo);
 //! ```
@@ -53,7 +53,7 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
         }
     }
     if req.fifo_priority > 0 {
-        if bench::rt::try_sched_fifo(req.fifo_priority) {
+        if try_sched_fifo(req.fifo_priority) {
             out.fifo = true;
             out.priority = req.fifo_priority;
         } else {
@@ -65,7 +65,7 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
         }
     }
     if req.mlockall {
-        if bench::rt::try_mlockall() {
+        if try_mlockall() {
             out.mlocked = true;
         } else {
             out.warnings.push(format!(
@@ -78,6 +78,52 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
         eprintln!("hysteron {role}: warning: {}", out.warnings.join("; "));
     }
     out
+}
+
+/// CLOCK_MONOTONIC in nanoseconds (vDSO on Linux: no syscall).
+#[inline]
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Pin the calling thread to `core`; false when refused or the core does not exist.
+pub fn pin_to_core(core: usize) -> bool {
+    core_affinity::set_for_current(core_affinity::CoreId { id: core })
+}
+
+/// Switch the calling thread to SCHED_FIFO at `priority`; false when refused.
+pub fn try_sched_fifo(priority: i32) -> bool {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: plain syscall on the calling thread with a valid sched_param.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    rc == 0 && current_policy_is_fifo()
+}
+
+/// Back to the normal scheduler (SCHED_OTHER).
+pub fn sched_other() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread with a valid sched_param.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+}
+
+/// True when the calling thread runs under SCHED_FIFO.
+pub fn current_policy_is_fifo() -> bool {
+    // SAFETY: plain query of the calling thread's policy.
+    unsafe { libc::sched_getscheduler(0) == libc::SCHED_FIFO }
+}
+
+/// Lock current and future pages; false when refused (RLIMIT_MEMLOCK, no CAP_IPC_LOCK).
+pub fn try_mlockall() -> bool {
+    // SAFETY: mlockall has no memory-safety preconditions.
+    unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0 }
 }
 
 #[cfg(test)]

@@ -208,7 +208,50 @@ pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
     plant::simulator::PlantSimulator::new(&cfg.plant, period).map_err(|e| normalize(e, "plant"))?;
     controllers::build(&cfg.controller, period, &cfg.reference)
         .map_err(|e| normalize(e, "controller"))?;
-    crate::swap::validate(cfg)?;
+    validate_swaps(cfg)?;
+    Ok(())
+}
+
+impl swap::SwapSpec {
+    /// [`swap::SwapSpec::check`] against the run config the swap happens in: the new
+    /// controller derives from its `[controller]` table, replacing a controller of kind `from`.
+    pub fn validate(
+        &self,
+        key: &str,
+        cfg: &RunConfig,
+        from: controllers::ControllerKind,
+    ) -> Result<(), ParamError> {
+        self.check(key, &cfg.group, &cfg.controller, &cfg.reference, from)
+    }
+}
+
+/// Checks of `[[swap]]` for [`validate`]: each spec, in increasing `at_s`, each one's
+/// controller buildable.
+fn validate_swaps(cfg: &RunConfig) -> Result<(), ParamError> {
+    let mut from = cfg.controller.kind;
+    let mut last: Option<f64> = None;
+    for (i, s) in cfg.swap.iter().enumerate() {
+        let key = format!("swap[{i}]");
+        let Some(t) = s.at_s else {
+            return Err(ParamError::new(
+                format!("{key}.at_s"),
+                "missing",
+                "a scheduled swap needs at_s, the plant time (s) it happens at, e.g. at_s = 2.0",
+            ));
+        };
+        if let Some(prev) = last {
+            if t <= prev {
+                return Err(ParamError::new(
+                    format!("{key}.at_s"),
+                    t,
+                    format!("swaps run one at a time in order: give an at_s after {prev} s"),
+                ));
+            }
+        }
+        s.validate(&key, cfg, from)?;
+        last = Some(t);
+        from = s.controller;
+    }
     Ok(())
 }
 
@@ -390,5 +433,95 @@ mod tests {
         assert_eq!(e.key, "group.rate_hz");
         let line = text.lines().position(|l| l.starts_with("rate_hz")).unwrap() + 1;
         assert!(e.location.ends_with(&format!("line {line}")), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod swap_tests {
+    use super::swap::*;
+    use super::*;
+    use controllers::ControllerKind;
+
+    fn cfg() -> RunConfig {
+        load(&Input::Embedded, &[]).unwrap().config
+    }
+
+    #[test]
+    fn candidate_table_takes_kind_and_overrides() {
+        let c = cfg();
+        let mut s = SwapSpec::live(ControllerKind::L1);
+        s.overrides = vec!["controller.l1.adaptation_gain=2.0e4".into()];
+        let n = candidate_controller(&c.controller, &s, "swap").unwrap();
+        assert_eq!(n.kind, ControllerKind::L1);
+        assert_eq!(
+            serde_json::to_value(&n.l1).unwrap()["adaptation_gain"],
+            2.0e4
+        );
+        // Without overrides the table round-trips to the running one (the bumpless check
+        // compares them).
+        let same = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::L1), "swap")
+            .unwrap();
+        assert_eq!(
+            serde_json::to_value(&same).unwrap(),
+            serde_json::to_value(&c.controller).unwrap()
+        );
+        let m = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::Mrac), "swap")
+            .unwrap();
+        assert_eq!(m.kind, ControllerKind::Mrac);
+    }
+
+    #[test]
+    fn overrides_outside_the_controller_are_refused() {
+        let c = cfg();
+        let mut s = SwapSpec::live(ControllerKind::L1);
+        s.overrides = vec![
+            "controller.l1.input_gain=2".into(),
+            "plant.substeps=3".into(),
+        ];
+        let e = candidate_controller(&c.controller, &s, "swap[0]").unwrap_err();
+        assert_eq!(e.key, "swap[0].overrides[1]");
+        s.overrides = vec!["controller.kind=mrac".into()];
+        assert_eq!(
+            candidate_controller(&c.controller, &s, "swap")
+                .unwrap_err()
+                .key,
+            "swap.overrides[0]"
+        );
+        s.overrides = vec!["controller.l1.no_such_key=1".into()];
+        let e = candidate_controller(&c.controller, &s, "swap").unwrap_err();
+        assert_eq!(e.key, "swap.overrides");
+        assert!(e.fix.contains("no_such_key"), "{}", e.fix);
+    }
+
+    #[test]
+    fn scheduled_swaps_are_checked_in_order() {
+        let mut c = cfg();
+        let mut a = SwapSpec::live(ControllerKind::Mrac);
+        a.at_s = Some(3.0);
+        let mut b = SwapSpec::live(ControllerKind::L1);
+        b.at_s = Some(2.0);
+        c.swap = vec![a.clone(), b.clone()];
+        assert_eq!(validate_swaps(&c).unwrap_err().key, "swap[1].at_s");
+        b.at_s = Some(5.0);
+        b.handover = HandoverMode::Import; // mrac → l1 cannot import
+        c.swap = vec![a.clone(), b.clone()];
+        assert_eq!(validate_swaps(&c).unwrap_err().key, "swap[1].handover");
+        b.handover = HandoverMode::Auto;
+        c.swap = vec![a.clone(), b];
+        validate_swaps(&c).unwrap();
+        a.at_s = Some(99.0);
+        c.swap = vec![a];
+        assert_eq!(validate_swaps(&c).unwrap_err().key, "swap[0].at_s");
+    }
+
+    #[test]
+    fn timeout_must_cover_the_handover() {
+        let c = cfg();
+        let mut s = SwapSpec::live(ControllerKind::Mrac);
+        s.shadow_periods = 40_000; // 40 s at 1 kHz
+        let e = s.validate("swap", &c, ControllerKind::L1).unwrap_err();
+        assert_eq!(e.key, "swap.timeout_s");
+        s.timeout_s = 60.0;
+        s.validate("swap", &c, ControllerKind::L1).unwrap();
     }
 }

@@ -16,9 +16,10 @@
 //! assert_eq!(s.confirm_periods, 50);
 //! ```
 
+use crate::group::GroupConfig;
 use crate::source::{apply_overrides, Override};
-use crate::RunConfig;
 use controllers::{ControllerConfig, ControllerKind};
+use plant::signal::Signal;
 use plant::ParamError;
 use serde::{Deserialize, Serialize};
 
@@ -181,14 +182,18 @@ impl SwapSpec {
         v
     }
 
-    /// Range and consistency checks; `key` is `swap[i]` (or `swap` for a live request).
-    pub fn validate(
+    /// Range and consistency checks; `key` is `swap[i]` (or `swap` for a live request),
+    /// `running` the run's `[controller]` table the new one is derived from (its kind is
+    /// `from`, the kind in charge when the swap happens). `RunConfig::validate_swap` is the
+    /// same check given the whole config.
+    pub fn check(
         &self,
         key: &str,
-        cfg: &RunConfig,
+        g: &GroupConfig,
+        running: &ControllerConfig,
+        reference: &Signal,
         from: ControllerKind,
     ) -> Result<(), ParamError> {
-        let g = &cfg.group;
         if let Some(t) = self.at_s {
             if !(t.is_finite() && t >= 0.0 && t < g.duration_s) {
                 return Err(ParamError::new(
@@ -253,8 +258,8 @@ impl SwapSpec {
                 ));
             }
         }
-        let c = candidate_controller(&cfg.controller, self, key)?;
-        controllers::build(&c, g.period_s(), &cfg.reference).map_err(|e| {
+        let c = candidate_controller(running, self, key)?;
+        controllers::build(&c, g.period_s(), reference).map_err(|e| {
             ParamError::new(
                 format!("{key}.overrides"),
                 format!("{:?}", self.overrides),
@@ -353,36 +358,6 @@ pub fn check_override_key(k: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// Checks of `[[swap]]` for [`crate::validate`]: each spec, in increasing `at_s`, each
-/// one's controller buildable.
-pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
-    let mut from = cfg.controller.kind;
-    let mut last: Option<f64> = None;
-    for (i, s) in cfg.swap.iter().enumerate() {
-        let key = format!("swap[{i}]");
-        let Some(t) = s.at_s else {
-            return Err(ParamError::new(
-                format!("{key}.at_s"),
-                "missing",
-                "a scheduled swap needs at_s, the plant time (s) it happens at, e.g. at_s = 2.0",
-            ));
-        };
-        if let Some(prev) = last {
-            if t <= prev {
-                return Err(ParamError::new(
-                    format!("{key}.at_s"),
-                    t,
-                    format!("swaps run one at a time in order: give an at_s after {prev} s"),
-                ));
-            }
-        }
-        s.validate(&key, cfg, from)?;
-        last = Some(t);
-        from = s.controller;
-    }
-    Ok(())
-}
-
 /// First sequence of a scheduled swap at `at_s`.
 pub fn at_seq(at_s: f64, rate_hz: f64) -> u64 {
     (at_s * rate_hz).round() as u64
@@ -391,90 +366,6 @@ pub fn at_seq(at_s: f64, rate_hz: f64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{load, Input};
-
-    fn cfg() -> RunConfig {
-        load(&Input::Embedded, &[]).unwrap().config
-    }
-
-    #[test]
-    fn candidate_table_takes_kind_and_overrides() {
-        let c = cfg();
-        let mut s = SwapSpec::live(ControllerKind::L1);
-        s.overrides = vec!["controller.l1.adaptation_gain=2.0e4".into()];
-        let n = candidate_controller(&c.controller, &s, "swap").unwrap();
-        assert_eq!(n.kind, ControllerKind::L1);
-        assert_eq!(
-            serde_json::to_value(&n.l1).unwrap()["adaptation_gain"],
-            2.0e4
-        );
-        // Without overrides the table round-trips to the running one (the bumpless check
-        // compares them).
-        let same = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::L1), "swap")
-            .unwrap();
-        assert_eq!(
-            serde_json::to_value(&same).unwrap(),
-            serde_json::to_value(&c.controller).unwrap()
-        );
-        let m = candidate_controller(&c.controller, &SwapSpec::live(ControllerKind::Mrac), "swap")
-            .unwrap();
-        assert_eq!(m.kind, ControllerKind::Mrac);
-    }
-
-    #[test]
-    fn overrides_outside_the_controller_are_refused() {
-        let c = cfg();
-        let mut s = SwapSpec::live(ControllerKind::L1);
-        s.overrides = vec![
-            "controller.l1.input_gain=2".into(),
-            "plant.substeps=3".into(),
-        ];
-        let e = candidate_controller(&c.controller, &s, "swap[0]").unwrap_err();
-        assert_eq!(e.key, "swap[0].overrides[1]");
-        s.overrides = vec!["controller.kind=mrac".into()];
-        assert_eq!(
-            candidate_controller(&c.controller, &s, "swap")
-                .unwrap_err()
-                .key,
-            "swap.overrides[0]"
-        );
-        s.overrides = vec!["controller.l1.no_such_key=1".into()];
-        let e = candidate_controller(&c.controller, &s, "swap").unwrap_err();
-        assert_eq!(e.key, "swap.overrides");
-        assert!(e.fix.contains("no_such_key"), "{}", e.fix);
-    }
-
-    #[test]
-    fn scheduled_swaps_are_checked_in_order() {
-        let mut c = cfg();
-        let mut a = SwapSpec::live(ControllerKind::Mrac);
-        a.at_s = Some(3.0);
-        let mut b = SwapSpec::live(ControllerKind::L1);
-        b.at_s = Some(2.0);
-        c.swap = vec![a.clone(), b.clone()];
-        assert_eq!(validate(&c).unwrap_err().key, "swap[1].at_s");
-        b.at_s = Some(5.0);
-        b.handover = HandoverMode::Import; // mrac → l1 cannot import
-        c.swap = vec![a.clone(), b.clone()];
-        assert_eq!(validate(&c).unwrap_err().key, "swap[1].handover");
-        b.handover = HandoverMode::Auto;
-        c.swap = vec![a.clone(), b];
-        validate(&c).unwrap();
-        a.at_s = Some(99.0);
-        c.swap = vec![a];
-        assert_eq!(validate(&c).unwrap_err().key, "swap[0].at_s");
-    }
-
-    #[test]
-    fn timeout_must_cover_the_handover() {
-        let c = cfg();
-        let mut s = SwapSpec::live(ControllerKind::Mrac);
-        s.shadow_periods = 40_000; // 40 s at 1 kHz
-        let e = s.validate("swap", &c, ControllerKind::L1).unwrap_err();
-        assert_eq!(e.key, "swap.timeout_s");
-        s.timeout_s = 60.0;
-        s.validate("swap", &c, ControllerKind::L1).unwrap();
-    }
 
     #[test]
     fn faults_round_trip() {

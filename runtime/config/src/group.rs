@@ -210,23 +210,60 @@ pub enum Policy {
     OnFailure,
 }
 
-/// `[group.restart.<node>]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// `[group.restart.<node>]`: at most `max` restarts within any `window_s` of wall time (the
+/// shape of systemd's StartLimitBurst/StartLimitIntervalSec and Erlang's intensity/period),
+/// each after a backoff that doubles with every restart still in the window. The run fails
+/// only when a node fails again with the budget of its window spent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RestartPolicy {
     /// `never` | `on-failure`.
     pub policy: Policy,
-    /// Most restarts in one run.
+    /// Most restarts within `window_s`.
     #[serde(default = "default_max_restarts")]
     pub max: u32,
+    /// The sliding window the restart budget counts in, s of wall time.
+    #[serde(default = "default_restart_window")]
+    pub window_s: f64,
+    /// Delay before a restart when none other is in the window, ms; doubled for each restart
+    /// already in the window, at most [`MAX_BACKOFF_MS`].
+    #[serde(default = "default_backoff_ms")]
+    pub backoff_ms: f64,
 }
+
+/// Longest backoff before a restart, ms: the safe state holds meanwhile, so a longer wait
+/// only keeps the stage out of control.
+pub const MAX_BACKOFF_MS: f64 = 1000.0;
 
 fn default_max_restarts() -> u32 {
     3
 }
+fn default_restart_window() -> f64 {
+    10.0
+}
+fn default_backoff_ms() -> f64 {
+    10.0
+}
+
+impl RestartPolicy {
+    /// A policy with the default window and backoff.
+    pub fn new(policy: Policy, max: u32) -> Self {
+        RestartPolicy {
+            policy,
+            max,
+            window_s: default_restart_window(),
+            backoff_ms: default_backoff_ms(),
+        }
+    }
+
+    /// Delay before a restart when `in_window` restarts already happened within `window_s`.
+    pub fn backoff_ms_after(&self, in_window: u32) -> f64 {
+        (self.backoff_ms * 2f64.powi(in_window.min(30) as i32)).min(MAX_BACKOFF_MS)
+    }
+}
 
 /// `[group.restart]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Restart {
     /// The plant carries the simulated physics: restarting it would reset the stage.
@@ -240,18 +277,9 @@ pub struct Restart {
 impl Default for Restart {
     fn default() -> Self {
         Restart {
-            plant: RestartPolicy {
-                policy: Policy::Never,
-                max: 0,
-            },
-            controller: RestartPolicy {
-                policy: Policy::OnFailure,
-                max: 3,
-            },
-            estimator: RestartPolicy {
-                policy: Policy::OnFailure,
-                max: 3,
-            },
+            plant: RestartPolicy::new(Policy::Never, 0),
+            controller: RestartPolicy::new(Policy::OnFailure, 3),
+            estimator: RestartPolicy::new(Policy::OnFailure, 3),
         }
     }
 }
@@ -290,7 +318,34 @@ pub struct GroupConfig {
     /// Supervision.
     #[serde(default)]
     pub restart: Restart,
+    /// Realtime: what the plant does after it woke more than a period late (a stall of its
+    /// own: the VM, SIGSTOP).
+    #[serde(default)]
+    pub overrun: Overrun,
+    /// A controller or estimator that is alive but has not answered for this many periods is
+    /// hung: the launcher kills it and restarts it under its policy. 0 turns the watchdog off.
+    #[serde(default = "default_watchdog_periods")]
+    pub watchdog_periods: u64,
 }
+
+/// `group.overrun`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Overrun {
+    /// Go on at the next grid point after now; the periods in between are skipped (counted,
+    /// flagged in the record, and integrated by the simulator so plant time stays wall time).
+    #[default]
+    Skip,
+    /// Run every missed period, back to back, until the loop is on its grid again.
+    CatchUp,
+}
+
+fn default_watchdog_periods() -> u64 {
+    100
+}
+
+/// Most periods the watchdog may wait (an hour at 10 kHz is far past any hang worth waiting).
+pub const MAX_WATCHDOG_PERIODS: u64 = 36_000_000;
 
 fn default_command_window() -> f64 {
     0.5
@@ -427,6 +482,13 @@ impl GroupConfig {
                 return Err(err(key, v, "give a timeout in (0, 3600] s"));
             }
         }
+        if self.watchdog_periods > MAX_WATCHDOG_PERIODS {
+            return Err(err(
+                "group.watchdog_periods",
+                self.watchdog_periods,
+                "give the periods a live node may stay silent before it is restarted, e.g. 100 (0: no watchdog)",
+            ));
+        }
         for (key, r) in [
             ("group.restart.plant", self.restart.plant),
             ("group.restart.controller", self.restart.controller),
@@ -437,6 +499,20 @@ impl GroupConfig {
                     &format!("{key}.max"),
                     r.max,
                     "give at most 1000 restarts",
+                ));
+            }
+            if !(r.window_s.is_finite() && r.window_s > 0.0 && r.window_s <= 86_400.0) {
+                return Err(err(
+                    &format!("{key}.window_s"),
+                    r.window_s,
+                    "give the window the restart budget counts in, (0, 86400] s, e.g. 10",
+                ));
+            }
+            if !(r.backoff_ms.is_finite() && (0.0..=MAX_BACKOFF_MS).contains(&r.backoff_ms)) {
+                return Err(err(
+                    &format!("{key}.backoff_ms"),
+                    r.backoff_ms,
+                    "give a delay before a restart in [0, 1000] ms, e.g. 10",
                 ));
             }
         }
@@ -512,6 +588,35 @@ mod tests {
         let mut g = base();
         g.command_window = 1.0;
         assert_eq!(g.validate().unwrap_err().key, "group.command_window");
+        let mut g = base();
+        g.restart.controller.window_s = 0.0;
+        assert_eq!(
+            g.validate().unwrap_err().key,
+            "group.restart.controller.window_s"
+        );
+        let mut g = base();
+        g.restart.estimator.backoff_ms = -1.0;
+        assert_eq!(
+            g.validate().unwrap_err().key,
+            "group.restart.estimator.backoff_ms"
+        );
+    }
+
+    #[test]
+    fn restart_budget_and_backoff() {
+        let g = base();
+        let c = g.restart.controller;
+        assert_eq!((c.max, c.window_s, c.backoff_ms), (3, 10.0, 10.0));
+        assert_eq!(c.backoff_ms_after(0), 10.0);
+        assert_eq!(c.backoff_ms_after(2), 40.0);
+        assert_eq!(c.backoff_ms_after(200), MAX_BACKOFF_MS);
+        assert_eq!(g.overrun, Overrun::Skip);
+        assert_eq!(g.watchdog_periods, 100);
+        let o: GroupConfig = toml::from_str(
+            "name = \"t\"\nrate_hz = 1000\nduration_s = 1\nmode = \"realtime\"\noverrun = \"catch_up\"",
+        )
+        .unwrap();
+        assert_eq!(o.overrun, Overrun::CatchUp);
     }
 
     #[test]

@@ -56,6 +56,8 @@ enum Cmd {
     Model(runtime::model_cmd::ModelArgs),
     /// Measure compute, timer, IPC and loop latency; write bench.json and bench.md.
     Bench(runtime::bench_cmd::BenchArgs),
+    /// Run a group in realtime and inject faults one after another; write chaos.json and chaos.md
+    Chaos(runtime::chaos::ChaosArgs),
     /// A node process (started by `up`).
     #[command(hide = true)]
     Node(NodeArgs),
@@ -160,6 +162,13 @@ fn main() -> ExitCode {
                 } else {
                     ExitCode::FAILURE
                 }
+            }
+        },
+        Cmd::Chaos(args) => match runtime::chaos::run(&args) {
+            Ok(code) => ExitCode::from(code.clamp(0, 255) as u8),
+            Err(e) => {
+                eprintln!("hysteron chaos: {e:#}");
+                ExitCode::FAILURE
             }
         },
         Cmd::Bench(args) => match runtime::bench_cmd::run(&args) {

@@ -121,6 +121,9 @@ pub mod trace_flags {
     pub const LAST: u32 = 16;
     /// The inverse filter received new estimator coefficients this period.
     pub const PARAMETERS_APPLIED: u32 = 32;
+    /// Realtime, `group.overrun = "skip"`: the plant was stalled past this period's start;
+    /// no sample went out, the simulator integrated it with the held command.
+    pub const SKIPPED: u32 = 64;
 }
 
 /// Bits/kinds of [`Control::kind`].

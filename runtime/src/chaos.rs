@@ -1,0 +1,723 @@
+//! `hysteron chaos [CONFIG] [--faults LIST] [--out DIR]`: run a group in realtime and inject
+//! faults one after another, with recovery in between, then measure from the record what each
+//! did to the loop in **wall-clock** time: the plant's largest lateness, the safe state's entry
+//! after the last valid command, the time until a valid command came again, misses, skipped
+//! periods, restarts and rows lost.
+//!
+//! The suite drives the binary from outside, as an operator would: it starts `hysteron up`,
+//! finds the nodes through iceoryx2's node list, and signals them (or starts a live swap whose
+//! candidate is made to fail). The record it reads is the run's own `trace.csv` and
+//! `summary.json`; nothing is measured in-process.
+//!
+//! Wall-clock time in the trace: the plant's period k starts at `k·T + wake_late_k` after its
+//! grid origin, a command is taken `latency` after that, and a missing one is decided when the
+//! command window closes (`command_window·T` after the start). Every figure below is a
+//! difference of such times, so the grid origin never matters.
+//!
+//! ```no_run
+//! use runtime::chaos::{run, ChaosArgs};
+//! let args = ChaosArgs { config: None, faults: Some("kill-controller".into()), out: None,
+//!     sets: vec![], gap_s: 3.0 };
+//! std::process::exit(run(&args).unwrap());
+//! ```
+
+use crate::config::{self, Input};
+use crate::samples::trace_flags;
+use crate::transport;
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Seconds of normal running before the first fault (the baseline lateness is taken there).
+const LEAD_S: f64 = 2.0;
+/// Seconds after the last fault.
+const TAIL_S: f64 = 2.0;
+/// How long a stopped (SIGSTOP) controller or estimator stays stopped.
+const STOP_S: f64 = 1.0;
+/// How long a stopped plant stays stopped (a VM stall).
+const PLANT_STOP_S: f64 = 0.2;
+/// How long the CPU hog runs on the controller's core.
+const HOG_S: f64 = 1.0;
+
+/// Arguments of `hysteron chaos`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ChaosArgs {
+    /// Config file (default: the embedded configs/default.toml); run in realtime whatever its mode.
+    pub config: Option<PathBuf>,
+    /// Comma-separated faults, in order (default: all). See `--faults help`.
+    #[arg(long)]
+    pub faults: Option<String>,
+    /// Report folder (default: runs/chaos-<UTC timestamp>/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Override a config key, as for `hysteron up` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Seconds between two faults (recovery time).
+    #[arg(long, default_value_t = 3.0)]
+    pub gap_s: f64,
+}
+
+/// One fault of the suite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fault {
+    /// SIGKILL of the controller.
+    KillController,
+    /// SIGSTOP of the controller for 1 s, then SIGCONT (a hung node).
+    StopController,
+    /// SIGKILL of the estimator.
+    KillEstimator,
+    /// SIGSTOP of the estimator for 1 s.
+    StopEstimator,
+    /// SIGSTOP of the plant for 0.2 s (the plant's own stall: a VM pause).
+    StopPlant,
+    /// A busy loop pinned to the controller's core for 1 s, at normal priority.
+    HogControllerCore,
+    /// A controller that sends NaN: swapped in live, it turns to NaN once it drives.
+    NanController,
+    /// A controller that stops answering while alive: swapped in live, it stalls once it drives.
+    StallController,
+    /// SIGKILL of the new controller in the middle of a live swap.
+    KillDuringSwap,
+}
+
+impl Fault {
+    /// Every fault, in the suite's order.
+    pub const ALL: [Fault; 9] = [
+        Fault::KillController,
+        Fault::StopController,
+        Fault::KillEstimator,
+        Fault::StopEstimator,
+        Fault::StopPlant,
+        Fault::HogControllerCore,
+        Fault::NanController,
+        Fault::StallController,
+        Fault::KillDuringSwap,
+    ];
+
+    /// The name used on the command line and in the report.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fault::KillController => "kill-controller",
+            Fault::StopController => "stop-controller",
+            Fault::KillEstimator => "kill-estimator",
+            Fault::StopEstimator => "stop-estimator",
+            Fault::StopPlant => "stop-plant",
+            Fault::HogControllerCore => "hog-controller-core",
+            Fault::NanController => "nan-controller",
+            Fault::StallController => "stall-controller",
+            Fault::KillDuringSwap => "kill-during-swap",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Fault> {
+        Fault::ALL.into_iter().find(|f| f.name() == s)
+    }
+
+    fn needs_estimator(self) -> bool {
+        matches!(self, Fault::KillEstimator | Fault::StopEstimator)
+    }
+}
+
+/// Parse `--faults`: names separated by commas; `None` is every fault.
+pub fn parse_faults(list: Option<&str>) -> Result<Vec<Fault>, String> {
+    let Some(list) = list else {
+        return Ok(Fault::ALL.to_vec());
+    };
+    let names: Vec<&str> = Fault::ALL.iter().map(|f| f.name()).collect();
+    list.split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| {
+            Fault::parse(s)
+                .ok_or_else(|| format!("unknown fault {s:?}; give any of: {}", names.join(", ")))
+        })
+        .collect()
+}
+
+/// What one fault did, in wall-clock time and in periods.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultRecord {
+    /// The fault's name.
+    pub fault: &'static str,
+    /// Plant time the fault was injected at, s (from the suite's clock; ±10 ms).
+    pub injected_at_s: f64,
+    /// Median plant wake-up lateness in the second before the fault, µs (the normal noise).
+    pub lateness_p50_before_us: f64,
+    /// Largest plant wake-up lateness from the fault to the next one, µs.
+    pub lateness_max_us: f64,
+    /// Periods whose wake-up was more than one period late.
+    pub overruns: u64,
+    /// Periods without a valid command.
+    pub misses: u64,
+    /// Periods the plant skipped after a stall of its own.
+    pub skipped: u64,
+    /// Commands the plant rejected (NaN/Inf, out of range).
+    pub invalid_commands: u64,
+    /// Safe state entered this long after the last valid command, µs of wall time.
+    pub safe_state_after_us: Option<f64>,
+    /// … and this many periods.
+    pub safe_state_after_periods: Option<u64>,
+    /// A valid command again this long after the last valid one before the outage, µs.
+    pub valid_again_after_us: Option<f64>,
+    /// Restarts in the window, with the launcher's reason.
+    pub restarts: Vec<String>,
+    /// Rows missing from the record in the window (sequence gaps).
+    pub rows_lost: u64,
+    /// `no effect`, `recovered`, `not recovered`, or `skipped (why)`.
+    pub outcome: String,
+}
+
+/// The whole suite's result (`chaos.json`).
+#[derive(Debug, Serialize)]
+pub struct ChaosReport {
+    /// The config run.
+    pub config: String,
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// `plant.silent_periods`: the safe state's budget in periods.
+    pub silent_periods: u64,
+    /// The run folder the figures come from.
+    pub run_dir: String,
+    /// The run's outcome as `hysteron up` reported it (exit code).
+    pub up_exit_code: Option<i32>,
+    /// Rows lost in the whole run (`samples.lost` of summary.json).
+    pub rows_lost_total: u64,
+    /// One record per fault, in order.
+    pub faults: Vec<FaultRecord>,
+}
+
+/// Exit code of an invalid argument or config.
+const EXIT_INVALID: i32 = 2;
+
+/// Run the suite; returns the exit code (0: every fault recovered or had no effect, 1: one did
+/// not or the run failed, 2: invalid arguments or config).
+pub fn run(args: &ChaosArgs) -> Result<i32> {
+    let faults = match parse_faults(args.faults.as_deref()) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("hysteron chaos: --faults: {e}");
+            return Ok(EXIT_INVALID);
+        }
+    };
+    if !(args.gap_s.is_finite() && args.gap_s >= 1.0) {
+        eprintln!(
+            "hysteron chaos: --gap-s {}: give at least 1 s between faults so the loop recovers",
+            args.gap_s
+        );
+        return Ok(EXIT_INVALID);
+    }
+    let input = match &args.config {
+        Some(p) => Input::File(p.clone()),
+        None => Input::Embedded,
+    };
+    let group = format!("chaos-{}", std::process::id());
+    let duration = LEAD_S + faults.len() as f64 * args.gap_s + TAIL_S;
+    let mut sets = args.sets.clone();
+    sets.extend([
+        "group.mode=realtime".to_string(),
+        format!("group.name={group}"),
+        format!("group.duration_s={duration}"),
+    ]);
+    let loaded = match config::load(&input, &sets) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("hysteron chaos: {e}");
+            return Ok(EXIT_INVALID);
+        }
+    };
+    let cfg = &loaded.config;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(&cfg.record.dir).join(format!(
+            "chaos-{}",
+            crate::util::utc_stamp(crate::util::unix_now())
+        ))
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let run_dir = out.join("run");
+
+    let exe = std::env::current_exe().context("cannot find the hysteron binary")?;
+    let mut up = Command::new(&exe);
+    up.arg("up");
+    if let Some(p) = &args.config {
+        up.arg(p);
+    }
+    up.arg("--out").arg(&run_dir);
+    for s in &sets {
+        up.arg("--set").arg(s);
+    }
+    let log = std::fs::File::create(out.join("up.log"))?;
+    let mut child = up
+        .stdout(Stdio::from(log.try_clone()?))
+        .stderr(Stdio::from(log))
+        .spawn()
+        .context("cannot start hysteron up")?;
+    eprintln!(
+        "chaos: group {group}, {} faults, {duration} s at {} Hz, record in {}",
+        faults.len(),
+        cfg.group.rate_hz,
+        run_dir.display()
+    );
+    let started = wait_running(&group, cfg.estimator_enabled(), &mut child)?;
+    let mut injected = Vec::with_capacity(faults.len());
+    for (i, &fault) in faults.iter().enumerate() {
+        let at = LEAD_S + i as f64 * args.gap_s;
+        sleep_until(started, at);
+        let t = started.elapsed().as_secs_f64();
+        let skipped = if fault.needs_estimator() && !cfg.estimator_enabled() {
+            Some("the config runs no estimator".to_string())
+        } else {
+            inject(fault, &group, cfg, &exe)
+                .err()
+                .map(|e| format!("{e:#}"))
+        };
+        eprintln!(
+            "chaos: {:>6.2} s {}{}",
+            t,
+            fault.name(),
+            skipped
+                .as_deref()
+                .map(|w| format!(": not injected ({w})"))
+                .unwrap_or_default()
+        );
+        injected.push((fault, t, skipped));
+    }
+    let status = child.wait().context("waiting for hysteron up")?;
+    let report = analyze(
+        &run_dir,
+        cfg,
+        &loaded_name(args),
+        status.code(),
+        &injected,
+        args.gap_s,
+    )?;
+    std::fs::write(
+        out.join("chaos.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    std::fs::write(out.join("chaos.md"), markdown(&report))?;
+    print!("{}", table(&report));
+    println!("report: {}", out.join("chaos.md").display());
+    let bad = report.faults.iter().any(|f| f.outcome == "not recovered");
+    Ok(i32::from(bad || status.code() != Some(0)))
+}
+
+fn loaded_name(args: &ChaosArgs) -> String {
+    args.config
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| "configs/default.toml (embedded)".into())
+}
+
+fn sleep_until(started: Instant, at_s: f64) {
+    let now = started.elapsed().as_secs_f64();
+    if at_s > now {
+        std::thread::sleep(Duration::from_secs_f64(at_s - now));
+    }
+}
+
+/// Waits until every node of the group is listed; the returned instant is then (within the
+/// poll interval and the START hand-shake) the plant's time zero.
+fn wait_running(group: &str, estimator: bool, child: &mut Child) -> Result<Instant> {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Some(s) = child.try_wait()? {
+            bail!("hysteron up ended before the group ran ({s}); see up.log in the report folder");
+        }
+        let want = if estimator { 3 } else { 2 };
+        let live = nodes(group).iter().filter(|n| n.role != "launcher").count();
+        if live >= want {
+            return Ok(Instant::now());
+        }
+        if Instant::now() > until {
+            bail!("group {group} did not start within 30 s");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn nodes(group: &str) -> Vec<transport::NodeEntry> {
+    transport::list_nodes()
+        .unwrap_or_default()
+        .into_iter()
+        .filter(|n| n.group == group && n.alive)
+        .collect()
+}
+
+/// The pid of the newest live instance of `role`.
+fn pid_of(group: &str, role: &str) -> Result<i32> {
+    nodes(group)
+        .into_iter()
+        .filter(|n| n.role == role)
+        .max_by_key(|n| n.instance)
+        .map(|n| n.pid)
+        .with_context(|| format!("no live {role} in group {group}"))
+}
+
+fn signal(pid: i32, sig: libc::c_int) -> Result<()> {
+    // SAFETY: kill(2) with a pid read from iceoryx2's node list.
+    if unsafe { libc::kill(pid, sig) } != 0 {
+        bail!("kill({pid}, {sig}): {}", std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+fn stop_for(pid: i32, seconds: f64) -> Result<()> {
+    signal(pid, libc::SIGSTOP)?;
+    std::thread::sleep(Duration::from_secs_f64(seconds));
+    // The watchdog may have killed it meanwhile: then there is nothing to continue.
+    let _ = signal(pid, libc::SIGCONT);
+    Ok(())
+}
+
+fn inject(fault: Fault, group: &str, cfg: &config::RunConfig, exe: &Path) -> Result<()> {
+    match fault {
+        Fault::KillController => signal(pid_of(group, "controller")?, libc::SIGKILL),
+        Fault::StopController => stop_for(pid_of(group, "controller")?, STOP_S),
+        Fault::KillEstimator => signal(pid_of(group, "estimator")?, libc::SIGKILL),
+        Fault::StopEstimator => stop_for(pid_of(group, "estimator")?, STOP_S),
+        Fault::StopPlant => stop_for(pid_of(group, "plant")?, PLANT_STOP_S),
+        Fault::HogControllerCore => {
+            let core = cfg.group.cores.controller.core();
+            let hog = std::thread::spawn(move || {
+                if let Some(c) = core {
+                    hysteron_base::rt::pin_to_core(c);
+                }
+                let end = Instant::now() + Duration::from_secs_f64(HOG_S);
+                while Instant::now() < end {
+                    std::hint::spin_loop();
+                }
+            });
+            hog.join()
+                .map_err(|_| anyhow::anyhow!("the hog thread panicked"))
+        }
+        Fault::NanController | Fault::StallController => {
+            // A candidate of the running kind that turns faulty once it drives alone: after
+            // its warm-up and confirmation (a few hundred periods), plus a margin.
+            let kind = if fault == Fault::NanController {
+                "nan"
+            } else {
+                "stall"
+            };
+            let after = swap_budget_periods(cfg) + 200;
+            swap(exe, group, cfg, &format!("{kind}:{after}"))
+        }
+        Fault::KillDuringSwap => {
+            let mut swap = Command::new(exe)
+                .args(["swap", "--group", group, "--controller"])
+                .arg(cfg.controller.kind.name())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .context("cannot start hysteron swap")?;
+            let until = Instant::now() + Duration::from_secs(10);
+            let candidate = loop {
+                let controllers: Vec<_> = nodes(group)
+                    .into_iter()
+                    .filter(|n| n.role == "controller")
+                    .collect();
+                if controllers.len() >= 2 {
+                    break controllers.into_iter().max_by_key(|n| n.instance);
+                }
+                if Instant::now() > until || swap.try_wait()?.is_some() {
+                    break None;
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            };
+            let Some(c) = candidate else {
+                let _ = swap.kill();
+                bail!("the swap's candidate never appeared");
+            };
+            // Mid-handover: the candidate has connected and is warming up.
+            std::thread::sleep(Duration::from_millis(50));
+            signal(c.pid, libc::SIGKILL)?;
+            let _ = swap.wait();
+            Ok(())
+        }
+    }
+}
+
+/// Warm-up plus confirmation periods of a live swap of the running kind with default options.
+fn swap_budget_periods(cfg: &config::RunConfig) -> u64 {
+    crate::swap::config::SwapSpec::live(cfg.controller.kind).budget_periods(cfg.controller.kind)
+}
+
+fn swap(exe: &Path, group: &str, cfg: &config::RunConfig, fault: &str) -> Result<()> {
+    let status = Command::new(exe)
+        .args(["swap", "--group", group, "--controller"])
+        .arg(cfg.controller.kind.name())
+        .arg("--fault")
+        .arg(fault)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .context("cannot run hysteron swap")?;
+    if !status.success() {
+        bail!("the faulty candidate was not swapped in ({status})");
+    }
+    Ok(())
+}
+
+/// One trace row, the columns the suite needs.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    seq: u64,
+    latency_us: f64,
+    missed: bool,
+    safe: bool,
+    wake_late_us: f64,
+    flags: u32,
+}
+
+fn read_trace(path: &Path) -> Result<Vec<Row>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("empty trace")?.split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .with_context(|| format!("trace.csv has no {name} column"))
+    };
+    let (seq, lat, missed, safe, late, flags) = (
+        col("seq")?,
+        col("latency_us")?,
+        col("missed")?,
+        col("safe_state")?,
+        col("wake_late_us")?,
+        col("flags")?,
+    );
+    let mut rows = Vec::new();
+    for l in lines {
+        let c: Vec<&str> = l.split(',').collect();
+        if c.len() < header.len() {
+            continue; // a row cut off by the end of the file
+        }
+        rows.push(Row {
+            seq: c[seq].parse()?,
+            latency_us: c[lat].parse().unwrap_or(f64::NAN),
+            missed: c[missed] == "1",
+            safe: c[safe] == "1",
+            wake_late_us: c[late].parse().unwrap_or(f64::NAN),
+            flags: c[flags].parse()?,
+        });
+    }
+    Ok(rows)
+}
+
+#[derive(serde::Deserialize)]
+struct SummaryView {
+    #[serde(default)]
+    restarts: Vec<RestartView>,
+    samples: SamplesView,
+}
+
+#[derive(serde::Deserialize)]
+struct RestartView {
+    at_seq: u64,
+    node: String,
+    reason: String,
+}
+
+#[derive(serde::Deserialize)]
+struct SamplesView {
+    lost: u64,
+}
+
+fn analyze(
+    run_dir: &Path,
+    cfg: &config::RunConfig,
+    config_name: &str,
+    up_exit_code: Option<i32>,
+    injected: &[(Fault, f64, Option<String>)],
+    gap_s: f64,
+) -> Result<ChaosReport> {
+    let rows = read_trace(&run_dir.join("trace.csv"))?;
+    let summary: SummaryView = serde_json::from_str(
+        &std::fs::read_to_string(run_dir.join("summary.json"))
+            .context("the run wrote no summary.json")?,
+    )
+    .context("summary.json")?;
+    let rate = cfg.group.rate_hz;
+    let period_us = 1e6 / rate;
+    let window_us = cfg.group.command_window * period_us;
+    let start_us = |r: &Row| r.seq as f64 * period_us + r.wake_late_us;
+    let mut faults = Vec::with_capacity(injected.len());
+    for (i, (fault, at_s, skipped)) in injected.iter().enumerate() {
+        let from = (at_s * rate) as u64;
+        let to = injected
+            .get(i + 1)
+            .map(|(_, t, _)| (t * rate) as u64)
+            .unwrap_or(((at_s + gap_s) * rate) as u64);
+        let before: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.seq + rate as u64 >= from && r.seq < from)
+            .map(|r| r.wake_late_us)
+            .collect();
+        let w: Vec<&Row> = rows
+            .iter()
+            .filter(|r| r.seq >= from && r.seq < to)
+            .collect();
+        let mut rec = FaultRecord {
+            fault: fault.name(),
+            injected_at_s: *at_s,
+            lateness_p50_before_us: median(before),
+            lateness_max_us: w.iter().map(|r| r.wake_late_us).fold(0.0, f64::max),
+            overruns: w
+                .iter()
+                .filter(|r| r.flags & trace_flags::OVERRUN != 0)
+                .count() as u64,
+            misses: w.iter().filter(|r| r.missed).count() as u64,
+            skipped: w
+                .iter()
+                .filter(|r| r.flags & trace_flags::SKIPPED != 0)
+                .count() as u64,
+            invalid_commands: w
+                .iter()
+                .filter(|r| r.flags & trace_flags::INVALID_COMMAND != 0)
+                .count() as u64,
+            safe_state_after_us: None,
+            safe_state_after_periods: None,
+            valid_again_after_us: None,
+            restarts: summary
+                .restarts
+                .iter()
+                .filter(|r| r.at_seq >= from && r.at_seq < to)
+                .map(|r| format!("{}: {}", r.node, r.reason))
+                .collect(),
+            rows_lost: w
+                .windows(2)
+                .map(|p| p[1].seq.saturating_sub(p[0].seq + 1))
+                .sum(),
+            outcome: String::new(),
+        };
+        if let Some(why) = skipped {
+            rec.outcome = format!("skipped ({why})");
+            faults.push(rec);
+            continue;
+        }
+        // The outage: the first missed period of the window and the valid one before it.
+        if let Some(first_miss) = w.iter().position(|r| r.missed) {
+            let last_valid = rows
+                .iter()
+                .rev()
+                .find(|r| r.seq < w[first_miss].seq && !r.missed);
+            if let Some(lv) = last_valid {
+                let lv_us = start_us(lv) + lv.latency_us;
+                if let Some(s) = w[first_miss..].iter().find(|r| r.safe) {
+                    rec.safe_state_after_us = Some(start_us(s) + window_us - lv_us);
+                    rec.safe_state_after_periods = Some(s.seq - lv.seq);
+                }
+                if let Some(v) = w[first_miss..].iter().find(|r| !r.missed) {
+                    rec.valid_again_after_us = Some(start_us(v) + v.latency_us - lv_us);
+                }
+            }
+            rec.outcome = if rec.valid_again_after_us.is_some() {
+                "recovered".into()
+            } else {
+                "not recovered".into()
+            };
+        } else {
+            rec.outcome = "no effect".into();
+        }
+        faults.push(rec);
+    }
+    Ok(ChaosReport {
+        config: config_name.to_string(),
+        rate_hz: rate,
+        silent_periods: cfg.plant.silent_periods as u64,
+        run_dir: run_dir.display().to_string(),
+        up_exit_code,
+        rows_lost_total: summary.samples.lost,
+        faults,
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into())
+}
+
+fn table(r: &ChaosReport) -> String {
+    let mut s = "| fault | lateness p50 before µs | lateness max µs | misses | skipped | safe state after µs (periods) | valid again after µs | restarts | rows lost | outcome |\n|---|---|---|---|---|---|---|---|---|---|\n"
+        .to_string();
+    for f in &r.faults {
+        s.push_str(&format!(
+            "| {} | {:.0} | {:.0} | {} | {} | {} ({}) | {} | {} | {} | {} |\n",
+            f.fault,
+            f.lateness_p50_before_us,
+            f.lateness_max_us,
+            f.misses,
+            f.skipped,
+            opt(f.safe_state_after_us),
+            f.safe_state_after_periods
+                .map(|p| p.to_string())
+                .unwrap_or_else(|| "–".into()),
+            opt(f.valid_again_after_us),
+            if f.restarts.is_empty() {
+                "0".to_string()
+            } else {
+                f.restarts.join("; ")
+            },
+            f.rows_lost,
+            f.outcome
+        ));
+    }
+    s
+}
+
+fn markdown(r: &ChaosReport) -> String {
+    format!(
+        "# hysteron chaos\n\nConfig {}, realtime at {} Hz; safe state budget \
+         `plant.silent_periods` = {} periods. Run record: `{}` (`hysteron up` exit code {}), \
+         rows lost in the whole run: {}.\n\nWall-clock figures are taken from the plant's own \
+         record: a period starts `k·T + wake_late` after the grid origin, a command is taken \
+         `latency` later, a miss is decided when the command window closes.\n\n{}",
+        r.config,
+        r.rate_hz,
+        r.silent_periods,
+        r.run_dir,
+        r.up_exit_code
+            .map(|c| c.to_string())
+            .unwrap_or_else(|| "none (killed)".into()),
+        r.rows_lost_total,
+        table(r)
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn faults_parse_by_name_and_refuse_unknown_ones() {
+        assert_eq!(parse_faults(None).unwrap().len(), Fault::ALL.len());
+        assert_eq!(
+            parse_faults(Some("kill-controller, stop-plant")).unwrap(),
+            vec![Fault::KillController, Fault::StopPlant]
+        );
+        let e = parse_faults(Some("kill-everything")).unwrap_err();
+        assert!(
+            e.contains("kill-everything") && e.contains("stop-controller"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn median_ignores_non_finite() {
+        assert_eq!(median(vec![3.0, f64::NAN, 1.0, 2.0]), 2.0);
+        assert!(median(vec![]).is_nan());
+    }
+}

@@ -600,19 +600,21 @@ fn analyze(
             faults.push(rec);
             continue;
         }
-        // The outage: the first missed period of the window and the valid one before it.
-        if let Some(first_miss) = w.iter().position(|r| r.missed) {
+        // The outage: the run of missed periods that put the plant in its safe state (or, when
+        // it never got there, the longest run of misses), and the valid command before it.
+        let outage = outage(&w);
+        if let Some((first_miss, end)) = outage {
             let last_valid = rows
                 .iter()
                 .rev()
                 .find(|r| r.seq < w[first_miss].seq && !r.missed);
             if let Some(lv) = last_valid {
                 let lv_us = start_us(lv) + lv.latency_us;
-                if let Some(s) = w[first_miss..].iter().find(|r| r.safe) {
+                if let Some(s) = w[first_miss..end].iter().find(|r| r.safe) {
                     rec.safe_state_after_us = Some(start_us(s) + window_us - lv_us);
                     rec.safe_state_after_periods = Some(s.seq - lv.seq);
                 }
-                if let Some(v) = w[first_miss..].iter().find(|r| !r.missed) {
+                if let Some(v) = w.get(end) {
                     rec.valid_again_after_us = Some(start_us(v) + v.latency_us - lv_us);
                 }
             }
@@ -635,6 +637,30 @@ fn analyze(
         rows_lost_total: summary.samples.lost,
         faults,
     })
+}
+
+/// The outage of a window, as `[first, end)` indices of its missed rows: the first run of
+/// misses that reaches the safe state, else the longest run; `None` without a miss.
+fn outage(w: &[&Row]) -> Option<(usize, usize)> {
+    let mut longest: Option<(usize, usize)> = None;
+    let mut i = 0;
+    while i < w.len() {
+        if !w[i].missed {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < w.len() && w[i].missed {
+            i += 1;
+        }
+        if w[start..i].iter().any(|r| r.safe) {
+            return Some((start, i));
+        }
+        if longest.is_none_or(|(a, b)| i - start > b - a) {
+            longest = Some((start, i));
+        }
+    }
+    longest
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -713,6 +739,46 @@ mod tests {
             e.contains("kill-everything") && e.contains("stop-controller"),
             "{e}"
         );
+    }
+
+    fn row(seq: u64, missed: bool, safe: bool) -> Row {
+        Row {
+            seq,
+            latency_us: 10.0,
+            missed,
+            safe,
+            wake_late_us: 5.0,
+            flags: 0,
+        }
+    }
+
+    #[test]
+    fn the_outage_is_the_run_of_misses_that_reached_the_safe_state() {
+        let rows = [
+            row(0, false, false),
+            row(1, true, false), // a stray miss
+            row(2, false, false),
+            row(3, true, false),
+            row(4, true, true),
+            row(5, true, true),
+            row(6, false, false),
+        ];
+        let w: Vec<&Row> = rows.iter().collect();
+        assert_eq!(outage(&w), Some((3, 6)));
+        let rows = [
+            row(0, true, false),
+            row(1, false, false),
+            row(2, true, false),
+            row(3, true, false),
+        ];
+        let w: Vec<&Row> = rows.iter().collect();
+        assert_eq!(
+            outage(&w),
+            Some((2, 4)),
+            "the longest run when none is safe"
+        );
+        let rows = [row(0, false, false)];
+        assert_eq!(outage(&rows.iter().collect::<Vec<_>>()), None);
     }
 
     #[test]

@@ -74,6 +74,9 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
             ));
         }
     }
+    // A SCHED_OTHER thread's timers may fire up to its slack late (50 µs by default); the
+    // absolute sleep and the wait's `ppoll` must end on their deadline with or without FIFO.
+    set_timer_slack_ns(1);
     if !out.warnings.is_empty() && !WARNED.swap(true, Ordering::Relaxed) {
         eprintln!("hysteron {role}: warning: {}", out.warnings.join("; "));
     }
@@ -90,6 +93,13 @@ pub fn monotonic_ns() -> u64 {
     // SAFETY: valid out-pointer; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Set the calling thread's timer slack (how late the kernel may fire its timers to batch
+/// wake-ups; SCHED_FIFO threads have none). Inherited by threads and processes it starts.
+pub fn set_timer_slack_ns(ns: u64) {
+    // SAFETY: PR_SET_TIMERSLACK takes a plain integer argument for the calling thread.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns.max(1) as libc::c_ulong) };
 }
 
 /// Pin the calling thread to `core`; false when refused or the core does not exist.

@@ -33,6 +33,8 @@ use plant::ActuatorParams;
 
 use crate::hist::Distribution;
 use crate::rt;
+use hysteron_base::clock::{now_ns, sleep_until};
+use hysteron_base::rt::sched_other;
 
 /// Quadrature points per axis of the two sizes.
 pub const QUADRATURE_POINTS: [usize; 2] = [8, 32];
@@ -240,7 +242,7 @@ pub fn time_variant(
             let rt_outcome = rt::setup_thread(run.core, run.fifo);
             let mut dist = Distribution::new(&format!("compute {name}"));
             let mut m = sim.measurement();
-            let mut slice_start = rt::monotonic_ns();
+            let mut slice_start = now_ns();
             let give_up = slice_start + (run.max_seconds * 1e9) as u64;
             for k in 0..(run.warmup + run.samples) {
                 let obs = Observation {
@@ -251,9 +253,9 @@ pub fn time_variant(
                     ydot: m.ydot,
                     u_measured: m.u_measured,
                 };
-                let t0 = rt::monotonic_ns();
+                let t0 = now_ns();
                 let cmd = law.step(&obs);
-                let t1 = rt::monotonic_ns();
+                let t1 = now_ns();
                 if k >= run.warmup {
                     dist.record_ns(t1 - t0);
                 }
@@ -262,12 +264,12 @@ pub fn time_variant(
                     break;
                 }
                 if t1 - slice_start > WORK_SLICE_NS {
-                    rt::sleep_until_ns(t1 + REST_NS);
-                    slice_start = rt::monotonic_ns();
+                    sleep_until(t1 + REST_NS);
+                    slice_start = now_ns();
                 }
             }
             if rt_outcome.sched_fifo {
-                rt::sched_other();
+                sched_other();
             }
             dist
         })
@@ -281,8 +283,8 @@ pub fn time_variant(
 pub fn clock_overhead_ns() -> u64 {
     let mut d = Distribution::new("clock");
     for _ in 0..10_000 {
-        let a = rt::monotonic_ns();
-        let b = rt::monotonic_ns();
+        let a = now_ns();
+        let b = now_ns();
         d.record_ns(b - a);
     }
     (d.quantile_us(0.5) * 1000.0).round() as u64
@@ -309,16 +311,16 @@ pub fn run_plant_load(
     let rt_outcome = rt::setup_thread(core, fifo);
     let period_ns = (1e9 * period_s).round() as u64;
     let cycles = (duration_s * rate_hz).round() as u64;
-    let start = rt::monotonic_ns() + period_ns;
+    let start = now_ns() + period_ns;
     for k in 0..cycles {
-        rt::sleep_until_ns(start + k * period_ns);
+        sleep_until(start + k * period_ns);
         let t = k as f64 * period_s;
         std::hint::black_box(sim.step(Some(
             field_amplitude * (2.0 * std::f64::consts::PI * t).sin(),
         )));
     }
     if rt_outcome.sched_fifo {
-        rt::sched_other();
+        sched_other();
     }
     Ok(cycles)
 }

@@ -1,7 +1,8 @@
 //! The raw iceoryx2 ping-pong baseline between two processes: 64-byte samples over
 //! publish-subscribe, the receiver woken by an iceoryx2 event (a blocking listener), by
 //! busy-polling its subscriber (the upstream benchmarks' way), or the runtime's default hybrid
-//! (sleep until just before the sample is due, spin a bounded window, then block).
+//! (sleep until just before the sample is due, spin a bounded window, then block). The wait is
+//! the nodes' own, `hysteron_base::wake::wait_for`, so the baseline measures what the loop runs.
 //!
 //! Each sample carries CLOCK_MONOTONIC stamps written by both sides (one clock for the whole
 //! machine), so the two one-way legs are measured directly, not halved from a round trip.
@@ -36,7 +37,10 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use crate::hist::Distribution;
-use crate::rt::{self, RtOutcome};
+use crate::rt::{self, ThreadSetup};
+use hysteron_base::clock::{now_ns, sleep_until};
+use hysteron_base::rt::sched_other;
+use hysteron_base::wake::{wait_for, Waited, WakeStrategy};
 
 /// The 64-byte sample of the ping-pong: the size of the runtime's `SensorSample` order.
 #[repr(C)]
@@ -97,6 +101,15 @@ impl WakeMode {
         !matches!(self, WakeMode::Poll)
     }
 
+    /// The base layer's wait this mode measures.
+    pub fn strategy(self) -> WakeStrategy {
+        match self {
+            WakeMode::Event => WakeStrategy::Event,
+            WakeMode::Poll => WakeStrategy::Busy,
+            WakeMode::Hybrid { lead_ns, spin_ns } => WakeStrategy::Hybrid { lead_ns, spin_ns },
+        }
+    }
+
     /// Whether this mode keeps its thread spinning for the whole run.
     fn spins_forever(self) -> bool {
         matches!(self, WakeMode::Poll)
@@ -105,7 +118,7 @@ impl WakeMode {
 
 /// A tag unique on this machine (pid and monotonic time), so parallel runs never share services.
 pub fn new_tag() -> String {
-    format!("{}-{}", std::process::id(), rt::monotonic_ns())
+    format!("{}-{}", std::process::id(), now_ns())
 }
 
 fn service_name(tag: &str, leg: &str, kind: &str) -> Result<ServiceName> {
@@ -118,8 +131,10 @@ struct Ports {
     _node: Node<ipc::Service>,
     publisher: Publisher<ipc::Service, Ping, ()>,
     subscriber: Subscriber<ipc::Service, Ping, ()>,
+    /// Only when the mode notifies: a busy-polling sender sends no wake-up.
     notifier: Option<Notifier<ipc::Service>>,
-    listener: Option<Listener<ipc::Service>>,
+    /// Always there (the wait takes one); a busy-polling receiver never blocks on it.
+    listener: Listener<ipc::Service>,
     mode: WakeMode,
 }
 
@@ -154,28 +169,27 @@ impl Ports {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("creating the subscriber: {e:?}"))?;
-        let (notifier, listener) = match mode.notifies() {
-            false => (None, None),
-            true => {
-                let event = |leg: &str| {
-                    node.service_builder(&service_name(tag, leg, "wake")?)
-                        .event()
-                        .max_notifiers(1)
-                        .max_listeners(1)
-                        .open_or_create()
-                        .map_err(|e| anyhow!("opening the wake-up event `{leg}`: {e:?}"))
-                };
-                let notifier = event(out_leg)?
+        let event = |leg: &str| {
+            node.service_builder(&service_name(tag, leg, "wake")?)
+                .event()
+                .max_notifiers(1)
+                .max_listeners(1)
+                .open_or_create()
+                .map_err(|e| anyhow!("opening the wake-up event `{leg}`: {e:?}"))
+        };
+        let notifier = match mode.notifies() {
+            false => None,
+            true => Some(
+                event(out_leg)?
                     .notifier_builder()
                     .create()
-                    .map_err(|e| anyhow!("creating the notifier: {e:?}"))?;
-                let listener = event(in_leg)?
-                    .listener_builder()
-                    .create()
-                    .map_err(|e| anyhow!("creating the listener: {e:?}"))?;
-                (Some(notifier), Some(listener))
-            }
+                    .map_err(|e| anyhow!("creating the notifier: {e:?}"))?,
+            ),
         };
+        let listener = event(in_leg)?
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow!("creating the listener: {e:?}"))?;
         Ok(Ports {
             _node: node,
             publisher,
@@ -202,58 +216,38 @@ impl Ports {
         Ok(())
     }
 
-    /// The next sample, waiting at most `timeout_ns` in the configured way. `expected_ns` is
-    /// when it should arrive (the hybrid mode sleeps until just before it).
+    /// The next sample, waiting at most `timeout_ns` with the base layer's wait in this mode.
+    /// `expected_ns` is when it should arrive (the hybrid mode sleeps until just before it).
     #[inline]
     fn receive(&self, timeout_ns: u64, expected_ns: Option<u64>) -> Result<Option<Ping>> {
-        let start = rt::monotonic_ns();
-        let deadline = start + timeout_ns;
-        let mut spin_until = match self.mode {
-            WakeMode::Poll => u64::MAX,
-            WakeMode::Event => 0,
-            WakeMode::Hybrid { lead_ns, spin_ns } => {
-                let wake = expected_ns.map_or(start, |e| e.saturating_sub(lead_ns).max(start));
-                if wake > start {
-                    // Taking a sample consumes it: one that is already here is the answer,
-                    // not a reason to skip the sleep (dropping it lost pings and even the
-                    // stop, which stranded the responder).
-                    if let Some(p) = self.peek()? {
-                        return Ok(Some(p));
-                    }
-                    rt::sleep_until_ns(wake.min(deadline));
+        let give_up = now_ns().saturating_add(timeout_ns);
+        let mut got = None;
+        let mut err = None;
+        let w = wait_for(
+            self.mode.strategy(),
+            &self.listener,
+            expected_ns,
+            give_up,
+            || match self.subscriber.receive() {
+                Ok(Some(s)) => {
+                    got = Some(*s);
+                    true
                 }
-                wake.max(rt::monotonic_ns()) + spin_ns
-            }
-        };
-        loop {
-            if let Some(p) = self.peek()? {
-                return Ok(Some(p));
-            }
-            let now = rt::monotonic_ns();
-            if now >= deadline {
-                return Ok(None);
-            }
-            if now < spin_until {
-                std::hint::spin_loop();
-                continue;
-            }
-            spin_until = 0;
-            if let Some(l) = &self.listener {
-                // A notification that raced ahead of an already-consumed sample only makes
-                // this return early; the loop then blocks again.
-                l.timed_wait(|_| {}, Duration::from_nanos(deadline - now))
-                    .map_err(|e| anyhow!("waiting for the wake-up event: {e:?}"))?;
-            }
+                Ok(None) => false,
+                Err(e) => {
+                    err = Some(e);
+                    true
+                }
+            },
+        );
+        if let Some(e) = err {
+            bail!("receiving: {e:?}");
         }
-    }
-
-    #[inline]
-    fn peek(&self) -> Result<Option<Ping>> {
-        Ok(self
-            .subscriber
-            .receive()
-            .map_err(|e| anyhow!("receiving: {e:?}"))?
-            .map(|s| *s))
+        match w {
+            Waited::Got => Ok(got),
+            Waited::TimedOut => Ok(None),
+            Waited::Stopped => bail!("interrupted by a stop request"),
+        }
     }
 }
 
@@ -282,7 +276,7 @@ pub struct PingPongResult {
     pub round_trip: Distribution,
     /// Pings whose pong did not come back within the timeout.
     pub lost: u64,
-    pub rt: RtOutcome,
+    pub rt: ThreadSetup,
 }
 
 /// The measuring side.
@@ -321,7 +315,7 @@ impl Initiator {
         let timeout_ns = period_ns
             .map(|p| (10 * p).max(100_000_000))
             .unwrap_or(100_000_000);
-        let start = rt::monotonic_ns() + period_ns.unwrap_or(0);
+        let start = now_ns() + period_ns.unwrap_or(0);
         let end = start + (cfg.duration_s * 1e9) as u64;
         let mut seq = 1u64;
         loop {
@@ -331,11 +325,11 @@ impl Initiator {
                 if deadline_ns >= end {
                     break;
                 }
-                rt::sleep_until_ns(deadline_ns);
-            } else if rt::monotonic_ns() >= end {
+                sleep_until(deadline_ns);
+            } else if now_ns() >= end {
                 break;
             }
-            let sent = rt::monotonic_ns();
+            let sent = now_ns();
             ports.send(Ping {
                 seq,
                 sent_ns: sent,
@@ -346,7 +340,7 @@ impl Initiator {
             loop {
                 match ports.receive(timeout_ns, Some(sent))? {
                     Some(pong) if pong.seq == seq => {
-                        let now = rt::monotonic_ns();
+                        let now = now_ns();
                         forward.record_ns(pong.peer_received_ns.saturating_sub(pong.sent_ns));
                         backward.record_ns(now.saturating_sub(pong.peer_sent_ns));
                         round_trip.record_ns(now.saturating_sub(sent));
@@ -372,8 +366,8 @@ impl Initiator {
             seq: STOP_SEQ,
             ..Ping::default()
         });
-        let give_up = rt::monotonic_ns() + 1_000_000_000;
-        while rt::monotonic_ns() < give_up {
+        let give_up = now_ns() + 1_000_000_000;
+        while now_ns() < give_up {
             match ports.receive(10_000_000, None) {
                 Ok(Some(p)) if p.seq == STOP_SEQ => break,
                 Ok(_) => {}
@@ -381,7 +375,7 @@ impl Initiator {
             }
         }
         if rt_outcome.sched_fifo {
-            rt::sched_other();
+            sched_other();
         }
         let mut one_way = Distribution::new(&format!("{label} one-way"));
         one_way.merge(&forward);
@@ -438,8 +432,8 @@ where
 
 /// Pings with sequence 0 every 10 ms until one comes back: the responder is up and connected.
 fn handshake(ports: &Ports) -> Result<()> {
-    let give_up = rt::monotonic_ns() + 20_000_000_000;
-    while rt::monotonic_ns() < give_up {
+    let give_up = now_ns() + 20_000_000_000;
+    while now_ns() < give_up {
         ports.send(Ping::default())?;
         if let Some(p) = ports.receive(10_000_000, None)? {
             if p.seq == 0 {
@@ -464,22 +458,22 @@ pub fn run_responder(
     core: Option<usize>,
     fifo: bool,
     idle_timeout: Duration,
-) -> Result<RtOutcome> {
+) -> Result<ThreadSetup> {
     let ports = Ports::open(tag, "b2a", "a2b", mode).context("opening the responder's ports")?;
     // The busy-polling responder spins for the whole run: see `Initiator::run` on throttling.
     let rt_outcome = rt::setup_thread(core, fifo && !mode.spins_forever());
     let idle_ns = idle_timeout.as_nanos() as u64;
-    let mut last_ping = rt::monotonic_ns();
+    let mut last_ping = now_ns();
     let mut expected: Option<u64> = None;
     loop {
         let Some(ping) = ports.receive(100_000_000, expected)? else {
-            if rt::monotonic_ns() - last_ping > idle_ns {
+            if now_ns() - last_ping > idle_ns {
                 bail!("no ping for {idle_timeout:?}: the initiator is gone");
             }
             expected = None;
             continue;
         };
-        let received = rt::monotonic_ns();
+        let received = now_ns();
         last_ping = received;
         if ping.seq == STOP_SEQ {
             // Echo it so the initiator knows it may drop its ports (see `Initiator::run`).
@@ -488,7 +482,7 @@ pub fn run_responder(
         }
         ports.send(Ping {
             peer_received_ns: received,
-            peer_sent_ns: rt::monotonic_ns(),
+            peer_sent_ns: now_ns(),
             ..ping
         })?;
         // Pings after the handshake come on the initiator's period grid: the next one is due

@@ -1,4 +1,4 @@
-//! The measurement and reporting pieces of `hysteron bench` (issue 7): compute timing of the
+//! The measurement and reporting pieces of `hysteron bench`: compute timing of the
 //! real controller, the baseline timer loop, the raw iceoryx2 ping-pong, CPU use from `/proc`,
 //! HdrHistogram `.hgrm` files, plots, `bench.json` / `bench.md`, and the verdict.
 //!

@@ -10,7 +10,9 @@
 //! ```
 
 use crate::hist::Distribution;
-use crate::rt::{self, RtOutcome};
+use crate::rt::{self, ThreadSetup};
+use hysteron_base::clock::{now_ns, sleep_until};
+use hysteron_base::rt::sched_other;
 
 #[derive(Clone, Debug)]
 pub struct TimerConfig {
@@ -32,7 +34,7 @@ pub struct TimerResult {
     /// Wake-ups that came at or after the *next* deadline: the timer itself lost a whole period
     /// (cyclictest's notion of an overrun; for a control loop, a period with no chance to act).
     pub overruns: u64,
-    pub rt: RtOutcome,
+    pub rt: ThreadSetup,
 }
 
 impl TimerResult {
@@ -63,20 +65,20 @@ fn timer_loop_on_this_thread(cfg: &TimerConfig) -> TimerResult {
     let mut wake_latency = Distribution::new(&format!("timer {} Hz wake latency", cfg.rate_hz));
     let mut overruns = 0u64;
     // Start one period from now so the first deadline is not already in the past.
-    let start = rt::monotonic_ns() + period_ns;
+    let start = now_ns() + period_ns;
     // Like cyclictest, every period gets one iteration: after a stall the following deadlines
     // are already past and return at once, each counted with its own lateness.
     for k in 0..cycles {
         let deadline = start + k * period_ns;
-        rt::sleep_until_ns(deadline);
-        let late = rt::monotonic_ns().saturating_sub(deadline);
+        sleep_until(deadline);
+        let late = now_ns().saturating_sub(deadline);
         wake_latency.record_ns(late);
         if late >= period_ns {
             overruns += 1;
         }
     }
     if rt.sched_fifo {
-        rt::sched_other();
+        sched_other();
     }
     TimerResult {
         rate_hz: cfg.rate_hz,

@@ -207,7 +207,7 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
         exe: std::env::current_exe().context("finding the hysteron executable")?,
     };
 
-    let locked = plan.mlockall && bench::rt::try_mlockall();
+    let locked = plan.mlockall && hysteron_base::rt::try_mlockall();
     let mut results = BenchResults::empty(&command_line());
     results.config = match &args.config {
         Some(p) => p.display().to_string(),
@@ -752,7 +752,7 @@ fn print_summary(results: &BenchResults, written: &report::Written) {
 
 pub fn run_peer(args: &BenchPeerArgs) -> Result<()> {
     if args.mlockall {
-        bench::rt::try_mlockall();
+        hysteron_base::rt::try_mlockall();
     }
     match args.role {
         PeerRole::PingPong => {

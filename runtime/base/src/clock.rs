@@ -45,6 +45,24 @@ pub fn sleep_until_ns(deadline_ns: u64, stop: &AtomicBool) {
     }
 }
 
+/// Sleep until the absolute CLOCK_MONOTONIC time `deadline_ns`; a signal never cuts it short
+/// (the deadline is absolute, so an interrupted sleep simply sleeps again): what cyclictest
+/// does, and what the bench's timer loop and pacing use.
+///
+/// ```
+/// use hysteron_base::clock::{now_ns, sleep_until};
+/// let t0 = now_ns();
+/// sleep_until(t0 + 100_000);
+/// assert!(now_ns() >= t0 + 100_000);
+/// ```
+#[inline]
+pub fn sleep_until(deadline_ns: u64) {
+    sleep_until_ns(deadline_ns, &NEVER);
+}
+
+/// A stop flag nothing sets.
+static NEVER: AtomicBool = AtomicBool::new(false);
+
 /// One wake-up of [`PeriodicClock`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Wake {
@@ -89,7 +107,6 @@ impl PeriodicClock {
     /// returns the next grid point (the caller counts it as an overrun); it never skips one,
     /// so the simulated time stays tied to the period count.
     pub fn wait_next(&mut self) -> Wake {
-        static NEVER: AtomicBool = AtomicBool::new(false);
         self.wait_next_or_stop(&NEVER)
     }
 
@@ -136,5 +153,23 @@ mod tests {
         let a = now_ns();
         let b = now_ns();
         assert!(b >= a);
+    }
+
+    #[test]
+    fn monotonic_never_goes_back() {
+        let mut last = now_ns();
+        for _ in 0..10_000 {
+            let now = now_ns();
+            assert!(now >= last);
+            last = now;
+        }
+    }
+
+    #[test]
+    fn sleep_until_a_past_deadline_returns() {
+        let t0 = now_ns();
+        sleep_until(t0.saturating_sub(1_000_000));
+        sleep_until_ns(t0.saturating_sub(1_000_000), &NEVER);
+        assert!(now_ns() >= t0);
     }
 }

@@ -154,6 +154,19 @@ mod tests {
     }
 
     #[test]
+    fn fifo_reports_what_the_kernel_did() {
+        // Run on a helper thread so that the test runner's thread keeps its policy.
+        std::thread::spawn(|| {
+            let took = try_sched_fifo(80);
+            assert_eq!(took, current_policy_is_fifo());
+            sched_other();
+            assert!(!current_policy_is_fifo());
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
     fn missing_core_is_reported_not_fatal() {
         let got = apply(
             "test",

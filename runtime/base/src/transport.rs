@@ -11,11 +11,14 @@
 //! ```
 
 use crate::samples::{ActuatorCommand, Control, ParameterUpdate, Sample, SensorSample, TraceRow};
-use anyhow::{anyhow, bail, Context, Result};
+use crate::swap::messages::{Exchange, StateChunk, SwapMsg, MAX_CHUNKS};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError,
+};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::collections::BTreeMap;
@@ -32,6 +35,89 @@ pub type Event = EventFactory<Svc>;
 pub const PREFIX: &str = "hysteron";
 const LAYOUT_KEY: &str = "hysteron.layout";
 const GROUP_KEY: &str = "hysteron.group";
+
+/// Why a transport operation failed, told apart by variant (the text is for people).
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// The service exists with another sample layout: a process built from another hysteron.
+    #[error(
+        "sample layout mismatch on {service}: this process expects {expected} (hash {hash}) but \
+         the group was created by a hysteron binary with another layout; rebuild and start every \
+         process of the group from the same binary"
+    )]
+    LayoutMismatch {
+        /// Full service name.
+        service: String,
+        /// The layout descriptor this process was built with.
+        expected: &'static str,
+        /// Its layout hash (hex).
+        hash: String,
+    },
+    /// A service of the group does not exist: the group is not running.
+    #[error(
+        "group {group:?} is not running (no service {service}): start it with `hysteron up` \
+         (the launcher starts the nodes), see `hysteron status`"
+    )]
+    NotRunning {
+        /// The group.
+        group: String,
+        /// Full name of the missing service.
+        service: String,
+    },
+    /// A process of the group is alive, or its services exist.
+    #[error(
+        "group {group:?} is already running: {by} — stop it (Ctrl-C in its terminal, or kill \
+         those processes) or choose another name with --set group.name=…"
+    )]
+    AlreadyRunning {
+        /// The group.
+        group: String,
+        /// What shows it: its live nodes (`plant (pid 12)`, …) or a service that exists.
+        by: String,
+    },
+    /// Resources of dead nodes could not be removed.
+    #[error(
+        "could not remove stale iceoryx2 resources of dead nodes of group {group:?}: {detail} \
+         (another user's files in /dev/shm? remove them or run as that user)"
+    )]
+    StaleResources {
+        /// The group.
+        group: String,
+        /// iceoryx2's errors, one per node.
+        detail: String,
+    },
+    /// A node, service or attribute name iceoryx2 refuses.
+    #[error("invalid {what} {name:?}: {detail}")]
+    InvalidName {
+        /// `node name`, `service name`, `attribute`.
+        what: &'static str,
+        /// The name.
+        name: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Any other iceoryx2 failure, with the operation that failed.
+    #[error("cannot {op}: {detail}")]
+    Iceoryx {
+        /// What was being done (`create iceoryx2 node hysteron/g/plant/1`, …).
+        op: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+impl TransportError {
+    /// An iceoryx2 failure of `op`.
+    pub fn iceoryx(op: impl Into<String>, e: impl std::fmt::Debug) -> Self {
+        TransportError::Iceoryx {
+            op: op.into(),
+            detail: format!("{e:?}"),
+        }
+    }
+}
+
+/// Result of a transport operation.
+pub type Result<T, E = TransportError> = std::result::Result<T, E>;
 
 /// Who a process is in a group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -112,10 +198,21 @@ impl Qos {
     }
 }
 
+/// Subscriber buffer of a publish-subscribe service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Buffer {
+    /// This many samples.
+    Fixed(usize),
+    /// The run's [`Qos::trace_buffer`].
+    Trace,
+}
+
+/// The shape of one publish-subscribe service, identical in every process of a group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct PubSubShape {
     publishers: usize,
     subscribers: usize,
-    buffer: usize,
+    buffer: Buffer,
     history: usize,
     safe_overflow: bool,
 }
@@ -131,56 +228,127 @@ pub const ESTIMATOR_SENSOR_BUFFER: usize = 2048;
 /// few ms) needs tens of ms of updates in hand. Only the service maximum: the nodes keep 64.
 pub const PARAMETER_RECORD_BUFFER: usize = 4096;
 
-/// Sizes: a live swap runs two controllers, and a killed process leaves its port behind
-/// until its node is cleaned up, so every count has room for both plus one stale.
-fn shape<T: Sample>(qos: &Qos) -> PubSubShape {
-    match T::SERVICE {
-        // plant → controllers (2), estimator, launcher-side tools
-        // (the controller keeps 4 and answers the newest; the estimator, at normal priority,
-        // keeps ESTIMATOR_SENSOR_BUFFER so a scheduling hiccup does not cost it samples)
-        s if s == SensorSample::SERVICE => PubSubShape {
+/// Subscriber buffer of the swap message service: a swap is a handful of messages and every
+/// party drains at least every few ms.
+pub const SWAP_MSG_BUFFER: usize = 8;
+/// Subscriber buffer of the swap request service.
+pub const SWAP_EXCHANGE_BUFFER: usize = 8;
+
+/// Most nodes that may use one service of a group.
+const MAX_NODES: usize = 16;
+
+/// The catalogue: every publish-subscribe service of a group with its shape. Creation, opening
+/// and [`cleanup_group`] all read it, so a service cannot be created without being cleaned up.
+///
+/// Sizes: a live swap runs two controllers, and a killed process leaves its port behind until
+/// its node is cleaned up, so every count has room for both plus one stale. The swap services
+/// are sized small on purpose: a process maps (and, under `mlockall`, faults in) the data
+/// segment of every publisher it receives from, on its first `receive` after that publisher
+/// appeared — inside the plant's and the controllers' loops. A segment is about payload ×
+/// subscribers × buffer, so the services the loop reads are kept small, and the swap command's
+/// traffic goes to a service the loop never reads (`swap_request`).
+const PUBSUB_CATALOGUE: [(&str, PubSubShape); 8] = [
+    // plant → controllers (2), estimator, launcher-side tools (the controller keeps 4 and
+    // answers the newest; the estimator, at normal priority, keeps ESTIMATOR_SENSOR_BUFFER so
+    // a scheduling hiccup does not cost it samples)
+    (
+        SensorSample::SERVICE,
+        PubSubShape {
             publishers: 2,
             subscribers: 8,
-            buffer: ESTIMATOR_SENSOR_BUFFER,
+            buffer: Buffer::Fixed(ESTIMATOR_SENSOR_BUFFER),
             history: 0,
             safe_overflow: true,
         },
-        // controllers (2 live + stale) → plant
-        s if s == ActuatorCommand::SERVICE => PubSubShape {
+    ),
+    // controllers (2 live + stale) → plant
+    (
+        ActuatorCommand::SERVICE,
+        PubSubShape {
             publishers: 6,
             subscribers: 2,
-            buffer: 8,
+            buffer: Buffer::Fixed(8),
             history: 0,
             safe_overflow: true,
         },
-        // estimator → controllers (2), plant (lockstep pacing) and the launcher's recorder
-        // (`parameters.csv`, which needs the deep buffer); history 1 so a restarted
-        // controller starts from the newest coefficients.
-        s if s == ParameterUpdate::SERVICE => PubSubShape {
+    ),
+    // estimator → controllers (2), plant (lockstep pacing) and the launcher's recorder
+    // (`parameters.csv`, which needs the deep buffer); history 1 so a restarted controller
+    // starts from the newest coefficients.
+    (
+        ParameterUpdate::SERVICE,
+        PubSubShape {
             publishers: 3,
             subscribers: 6,
-            buffer: PARAMETER_RECORD_BUFFER,
+            buffer: Buffer::Fixed(PARAMETER_RECORD_BUFFER),
             history: 1,
             safe_overflow: true,
         },
-        s if s == TraceRow::SERVICE => PubSubShape {
+    ),
+    // plant → the launcher's recorder. Flow control is ours (see `Qos::lossless_trace`):
+    // iceoryx2's blocking back-pressure is not used, so a publisher can never wedge on a slow
+    // subscriber.
+    (
+        TraceRow::SERVICE,
+        PubSubShape {
             publishers: 2,
             subscribers: 2,
-            buffer: qos.trace_buffer,
+            buffer: Buffer::Trace,
             history: 0,
-            // Flow control is ours (see `lossless_trace`): iceoryx2's blocking back-pressure
-            // is not used, so a publisher can never wedge on a slow subscriber.
             safe_overflow: true,
         },
-        s if s == Control::SERVICE => PubSubShape {
+    ),
+    // launcher ↔ plant
+    (
+        Control::SERVICE,
+        PubSubShape {
             publishers: 2,
             subscribers: 4,
-            buffer: 8,
+            buffer: Buffer::Fixed(8),
             history: 1,
             safe_overflow: true,
         },
-        other => panic!("no QoS for service {other}"),
-    }
+    ),
+    // swap protocol messages: launcher, plant, two live controllers and stale ports
+    (
+        SwapMsg::SERVICE,
+        PubSubShape {
+            publishers: 6,
+            subscribers: 6,
+            buffer: Buffer::Fixed(SWAP_MSG_BUFFER),
+            history: 0,
+            safe_overflow: true,
+        },
+    ),
+    // exported controller state: the two controllers of a handover and stale ones
+    (
+        StateChunk::SERVICE,
+        PubSubShape {
+            publishers: 4,
+            subscribers: 4,
+            buffer: Buffer::Fixed(MAX_CHUNKS),
+            history: 0,
+            safe_overflow: true,
+        },
+    ),
+    // swap requests and results: the launcher and concurrent `hysteron swap` commands
+    (
+        Exchange::SERVICE,
+        PubSubShape {
+            publishers: 10,
+            subscribers: 10,
+            buffer: Buffer::Fixed(SWAP_EXCHANGE_BUFFER),
+            history: 0,
+            safe_overflow: true,
+        },
+    ),
+];
+
+fn shape(suffix: &str) -> Option<PubSubShape> {
+    PUBSUB_CATALOGUE
+        .iter()
+        .find(|(s, _)| *s == suffix)
+        .map(|(_, sh)| *sh)
 }
 
 /// Event services of a group.
@@ -195,30 +363,56 @@ pub mod events {
     pub const CONTROL: &str = "control";
     /// Nodes → launcher: all ports of the node exist (event id = role).
     pub const READY: &str = "ready";
-    /// All event names, for clean-up.
+    /// All event names: the event part of the catalogue, for clean-up.
     pub const ALL: [&str; 5] = [SENSOR, COMMAND, PARAMETERS, CONTROL, READY];
 }
 
-/// All publish-subscribe service suffixes, for clean-up.
-pub const PUBSUB_SERVICES: [&str; 5] = [
-    SensorSample::SERVICE,
-    ActuatorCommand::SERVICE,
-    ParameterUpdate::SERVICE,
-    TraceRow::SERVICE,
-    Control::SERVICE,
-];
+/// Every publish-subscribe service suffix of a group (the swap's included), for clean-up.
+pub const PUBSUB_SERVICES: [&str; PUBSUB_CATALOGUE.len()] = {
+    let mut out = [""; PUBSUB_CATALOGUE.len()];
+    let mut i = 0;
+    while i < out.len() {
+        out[i] = PUBSUB_CATALOGUE[i].0;
+        i += 1;
+    }
+    out
+};
 
 /// `hysteron/<group>/<suffix>`.
 pub fn service_name(group: &str, suffix: &str) -> Result<ServiceName> {
     let s = format!("{PREFIX}/{group}/{suffix}");
     s.as_str()
         .try_into()
-        .map_err(|e| anyhow!("invalid service name {s:?}: {e:?}"))
+        .map_err(|e| TransportError::InvalidName {
+            what: "service name",
+            name: s.clone(),
+            detail: format!("{e:?}"),
+        })
 }
 
 /// `hysteron/<group>/<role>/<instance>`; `status` and clean-up parse it back.
 pub fn node_name(group: &str, role: Role, instance: u32) -> String {
-    format!("{PREFIX}/{group}/{}/{instance}", role.as_str())
+    named_node(group, role.as_str(), instance)
+}
+
+fn named_node(group: &str, role: &str, instance: u32) -> String {
+    format!("{PREFIX}/{group}/{role}/{instance}")
+}
+
+fn invalid_attribute(v: &str, e: impl std::fmt::Debug) -> TransportError {
+    TransportError::InvalidName {
+        what: "attribute",
+        name: v.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
+fn attr_key(k: &str) -> Result<AttributeKey> {
+    k.try_into().map_err(|e| invalid_attribute(k, e))
+}
+
+fn attr_val(v: &str) -> Result<AttributeValue> {
+    v.try_into().map_err(|e| invalid_attribute(v, e))
 }
 
 /// One process's iceoryx2 node in a group.
@@ -232,27 +426,42 @@ pub struct Endpoint {
 impl Endpoint {
     /// Create this process's node. Signal handling stays ours ([`crate::signals`]).
     pub fn new(group: &str, role: Role, instance: u32) -> Result<Self> {
+        Self::named(group, role.as_str(), instance)
+    }
+
+    /// A node named `hysteron/<group>/<role>/<instance>` for a process that is not one of the
+    /// [`Role`]s (`hysteron swap` is `swap`).
+    pub fn named(group: &str, role: &str, instance: u32) -> Result<Self> {
         quiet_iceoryx();
-        let name = node_name(group, role, instance);
-        let node_name =
-            NodeName::new(&name).map_err(|e| anyhow!("invalid node name {name:?}: {e:?}"))?;
+        let name = named_node(group, role, instance);
+        let node_name = NodeName::new(&name).map_err(|e| TransportError::InvalidName {
+            what: "node name",
+            name: name.clone(),
+            detail: format!("{e:?}"),
+        })?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
-            .map_err(|e| anyhow!("cannot create iceoryx2 node {name}: {e:?}"))?;
+            .map_err(|e| TransportError::iceoryx(format!("create iceoryx2 node {name}"), e))?;
         Ok(Endpoint {
             group: group.to_string(),
             node,
         })
     }
 
-    /// Open (or, for the launcher, create) the publish-subscribe service of `T`. Opening
-    /// requires the creator's layout hash: a node built from another version fails here with a
-    /// message that says so.
+    /// Open (or, for the launcher, create) the publish-subscribe service of `T`, shaped as the
+    /// catalogue says. Opening requires the creator's layout hash: a node built from another
+    /// version fails with [`TransportError::LayoutMismatch`].
     pub fn pubsub<T: Sample>(&self, qos: &Qos, create: bool) -> Result<PubSub<T>> {
         let name = service_name(&self.group, T::SERVICE)?;
-        let sh = shape::<T>(qos);
+        // A sample type outside the catalogue is a programming error, found by the first test.
+        let sh = shape(T::SERVICE)
+            .unwrap_or_else(|| panic!("service {} is not in the catalogue", T::SERVICE));
+        let buffer = match sh.buffer {
+            Buffer::Fixed(n) => n,
+            Buffer::Trace => qos.trace_buffer,
+        };
         let layout = format!("{:016x}", T::LAYOUT_HASH);
         let builder = self
             .node
@@ -260,57 +469,57 @@ impl Endpoint {
             .publish_subscribe::<T>()
             .max_publishers(sh.publishers)
             .max_subscribers(sh.subscribers)
-            .subscriber_max_buffer_size(sh.buffer)
+            .subscriber_max_buffer_size(buffer)
             .history_size(sh.history)
             .enable_safe_overflow(sh.safe_overflow)
-            .max_nodes(16);
-        let key = |k: &str| -> Result<AttributeKey> {
-            k.try_into()
-                .map_err(|e| anyhow!("bad attribute key {k}: {e:?}"))
-        };
-        let val = |v: &str| -> Result<AttributeValue> {
-            v.try_into()
-                .map_err(|e| anyhow!("bad attribute value {v}: {e:?}"))
-        };
+            .max_nodes(MAX_NODES);
+        let layout_key = attr_key(LAYOUT_KEY)?;
+        let layout_val = attr_val(&layout)?;
         if create {
             let spec = AttributeSpecifier::new()
-                .define(&key(LAYOUT_KEY)?, &val(&layout)?)
-                .map_err(|e| anyhow!("{e:?}"))?
-                .define(&key(GROUP_KEY)?, &val(&self.group)?)
-                .map_err(|e| anyhow!("{e:?}"))?;
-            builder.create_with_attributes(&spec).map_err(|e| {
-                anyhow!(
-                    "cannot create service {}: {e:?} (is group {:?} already running? see `hysteron status`)",
-                    name.as_str(),
-                    self.group
-                )
+                .define(&layout_key, &layout_val)
+                .map_err(|e| TransportError::iceoryx("define the layout attribute", e))?
+                .define(&attr_key(GROUP_KEY)?, &attr_val(&self.group)?)
+                .map_err(|e| TransportError::iceoryx("define the group attribute", e))?;
+            builder.create_with_attributes(&spec).map_err(|e| match e {
+                PublishSubscribeCreateError::AlreadyExists => TransportError::AlreadyRunning {
+                    group: self.group.clone(),
+                    by: format!(
+                        "its service {} exists (see `hysteron status`)",
+                        name.as_str()
+                    ),
+                },
+                other => {
+                    TransportError::iceoryx(format!("create service {}", name.as_str()), other)
+                }
             })
         } else {
             let verifier = AttributeVerifier::new()
-                .require(&key(LAYOUT_KEY)?, &val(&layout)?)
-                .map_err(|e| anyhow!("{e:?}"))?;
+                .require(&layout_key, &layout_val)
+                .map_err(|e| TransportError::iceoryx("require the layout attribute", e))?;
             builder
                 .open_with_attributes(&verifier)
                 .map_err(|e| match e {
                     PublishSubscribeOpenError::IncompatibleAttributes
-                    | PublishSubscribeOpenError::IncompatibleTypes => anyhow!(
-                    "sample layout mismatch on {}: this node expects {} (hash {layout}) but the \
-                     group was created by a hysteron binary with another layout; rebuild and start \
-                     every node from the same binary",
-                    name.as_str(),
-                    T::LAYOUT_DESCRIPTOR
-                ),
-                    PublishSubscribeOpenError::DoesNotExist => anyhow!(
-                        "service {} does not exist: start the group with `hysteron up`, nodes are \
-                     started by the launcher",
-                        name.as_str()
-                    ),
-                    other => anyhow!("cannot open service {}: {other:?}", name.as_str()),
+                    | PublishSubscribeOpenError::IncompatibleTypes => {
+                        TransportError::LayoutMismatch {
+                            service: name.as_str().to_string(),
+                            expected: T::LAYOUT_DESCRIPTOR,
+                            hash: layout.clone(),
+                        }
+                    }
+                    PublishSubscribeOpenError::DoesNotExist => TransportError::NotRunning {
+                        group: self.group.clone(),
+                        service: name.as_str().to_string(),
+                    },
+                    other => {
+                        TransportError::iceoryx(format!("open service {}", name.as_str()), other)
+                    }
                 })
         }
     }
 
-    /// Open (or create) the event service `suffix`.
+    /// Open (or create) the event service `suffix` (one of [`events::ALL`]).
     pub fn event(&self, suffix: &str, create: bool) -> Result<Event> {
         let name = service_name(&self.group, suffix)?;
         let builder = self
@@ -320,15 +529,54 @@ impl Endpoint {
             .max_notifiers(16)
             .max_listeners(8)
             .event_id_max_value(16)
-            .max_nodes(16);
+            .max_nodes(MAX_NODES);
         if create {
-            builder
-                .create()
-                .map_err(|e| anyhow!("cannot create event {}: {e:?}", name.as_str()))
+            builder.create().map_err(|e| match e {
+                EventCreateError::AlreadyExists => TransportError::AlreadyRunning {
+                    group: self.group.clone(),
+                    by: format!("its event {} exists (see `hysteron status`)", name.as_str()),
+                },
+                other => TransportError::iceoryx(format!("create event {}", name.as_str()), other),
+            })
         } else {
-            builder
-                .open()
-                .map_err(|e| anyhow!("cannot open event {}: {e:?}", name.as_str()))
+            builder.open().map_err(|e| match e {
+                EventOpenError::DoesNotExist => TransportError::NotRunning {
+                    group: self.group.clone(),
+                    service: name.as_str().to_string(),
+                },
+                other => TransportError::iceoryx(format!("open event {}", name.as_str()), other),
+            })
+        }
+    }
+
+    /// Remove by force the services `suffixes` of this group (`pattern`: their messaging
+    /// pattern); returns how many existed.
+    ///
+    /// # Safety
+    /// No process of the group may be alive: nobody may use these services.
+    unsafe fn force_remove(&self, suffixes: &[&str], pattern: MessagingPattern) -> usize {
+        let mut removed = 0;
+        for suffix in suffixes {
+            if let Ok(name) = service_name(&self.group, suffix) {
+                // SAFETY: the caller guarantees that no process of the group is alive.
+                if unsafe { self.node.force_remove_service(&name, pattern) }.unwrap_or(false) {
+                    removed += 1;
+                }
+            }
+        }
+        removed
+    }
+
+    /// Remove the swap services of this group left by a killed run; returns how many existed.
+    /// Call only when no process of the group is alive (after [`cleanup_group`] succeeded,
+    /// which removes them too).
+    pub fn remove_stale_swap_services(&self) -> usize {
+        // SAFETY: the caller's contract, as documented.
+        unsafe {
+            self.force_remove(
+                &[SwapMsg::SERVICE, StateChunk::SERVICE, Exchange::SERVICE],
+                MessagingPattern::PublishSubscribe,
+            )
         }
     }
 }
@@ -380,7 +628,7 @@ pub fn list_nodes() -> Result<Vec<NodeEntry>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| anyhow!("cannot list iceoryx2 nodes: {e:?}"))?;
+    .map_err(|e| TransportError::iceoryx("list iceoryx2 nodes", e))?;
     Ok(out)
 }
 
@@ -405,22 +653,35 @@ pub struct CleanupReport {
     pub services_removed: usize,
 }
 
-/// Remove what dead processes of `group` left behind, so a group killed with SIGKILL starts
-/// again at once: first the dead nodes (iceoryx2 issue #601), then — only when no process of
-/// the group is alive — every service of the group, whose static config could otherwise be
-/// incompatible with this binary (#1584). Fails when the group is running.
-pub fn cleanup_group(group: &str) -> Result<CleanupReport> {
+/// What a pass over the nodes of one group found.
+struct GroupNodes {
+    /// Live nodes: `role (pid N)`.
+    alive: Vec<String>,
+    /// Dead nodes whose stale resources were removed.
+    dead_removed: usize,
+    /// iceoryx2's errors for dead nodes that could not be removed.
+    failures: Vec<String>,
+}
+
+/// List the nodes of `group`, removing the stale resources of its dead ones (each within
+/// `timeout`): a SIGKILLed process leaves them behind
+/// (<https://github.com/eclipse-iceoryx/iceoryx2/issues/601>).
+fn sweep_group(group: &str, timeout: Duration) -> Result<GroupNodes> {
     quiet_iceoryx();
-    let mut report = CleanupReport::default();
-    let mut alive = Vec::new();
-    let mut failures = Vec::new();
+    let mut found = GroupNodes {
+        alive: Vec::new(),
+        dead_removed: 0,
+        failures: Vec::new(),
+    };
     Node::<Svc>::list(Config::global_config(), |state| {
         match state {
             NodeState::Alive(v) => {
                 if let Some(d) = v.details() {
                     if let Some((g, role, _)) = parse_node_name(d.name().as_str()) {
                         if g == group {
-                            alive.push(format!("{role} (pid {})", d.process_id().value()));
+                            found
+                                .alive
+                                .push(format!("{role} (pid {})", d.process_id().value()));
                         }
                     }
                 }
@@ -432,9 +693,9 @@ pub fn cleanup_group(group: &str) -> Result<CleanupReport> {
                     .and_then(|d| parse_node_name(d.name().as_str()))
                     .is_some_and(|(g, _, _)| g == group);
                 if ours {
-                    match v.blocking_remove_stale_resources(Duration::from_secs(2)) {
-                        Ok(()) => report.dead_nodes_removed += 1,
-                        Err(e) => failures.push(format!("{e:?}")),
+                    match v.blocking_remove_stale_resources(timeout) {
+                        Ok(()) => found.dead_removed += 1,
+                        Err(e) => found.failures.push(format!("{e:?}")),
                     }
                 }
             }
@@ -442,51 +703,48 @@ pub fn cleanup_group(group: &str) -> Result<CleanupReport> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| anyhow!("cannot list iceoryx2 nodes: {e:?}"))?;
-    if !alive.is_empty() {
-        bail!(
-            "group {group:?} is already running: {} — stop it (Ctrl-C in its terminal, or kill \
-             those pids) or choose another name with --set group.name=…",
-            alive.join(", ")
-        );
+    .map_err(|e| TransportError::iceoryx("list iceoryx2 nodes", e))?;
+    Ok(found)
+}
+
+/// Remove the resources of dead nodes of `group` while the group runs (a swap candidate that
+/// crashed leaves its ports behind until this runs). Returns how many were removed; failures
+/// are left for the next [`cleanup_group`].
+pub fn remove_dead_nodes(group: &str, timeout: Duration) -> usize {
+    sweep_group(group, timeout).map_or(0, |f| f.dead_removed)
+}
+
+/// Remove what dead processes of `group` left behind, so a group killed with SIGKILL starts
+/// again at once: first the dead nodes
+/// (<https://github.com/eclipse-iceoryx/iceoryx2/issues/601>), then — only when no process of
+/// the group is alive — every service of the group's catalogue, whose static config could
+/// otherwise be incompatible with this binary
+/// (<https://github.com/eclipse-iceoryx/iceoryx2/issues/1584>). Fails with
+/// [`TransportError::AlreadyRunning`] when a process of the group is alive.
+pub fn cleanup_group(group: &str) -> Result<CleanupReport> {
+    let found = sweep_group(group, Duration::from_secs(2))?;
+    if !found.alive.is_empty() {
+        return Err(TransportError::AlreadyRunning {
+            group: group.to_string(),
+            by: found.alive.join(", "),
+        });
     }
-    if !failures.is_empty() {
-        bail!(
-            "could not remove stale iceoryx2 resources of dead nodes of group {group:?}: {} \
-             (another user's files in /dev/shm? remove them or run as that user)",
-            failures.join("; ")
-        );
+    if !found.failures.is_empty() {
+        return Err(TransportError::StaleResources {
+            group: group.to_string(),
+            detail: found.failures.join("; "),
+        });
     }
-    // No process of the group is alive: its services are ours to remove.
-    let probe =
-        Endpoint::new(group, Role::Launcher, 0).context("cannot create a node for the clean-up")?;
-    for suffix in PUBSUB_SERVICES {
-        let name = service_name(group, suffix)?;
-        // SAFETY: no process of this group is alive (checked above), so nobody uses it.
-        if unsafe {
-            probe
-                .node
-                .force_remove_service(&name, MessagingPattern::PublishSubscribe)
-        }
-        .unwrap_or(false)
-        {
-            report.services_removed += 1;
-        }
-    }
-    for suffix in events::ALL {
-        let name = service_name(group, suffix)?;
-        // SAFETY: as above.
-        if unsafe {
-            probe
-                .node
-                .force_remove_service(&name, MessagingPattern::Event)
-        }
-        .unwrap_or(false)
-        {
-            report.services_removed += 1;
-        }
-    }
-    Ok(report)
+    let probe = Endpoint::new(group, Role::Launcher, 0)?;
+    // SAFETY: no process of this group is alive (checked above), so nobody uses its services.
+    let services_removed = unsafe {
+        probe.force_remove(&PUBSUB_SERVICES, MessagingPattern::PublishSubscribe)
+            + probe.force_remove(&events::ALL, MessagingPattern::Event)
+    };
+    Ok(CleanupReport {
+        dead_nodes_removed: found.dead_removed,
+        services_removed,
+    })
 }
 
 /// Quieten iceoryx2's own logger: our errors say what went wrong in our terms.
@@ -525,6 +783,32 @@ mod tests {
             Role::Estimator,
         ] {
             assert_eq!(Role::parse(r.as_str()), Some(r));
+        }
+    }
+
+    #[test]
+    fn the_catalogue_holds_every_sample_service_once() {
+        let mut all = PUBSUB_SERVICES.to_vec();
+        for s in [
+            SensorSample::SERVICE,
+            ActuatorCommand::SERVICE,
+            ParameterUpdate::SERVICE,
+            TraceRow::SERVICE,
+            Control::SERVICE,
+            SwapMsg::SERVICE,
+            StateChunk::SERVICE,
+            Exchange::SERVICE,
+        ] {
+            assert!(shape(s).is_some(), "{s} has no shape");
+        }
+        all.sort_unstable();
+        all.dedup();
+        assert_eq!(all.len(), PUBSUB_SERVICES.len(), "a suffix appears twice");
+        for e in events::ALL {
+            assert!(
+                !PUBSUB_SERVICES.contains(&e),
+                "{e} is both an event and a pub/sub"
+            );
         }
     }
 }

@@ -804,11 +804,11 @@ mod tests {
         all.sort_unstable();
         all.dedup();
         assert_eq!(all.len(), PUBSUB_SERVICES.len(), "a suffix appears twice");
-        for e in events::ALL {
-            assert!(
-                !PUBSUB_SERVICES.contains(&e),
-                "{e} is both an event and a pub/sub"
-            );
-        }
+        // Events share the pub/sub names (`sensor` announces a `sensor` sample); iceoryx2
+        // keeps the two messaging patterns apart, so only uniqueness within each matters.
+        let mut ev = events::ALL.to_vec();
+        ev.sort_unstable();
+        ev.dedup();
+        assert_eq!(ev.len(), events::ALL.len(), "an event appears twice");
     }
 }

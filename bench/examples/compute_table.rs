@@ -2,7 +2,7 @@
 //! `cargo run --release -p bench --example compute_table -- configs/l1_cos.toml 20000 [FILTER]`
 //! (FILTER: only the variants whose name contains it — handy under `perf record`)
 //! (pinned on core 1, SCHED_FIFO when permitted; no plant load on the other core — use
-//! `hysteron bench` for the full conditions).
+//! `hysteron bench` for the full conditions: the plant load on the other core).
 
 use bench::compute::{time_variant, variants, ComputeRun};
 

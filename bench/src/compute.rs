@@ -36,7 +36,7 @@ use crate::rt;
 use hysteron_base::clock::{now_ns, sleep_until};
 use hysteron_base::rt::sched_other;
 
-/// Quadrature points per axis of the two sizes.
+/// Quadrature points per axis of the two model sizes the bench times (8×8 and 32×32).
 pub const QUADRATURE_POINTS: [usize; 2] = [8, 32];
 
 /// In-well spread β of the thermal variant when neither the controller's model nor the plant's
@@ -94,7 +94,7 @@ fn describe(cfg: &ControllerConfig) -> (String, String, String) {
     }
 }
 
-/// The variants (8×8 and 32×32; relaxation-free and thermal; exact — Newton for the
+/// The timed variants (8×8 and 32×32; relaxation-free and thermal; exact — Newton for the
 /// thermal kernel, which has no exact inverse — and the seed's step inverse), the same for the
 /// semi-analytic boundary kernel (8 and 32 coercive nodes), each an L1 law built from `base`
 /// with only the inverse filter's model and method changed, then the controller exactly as

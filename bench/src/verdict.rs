@@ -1,4 +1,4 @@
-//! The verdict of issue 7 at one rate: pass when
+//! The bench's verdict at one rate: pass when
 //!   compute p99.9 + loop IPC p99.9 < period / 2
 //! and the loop's miss rate is at most twice the baseline timer's overrun rate, with a small
 //! absolute allowance because counts under 10 are noise (a Poisson count of 3 has a standard

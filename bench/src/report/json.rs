@@ -1,4 +1,5 @@
-//! `bench.json`: the keys issue 7 names (never renamed; more may be added beside them).
+//! `bench.json`: a stable set of keys (never renamed, so older results stay comparable; more
+//! may be added beside them).
 //! Every latency is in microseconds.
 
 use serde_json::{json, Map, Value};

@@ -28,7 +28,7 @@ fn f(x: f64) -> String {
     }
 }
 
-/// The compute targets (reported, never asserted): p99.9 in µs.
+/// The compute targets per variant (reported, never asserted): p99.9 in µs.
 pub fn compute_target_us(c: &ComputeResult) -> Option<f64> {
     match (c.quadrature.as_str(), c.kernel.as_str(), c.inverse.as_str()) {
         ("32x32", "relaxation_free", "exact") => Some(5.0),

@@ -1,4 +1,4 @@
-//! The reports of a bench run: `bench.json` (the keys, never renamed), `bench.md`
+//! The reports of a bench run: `bench.json` (stable keys, never renamed), `bench.md`
 //! (tables), PNG plots (a latency histogram with a log count axis and a percentile plot, per
 //! rate and for the compute step), and one `.hgrm` file per distribution.
 //!

@@ -272,9 +272,9 @@ sample! {
     pub struct Control {
         /// See [`control_kind`].
         pub kind: u32,
-        /// Reserved for the live swap (issue 8): controller instance to accept.
-        pub controller_id: u32,
-        /// Reserved for the live swap: sequence at which `controller_id` takes over.
+        /// Explicit padding so the layout has no implicit holes.
+        pub reserved: u32,
+        /// RECORDED: the recorder has every row below this sequence; 0 otherwise.
         pub at_seq: u64,
     }
 }
@@ -417,7 +417,7 @@ impl Control {
         Self {
             layout: Self::LAYOUT_HASH,
             kind,
-            controller_id: 0,
+            reserved: 0,
             at_seq: 0,
         }
     }
@@ -484,5 +484,16 @@ mod tests {
         // Every field is 8 bytes or a pair of u32s, so size is the sum of the fields.
         assert_eq!(core::mem::size_of::<SensorSample>() % 8, 0);
         assert_eq!(core::mem::size_of::<TraceRow>(), 8 * 15 + 4 * 4);
+        assert_eq!(core::mem::size_of::<Control>(), 8 + 4 + 4 + 8);
+    }
+
+    #[test]
+    fn control_carries_no_controller_id() {
+        // The launcher tells the plant only START, STOP and RECORDED(at_seq); which
+        // controller's command is applied is the swap protocol's business (its own samples).
+        assert_eq!(
+            Control::LAYOUT_DESCRIPTOR,
+            "Control{layout:u64;kind:u32;reserved:u32;at_seq:u64;}"
+        );
     }
 }

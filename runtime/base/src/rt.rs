@@ -154,6 +154,25 @@ mod tests {
     }
 
     #[test]
+    fn apply_sets_a_timer_slack_of_one_ns() {
+        std::thread::spawn(|| {
+            apply(
+                "test",
+                &RtRequest {
+                    core: None,
+                    fifo_priority: 0,
+                    mlockall: false,
+                },
+            );
+            // SAFETY: PR_GET_TIMERSLACK only reads the calling thread's slack.
+            let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK) };
+            assert_eq!(slack, 1);
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
     fn fifo_reports_what_the_kernel_did() {
         // Run on a helper thread so that the test runner's thread keeps its policy.
         std::thread::spawn(|| {

@@ -1,6 +1,8 @@
-//! iceoryx2 plumbing for one group: service names under `hysteron/<group>/`, QoS sized for
-//! two controllers at once (the live swap), layout attributes checked at connect, stale
-//! resource clean-up and the list of running groups.
+//! iceoryx2 plumbing for one group: service names under `hysteron/<group>/`, one catalogue of
+//! every service of a group (the swap's included) with its shape, sized for two controllers at
+//! once (the live swap), layout attributes checked at connect, stale resource clean-up over
+//! the whole catalogue, the list of running groups, and [`TransportError`], whose variants tell
+//! the failures apart.
 //!
 //! ```no_run
 //! use hysteron_base::transport::{Endpoint, Qos, Role};

@@ -74,6 +74,9 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
             ));
         }
     }
+    // A SCHED_OTHER thread's timers may fire up to its slack late (50 µs by default); the
+    // absolute sleep and the wait's `ppoll` must end on their deadline with or without FIFO.
+    set_timer_slack_ns(1);
     if !out.warnings.is_empty() && !WARNED.swap(true, Ordering::Relaxed) {
         eprintln!("hysteron {role}: warning: {}", out.warnings.join("; "));
     }
@@ -90,6 +93,13 @@ pub fn monotonic_ns() -> u64 {
     // SAFETY: valid out-pointer; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Set the calling thread's timer slack (how late the kernel may fire its timers to batch
+/// wake-ups; SCHED_FIFO threads have none). Inherited by threads and processes it starts.
+pub fn set_timer_slack_ns(ns: u64) {
+    // SAFETY: PR_SET_TIMERSLACK takes a plain integer argument for the calling thread.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns.max(1) as libc::c_ulong) };
 }
 
 /// Pin the calling thread to `core`; false when refused or the core does not exist.
@@ -141,6 +151,38 @@ mod tests {
             },
         );
         assert_eq!(got, RtOutcome::default());
+    }
+
+    #[test]
+    fn apply_sets_a_timer_slack_of_one_ns() {
+        std::thread::spawn(|| {
+            apply(
+                "test",
+                &RtRequest {
+                    core: None,
+                    fifo_priority: 0,
+                    mlockall: false,
+                },
+            );
+            // SAFETY: PR_GET_TIMERSLACK only reads the calling thread's slack.
+            let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK) };
+            assert_eq!(slack, 1);
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn fifo_reports_what_the_kernel_did() {
+        // Run on a helper thread so that the test runner's thread keeps its policy.
+        std::thread::spawn(|| {
+            let took = try_sched_fifo(80);
+            assert_eq!(took, current_policy_is_fifo());
+            sched_other();
+            assert!(!current_policy_is_fifo());
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

@@ -458,7 +458,7 @@ pub struct Measurement {
 }
 
 /// What the plant counted, for the run summary.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PlantCounters {
     pub periods: u64,
     pub valid_commands: u64,

@@ -5,22 +5,26 @@
 //! The launcher never sits in the loop: the plant publishes one trace row per period and the
 //! launcher drains them into `trace.csv` at normal priority, with a two-second buffer.
 
-use crate::config::group::{Mode, Policy, RestartPolicy};
+use crate::config::group::{GroupConfig, Mode, Policy, RestartPolicy};
 use crate::config::{self, Loaded, RunConfig};
 use crate::estimation::ParameterRecorder;
-use crate::node::report_path;
-use crate::record::Recorder;
-use crate::samples::{control_kind, Control, ParameterUpdate, Sample, TraceRow};
+use crate::process::{describe, log_block, signal, spawn_node, NodeSpawn};
+use crate::record::{RecordStats, Recorder};
+use crate::samples::{
+    control_kind, ActuatorCommand, Control, ParameterUpdate, Sample, SensorSample, TraceRow,
+};
 use crate::signals;
-use crate::summary::{self, NodeSummary, RestartRecord, RunInfo};
-use crate::transport::{self, events, Endpoint, Event, PubSub, Qos, Role};
+use crate::summary::{self, NodeReports, NodeSummary, RestartRecord, RunInfo, Summary};
+use crate::swap::supervisor::Supervisor;
+use crate::transport::{self, events, Endpoint, Event, PubSub, Qos, Role, Svc};
 use crate::util;
-use anyhow::{anyhow, bail, Context, Result};
-use std::fs::File;
-use std::io::Write;
-use std::os::unix::process::CommandExt;
+use anyhow::{bail, Context, Result};
+use iceoryx2::port::{
+    listener::Listener, notifier::Notifier, publisher::Publisher, subscriber::Subscriber,
+};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, ExitStatus};
 use std::time::{Duration, Instant};
 
 /// Options of `hysteron up`.
@@ -58,6 +62,7 @@ impl Outcome {
     }
 }
 
+/// One node process the launcher supervises (the latest instance of its role).
 struct NodeProc {
     role: Role,
     instance: u32,
@@ -86,94 +91,157 @@ impl NodeProc {
 
     fn signal(&mut self, sig: i32) {
         if self.alive() {
-            // SAFETY: signalling our own child by pid.
-            unsafe { libc::kill(self.child.id() as i32, sig) };
+            signal(&self.child, sig);
         }
     }
-}
 
-fn log_tail(path: &Path, lines: usize) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let all: Vec<&str> = text.lines().collect();
-    let from = all.len().saturating_sub(lines);
-    let tail = all[from..].join("\n    ");
-    if tail.is_empty() {
-        "(no output)".into()
-    } else {
-        format!("\n    {tail}")
+    /// The process is now `child` (a restart or a confirmed swap).
+    fn replace(&mut self, child: Child, instance: u32, log: PathBuf) -> Child {
+        self.pids.push(child.id());
+        self.instance = instance;
+        self.log = log;
+        self.exited = None;
+        std::mem::replace(&mut self.child, child)
     }
 }
 
-fn describe(st: &ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (st.code(), st.signal()) {
-        (Some(c), _) => format!("exit code {c}"),
-        (None, Some(s)) => format!("killed by signal {s}"),
-        _ => "unknown status".into(),
-    }
-}
-
-fn spawn(role: Role, instance: u32, cfg_path: &Path, out: &Path) -> Result<(Child, PathBuf)> {
-    let exe = std::env::current_exe().context("cannot find the hysteron executable")?;
-    let logs = out.join("logs");
-    std::fs::create_dir_all(&logs)?;
-    let log = logs.join(format!("{}-{instance}.log", role.as_str()));
-    let file = File::create(&log)?;
-    let mut cmd = Command::new(exe);
-    cmd.arg("node")
-        .arg(role.as_str())
-        .arg("--config")
-        .arg(cfg_path)
-        .arg("--out")
-        .arg(out)
-        .arg("--instance")
-        .arg(instance.to_string())
-        .stdin(Stdio::null())
-        .stdout(file.try_clone()?)
-        .stderr(file)
-        // Own process group: a Ctrl-C at the terminal reaches the launcher only, which then
-        // stops the nodes in order.
-        .process_group(0);
-    // SAFETY: prctl is async-signal-safe; it makes the node get SIGTERM if the launcher dies.
-    unsafe {
-        cmd.pre_exec(|| {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-            Ok(())
-        });
-    }
-    let child = cmd
-        .spawn()
-        .with_context(|| format!("cannot start the {} node", role.as_str()))?;
-    Ok((child, log))
-}
-
-/// The services of a group, created by the launcher (the nodes open them).
-struct Services {
-    _sensor: PubSub<crate::samples::SensorSample>,
-    _command: PubSub<crate::samples::ActuatorCommand>,
-    _params: PubSub<crate::samples::ParameterUpdate>,
-    trace: PubSub<TraceRow>,
-    control: PubSub<Control>,
-    _events: Vec<Event>,
-    ready: Event,
-    control_ev: Event,
-}
-
-fn create_services(ep: &Endpoint, qos: &Qos) -> Result<Services> {
-    let mut evs = Vec::new();
-    for name in [events::SENSOR, events::COMMAND, events::PARAMETERS] {
-        evs.push(ep.event(name, true)?);
-    }
-    Ok(Services {
-        _sensor: ep.pubsub(qos, true)?,
-        _command: ep.pubsub(qos, true)?,
-        _params: ep.pubsub(qos, true)?,
-        trace: ep.pubsub(qos, true)?,
-        control: ep.pubsub(qos, true)?,
-        _events: evs,
-        ready: ep.event(events::READY, true)?,
-        control_ev: ep.event(events::CONTROL, true)?,
+fn spawn(role: Role, instance: u32, config: &Path, out: &Path) -> Result<(Child, PathBuf)> {
+    spawn_node(&NodeSpawn {
+        role: role.as_str(),
+        instance,
+        config,
+        out,
+        env: &[],
     })
+}
+
+/// The services of a group, created by the launcher (the nodes open them), and the launcher's
+/// own ports on them.
+struct Ports {
+    _sensor: PubSub<SensorSample>,
+    _command: PubSub<ActuatorCommand>,
+    _params: PubSub<ParameterUpdate>,
+    _trace: PubSub<TraceRow>,
+    _control: PubSub<Control>,
+    _events: Vec<Event>,
+    trace: Subscriber<Svc, TraceRow, ()>,
+    params: Subscriber<Svc, ParameterUpdate, ()>,
+    control: Publisher<Svc, Control, ()>,
+    control_ev: Notifier<Svc>,
+    ready: Listener<Svc>,
+}
+
+impl Ports {
+    fn create(ep: &Endpoint, qos: &Qos) -> Result<Ports> {
+        let mut evs = Vec::new();
+        for name in [
+            events::SENSOR,
+            events::COMMAND,
+            events::PARAMETERS,
+            events::READY,
+            events::CONTROL,
+        ] {
+            evs.push(ep.event(name, true)?);
+        }
+        let trace_svc = ep.pubsub::<TraceRow>(qos, true)?;
+        let params_svc = ep.pubsub::<ParameterUpdate>(qos, true)?;
+        let control_svc = ep.pubsub::<Control>(qos, true)?;
+        Ok(Ports {
+            trace: trace_svc
+                .subscriber_builder()
+                .buffer_size(qos.trace_buffer)
+                .create()
+                .context("trace subscriber")?,
+            // The estimator's updates, for parameters.csv (see `estimation`).
+            params: params_svc
+                .subscriber_builder()
+                .buffer_size(transport::PARAMETER_RECORD_BUFFER)
+                .create()
+                .context("parameter subscriber")?,
+            control: control_svc
+                .publisher_builder()
+                .create()
+                .context("control publisher")?,
+            control_ev: evs[4]
+                .notifier_builder()
+                .create()
+                .context("control notifier")?,
+            ready: evs[3]
+                .listener_builder()
+                .create()
+                .context("ready listener")?,
+            _sensor: ep.pubsub(qos, true)?,
+            _command: ep.pubsub(qos, true)?,
+            _params: params_svc,
+            _trace: trace_svc,
+            _control: control_svc,
+            _events: evs,
+        })
+    }
+
+    /// Tell the nodes `kind` (best effort: a node that is gone does not need it).
+    fn send(&self, c: Control) {
+        let _ = self.control.send_copy(c);
+        let _ = self.control_ev.notify();
+    }
+
+    fn send_stop(&self) {
+        self.send(Control::new(control_kind::STOP));
+    }
+
+    /// Every trace row waiting → the recorder; returns how many.
+    fn drain_trace(&self, rec: &mut Recorder) -> Result<usize> {
+        let mut n = 0;
+        while let Some(row) = self.trace.receive().context("trace receive")? {
+            if !row.layout_ok() {
+                bail!("trace row with a foreign layout: rebuild every node from one binary");
+            }
+            rec.push(&row)?;
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// Every estimator update waiting → parameters.csv (none: keep the queue empty).
+    fn drain_parameters(&self, rec: Option<&mut ParameterRecorder>) -> Result<()> {
+        let Some(rec) = rec else {
+            while let Ok(Some(_)) = self.params.receive() {}
+            return Ok(());
+        };
+        while let Some(p) = self.params.receive().context("parameter receive")? {
+            rec.push(&p)?;
+        }
+        Ok(())
+    }
+}
+
+/// The run folder with the resolved config the nodes read.
+struct RunFolder {
+    out: PathBuf,
+    config: PathBuf,
+    started_unix: u64,
+    wall: Instant,
+}
+
+impl RunFolder {
+    fn prepare(loaded: &Loaded, opts: &UpOptions) -> Result<RunFolder> {
+        let out = opts
+            .out
+            .clone()
+            .unwrap_or_else(|| default_out(&loaded.config));
+        std::fs::create_dir_all(&out)
+            .with_context(|| format!("cannot create the run folder {}", out.display()))?;
+        let out = out.canonicalize()?;
+        let config = out.join("config.toml");
+        std::fs::write(&config, &loaded.resolved_text)
+            .with_context(|| format!("cannot write {}", config.display()))?;
+        Ok(RunFolder {
+            out,
+            config,
+            started_unix: util::unix_now(),
+            wall: Instant::now(),
+        })
+    }
 }
 
 fn default_out(cfg: &RunConfig) -> PathBuf {
@@ -184,39 +252,52 @@ fn default_out(cfg: &RunConfig) -> PathBuf {
     ))
 }
 
+/// The launcher's progress bar: drawn only when stdout is a terminal, with the misses and
+/// restarts in its message.
 struct Progress {
-    enabled: bool,
+    bar: Option<ProgressBar>,
     last: Instant,
     total: u64,
     rate: f64,
 }
 
 impl Progress {
+    fn new(total: u64, rate: f64) -> Progress {
+        let bar = util::stdout_is_tty().then(|| {
+            let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stdout());
+            bar.set_style(
+                ProgressStyle::with_template("[{bar:30}] {percent:>3}%  {msg}")
+                    .expect("a valid template")
+                    .progress_chars("#>."),
+            );
+            bar
+        });
+        Progress {
+            bar,
+            last: Instant::now(),
+            total,
+            rate,
+        }
+    }
+
+    /// At most every 100 ms unless `force`.
     fn draw(&mut self, rows: u64, misses: u64, restarts: u32, force: bool) {
-        if !self.enabled || (!force && self.last.elapsed() < Duration::from_millis(100)) {
+        let Some(bar) = &self.bar else { return };
+        if !force && self.last.elapsed() < Duration::from_millis(100) {
             return;
         }
         self.last = Instant::now();
-        let frac = if self.total == 0 {
-            1.0
-        } else {
-            (rows as f64 / self.total as f64).min(1.0)
-        };
-        let width = 30;
-        let filled = (frac * width as f64) as usize;
-        let bar: String = "#".repeat(filled) + &".".repeat(width - filled);
-        print!(
-            "\r[{bar}] {:>5.1}%  {:.1}/{:.1} s  misses {misses}  restarts {restarts} ",
-            frac * 100.0,
+        bar.set_position(rows.min(self.total));
+        bar.set_message(format!(
+            "{:.1}/{:.1} s  misses {misses}  restarts {restarts}",
             rows as f64 / self.rate,
             self.total as f64 / self.rate
-        );
-        let _ = std::io::stdout().flush();
+        ));
     }
 
-    fn finish(&mut self) {
-        if self.enabled {
-            println!();
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
         }
     }
 }
@@ -245,78 +326,85 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     let g = &cfg.group;
     signals::install();
     transport::quiet_iceoryx();
-    let out = opts.out.clone().unwrap_or_else(|| default_out(cfg));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create the run folder {}", out.display()))?;
-    let out = out.canonicalize()?;
-    let cfg_path = out.join("config.toml");
-    std::fs::write(&cfg_path, &loaded.resolved_text)?;
-    let started_unix = util::unix_now();
-    let wall = Instant::now();
-
+    let run = RunFolder::prepare(loaded, opts)?;
     let cleanup = transport::cleanup_group(&g.name)?;
     let ep = Endpoint::new(&g.name, Role::Launcher, 0)?;
-    let qos = g.qos();
-    let svc = create_services(&ep, &qos)?;
-    // Live swap (issue 8): requests, scheduled swaps, candidate processes.
-    let mut swaps = crate::swap::supervisor::Supervisor::new(&ep, loaded, &cfg_path, &out)?;
-    let trace_sub = svc
-        .trace
-        .subscriber_builder()
-        .buffer_size(qos.trace_buffer)
-        .create()
-        .map_err(|e| anyhow!("trace subscriber: {e:?}"))?;
-    // The estimator's updates, for parameters.csv (see `estimation`).
-    let params_sub = svc
-        ._params
-        .subscriber_builder()
-        .buffer_size(transport::PARAMETER_RECORD_BUFFER)
-        .create()
-        .map_err(|e| anyhow!("parameter subscriber: {e:?}"))?;
-    let control_pub = svc
-        .control
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow!("control publisher: {e:?}"))?;
-    let control_ev = svc
-        .control_ev
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow!("control notifier: {e:?}"))?;
-    let ready = svc
-        .ready
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow!("ready listener: {e:?}"))?;
-
-    let mut roles = vec![
-        (Role::Plant, g.restart.plant),
-        (Role::Controller, g.restart.controller),
-    ];
-    if cfg.estimator_enabled() {
-        roles.push((Role::Estimator, g.restart.estimator));
+    let ports = Ports::create(&ep, &g.qos())?;
+    // Live swaps: requests, scheduled swaps, candidate processes.
+    let mut swaps = Supervisor::new(&ep, loaded, &run.config, &run.out)?;
+    let mut nodes = start_nodes(cfg, &run)?;
+    if let Err(why) = wait_ready(&mut nodes, &ports, g) {
+        ports.send_stop();
+        stop_all(&mut nodes, &ports, None);
+        bail!("{why}");
     }
-    let mut nodes: Vec<NodeProc> = Vec::new();
-    for (role, policy) in &roles {
-        let (child, log) = spawn(*role, 1, &cfg_path, &out)?;
+    let mut sinks = Sinks::create(cfg, &run.out)?;
+    ports
+        .control
+        .send_copy(Control::new(control_kind::START))
+        .context("control send")?;
+    let _ = ports.control_ev.notify();
+
+    let mut progress = Progress::new(g.cycles(), g.rate_hz);
+    let mut sup = Supervision {
+        g,
+        run: &run,
+        ports: &ports,
+        nodes: &mut nodes,
+        swaps: &mut swaps,
+        sinks: &mut sinks,
+        restarts: Vec::new(),
+    };
+    let outcome = sup.record_loop(&mut progress)?;
+    let restarts = std::mem::take(&mut sup.restarts);
+    let stats = stop(&mut nodes, &ports, sinks, &mut swaps, &mut progress)?;
+
+    let info = RunInfo {
+        out: run.out.clone(),
+        started_utc: util::utc_iso(run.started_unix),
+        wall_s: run.wall.elapsed().as_secs_f64(),
+        outcome: outcome.label(),
+        stale_nodes_removed: cleanup.dead_nodes_removed,
+        stale_services_removed: cleanup.services_removed,
+    };
+    write_outputs(cfg, &info, &stats, &nodes, &restarts, &swaps)?;
+    Ok(UpResult {
+        out: run.out,
+        outcome,
+    })
+}
+
+/// Start the plant, the controller and (when enabled) the estimator, instance 1 each.
+fn start_nodes(cfg: &RunConfig, run: &RunFolder) -> Result<Vec<NodeProc>> {
+    let r = &cfg.group.restart;
+    let mut roles = vec![(Role::Plant, r.plant), (Role::Controller, r.controller)];
+    if cfg.estimator_enabled() {
+        roles.push((Role::Estimator, r.estimator));
+    }
+    let mut nodes = Vec::new();
+    for (role, policy) in roles {
+        let (child, log) = spawn(role, 1, &run.config, &run.out)?;
         nodes.push(NodeProc {
-            role: *role,
+            role,
             instance: 1,
             pids: vec![child.id()],
             child,
             log,
             restarts: 0,
-            policy: *policy,
+            policy,
             exited: None,
         });
     }
+    Ok(nodes)
+}
 
-    // Wait until every node has its ports.
+/// Wait until every node has its ports (its READY event); `Err(why)` when one exits, the
+/// run is interrupted or `group.connect_timeout_s` passes first.
+fn wait_ready(nodes: &mut [NodeProc], ports: &Ports, g: &GroupConfig) -> Result<(), String> {
     let mut connected = vec![false; nodes.len()];
     let deadline = Instant::now() + Duration::from_secs_f64(g.connect_timeout_s);
-    let mut start_error = None;
     while connected.iter().any(|c| !c) {
-        let _ = ready.timed_wait(
+        let _ = ports.ready.timed_wait(
             |ev| {
                 let id = ev.id.as_value();
                 for (i, n) in nodes.iter().enumerate() {
@@ -329,17 +417,15 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         );
         if let Some(n) = nodes.iter_mut().find_map(|n| (!n.alive()).then_some(n)) {
             let st = n.exited.map(|s| describe(&s)).unwrap_or_default();
-            start_error = Some(format!(
+            return Err(format!(
                 "the {} node exited during start-up ({st}); its log {}:{}",
                 n.role.as_str(),
                 n.log.display(),
-                log_tail(&n.log, 12)
+                log_block(&n.log, 12)
             ));
-            break;
         }
         if signals::stop_requested() {
-            start_error = Some("interrupted during start-up".into());
-            break;
+            return Err("interrupted during start-up".into());
         }
         if Instant::now() > deadline {
             let missing: Vec<String> = nodes
@@ -351,164 +437,210 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
                         "{} (log {}:{})",
                         n.role.as_str(),
                         n.log.display(),
-                        log_tail(&n.log, 6)
+                        log_block(&n.log, 6)
                     )
                 })
                 .collect();
-            start_error = Some(format!(
+            return Err(format!(
                 "not every node connected within {} s (group.connect_timeout_s): {}",
                 g.connect_timeout_s,
                 missing.join("; ")
             ));
-            break;
         }
     }
-    let send_stop = || {
-        let _ = control_pub.send_copy(Control::new(control_kind::STOP));
-        let _ = control_ev.notify();
-    };
-    if let Some(why) = start_error {
-        send_stop();
-        stop_all(&mut nodes, &trace_sub, None, &send_stop);
-        bail!("{why}");
+    Ok(())
+}
+
+/// Where the recorded rows go: trace.csv, and parameters.csv with an estimator.
+struct Sinks {
+    trace: Recorder,
+    params: Option<ParameterRecorder>,
+}
+
+impl Sinks {
+    fn create(cfg: &RunConfig, out: &Path) -> Result<Sinks> {
+        let path = out.join("trace.csv");
+        let trace = Recorder::create(&path, cfg.group.mode != Mode::Lockstep)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        let params = match cfg.estimator_model().filter(|_| cfg.estimator_enabled()) {
+            Some(m) => Some(ParameterRecorder::create(
+                &out.join(crate::estimation::PARAMETERS_FILE),
+                m.galerkin_len(),
+            )?),
+            None => None,
+        };
+        Ok(Sinks { trace, params })
     }
+}
 
-    let rec_path = out.join("trace.csv");
-    let lockstep = g.mode == Mode::Lockstep;
-    let mut recorder = Recorder::create(&rec_path, !lockstep)?;
-    let mut params_rec = match cfg.estimator_model().filter(|_| cfg.estimator_enabled()) {
-        Some(m) => Some(ParameterRecorder::create(
-            &out.join(crate::estimation::PARAMETERS_FILE),
-            m.galerkin_len(),
-        )?),
-        None => None,
-    };
-    control_pub
-        .send_copy(Control::new(control_kind::START))
-        .map_err(|e| anyhow!("control send: {e:?}"))?;
-    let _ = control_ev.notify();
+/// The launcher's loop while the group runs: record, acknowledge, supervise.
+struct Supervision<'a> {
+    g: &'a GroupConfig,
+    run: &'a RunFolder,
+    ports: &'a Ports,
+    nodes: &'a mut Vec<NodeProc>,
+    swaps: &'a mut Supervisor,
+    sinks: &'a mut Sinks,
+    restarts: Vec<RestartRecord>,
+}
 
-    let mut progress = Progress {
-        enabled: util::stdout_is_tty(),
-        last: Instant::now(),
-        total: g.cycles(),
-        rate: g.rate_hz,
-    };
-    let mut restarts: Vec<RestartRecord> = Vec::new();
-    let mut outcome = None;
-    let mut stop_sent = false;
-    while outcome.is_none() {
-        if drain(&trace_sub, &mut recorder)? > 0 && lockstep {
-            let mut c = Control::new(control_kind::RECORDED);
-            c.at_seq = recorder.seq_end();
-            let _ = control_pub.send_copy(c);
-            let _ = control_ev.notify();
-        }
-        drain_parameters(&params_sub, params_rec.as_mut())?;
-        if recorder.saw_last() && !stop_sent {
-            // Every row is here: the plant may release its shared memory and exit.
-            send_stop();
-            stop_sent = true;
-        }
-        let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
-        progress.draw(recorder.rows(), recorder.misses(), total_restarts, false);
-        if signals::stop_requested() {
-            outcome = Some(Outcome::Interrupted);
-            break;
-        }
-        if let Some(ctrl) = nodes.iter_mut().find(|n| n.role == Role::Controller) {
-            let alive = ctrl.alive();
-            if let Some(p) = swaps.poll(recorder.seq_end(), ctrl.instance, alive) {
-                // Confirmed: the swapped-in process is the controller now; stop the old one.
-                let old = std::mem::replace(&mut ctrl.child, p.child);
-                ctrl.pids.push(ctrl.child.id());
-                ctrl.instance = p.instance;
-                ctrl.log = p.log;
-                ctrl.exited = None;
-                swaps.retire(old);
+impl Supervision<'_> {
+    /// Every 2 ms: drain the trace (lockstep: acknowledge what is recorded) and the
+    /// estimator's updates, stop the plant once its last row is in, draw the progress,
+    /// advance the swaps and restart failed nodes per policy — until the plant ends, a node
+    /// fails beyond its policy or a signal asks to stop.
+    fn record_loop(&mut self, progress: &mut Progress) -> Result<Outcome> {
+        let lockstep = self.g.mode == Mode::Lockstep;
+        let mut stop_sent = false;
+        loop {
+            let rec = &mut self.sinks.trace;
+            if self.ports.drain_trace(rec)? > 0 && lockstep {
+                let mut c = Control::new(control_kind::RECORDED);
+                c.at_seq = rec.seq_end();
+                self.ports.send(c);
             }
+            self.ports.drain_parameters(self.sinks.params.as_mut())?;
+            if rec.saw_last() && !stop_sent {
+                // Every row is here: the plant may release its shared memory and exit.
+                self.ports.send_stop();
+                stop_sent = true;
+            }
+            progress.draw(rec.rows(), rec.misses(), total_restarts(self.nodes), false);
+            if signals::stop_requested() {
+                return Ok(Outcome::Interrupted);
+            }
+            self.advance_swaps();
+            if let Some(outcome) = self.supervise()? {
+                return Ok(outcome);
+            }
+            std::thread::sleep(Duration::from_millis(2));
         }
-        for n in nodes.iter_mut() {
+    }
+
+    /// Let the swap supervisor act; a confirmed swap makes its process the controller.
+    fn advance_swaps(&mut self) {
+        let seq_end = self.sinks.trace.seq_end();
+        let Some(ctrl) = self.nodes.iter_mut().find(|n| n.role == Role::Controller) else {
+            return;
+        };
+        let alive = ctrl.alive();
+        if let Some(p) = self.swaps.poll(seq_end, ctrl.instance, alive) {
+            // Confirmed: the swapped-in process is the controller now; stop the old one.
+            let old = ctrl.replace(p.child, p.instance, p.log);
+            self.swaps.retire(old);
+        }
+    }
+
+    /// Look at every node that ended: the plant's end is the run's; a controller or estimator
+    /// that failed is restarted per its policy, or the run fails.
+    fn supervise(&mut self) -> Result<Option<Outcome>> {
+        let at_seq = self.sinks.trace.seq_end();
+        for i in 0..self.nodes.len() {
+            let n = &mut self.nodes[i];
             if n.alive() {
                 continue;
             }
             let st = n.exited.expect("exited");
             if n.role == Role::Plant {
-                outcome = Some(if st.success() {
+                return Ok(Some(if st.success() {
                     Outcome::Complete
                 } else {
                     Outcome::Failed(format!(
                         "the plant node ended with {} (log {}:{})",
                         describe(&st),
                         n.log.display(),
-                        log_tail(&n.log, 8)
+                        log_block(&n.log, 8)
                     ))
-                });
-                break;
+                }));
             }
             // A controller or estimator ends by itself (exit 0) only after the last sample;
             // any other end before the plant's is a failure.
             if st.success() {
                 continue;
             }
-            let at_seq = recorder.seq_end();
             if n.policy.policy == Policy::OnFailure && n.restarts < n.policy.max {
-                let (instance, node_cfg) = if n.role == Role::Controller {
-                    // Never an instance a swap candidate has; a swapped-in controller restarts as itself.
-                    (
-                        swaps.next_instance(n.instance),
-                        swaps.config_for_controller(&cfg_path),
-                    )
-                } else {
-                    (n.instance + 1, cfg_path.as_path())
-                };
-                let (child, log) = spawn(n.role, instance, node_cfg, &out)?;
-                restarts.push(RestartRecord {
-                    node: n.role.as_str().to_string(),
-                    old_instance: n.instance,
-                    new_instance: instance,
-                    old_pid: n.child.id(),
-                    new_pid: child.id(),
-                    at_seq,
-                    at_s: at_seq as f64 / g.rate_hz,
-                    reason: describe(&st),
-                });
-                n.pids.push(child.id());
-                n.child = child;
-                n.instance = instance;
-                n.log = log;
-                n.restarts += 1;
-                n.exited = None;
+                self.restart(i, st, at_seq)?;
             } else {
-                outcome = Some(Outcome::Failed(format!(
+                return Ok(Some(Outcome::Failed(format!(
                     "the {} node ended with {} at seq {at_seq} and its restart policy ({:?}, max {}) allows no restart (log {}:{})",
                     n.role.as_str(),
                     describe(&st),
                     n.policy.policy,
                     n.policy.max,
                     n.log.display(),
-                    log_tail(&n.log, 8)
-                )));
-                break;
+                    log_block(&n.log, 8)
+                ))));
             }
         }
-        if outcome.is_none() {
-            std::thread::sleep(Duration::from_millis(2));
-        }
+        Ok(None)
     }
-    let outcome = outcome.expect("loop ends with an outcome");
-    stop_all(&mut nodes, &trace_sub, Some(&mut recorder), &send_stop);
+
+    /// Start a new instance of node `i`, which ended with `st`, and record the restart.
+    fn restart(&mut self, i: usize, st: ExitStatus, at_seq: u64) -> Result<()> {
+        let n = &self.nodes[i];
+        let (instance, node_cfg) = if n.role == Role::Controller {
+            // Never an instance a swap candidate has; a swapped-in controller restarts as itself.
+            (
+                self.swaps.next_instance(n.instance),
+                self.swaps.config_for_controller(&self.run.config),
+            )
+        } else {
+            (n.instance + 1, self.run.config.as_path())
+        };
+        let (child, log) = spawn(n.role, instance, node_cfg, &self.run.out)?;
+        let n = &mut self.nodes[i];
+        self.restarts.push(RestartRecord {
+            node: n.role.as_str().to_string(),
+            old_instance: n.instance,
+            new_instance: instance,
+            old_pid: n.child.id(),
+            new_pid: child.id(),
+            at_seq,
+            at_s: at_seq as f64 / self.g.rate_hz,
+            reason: describe(&st),
+        });
+        // The ended instance: already reaped by `alive`, so this returns at once.
+        let _ = n.replace(child, instance, log).wait();
+        n.restarts += 1;
+        Ok(())
+    }
+}
+
+fn total_restarts(nodes: &[NodeProc]) -> u32 {
+    nodes.iter().map(|n| n.restarts).sum()
+}
+
+/// Stop the nodes in order, flush the record, end the swaps; returns the recording's counts.
+fn stop(
+    nodes: &mut [NodeProc],
+    ports: &Ports,
+    mut sinks: Sinks,
+    swaps: &mut Supervisor,
+    progress: &mut Progress,
+) -> Result<RecordStats> {
+    stop_all(nodes, ports, Some(&mut sinks.trace));
     // A stopped publisher's undelivered updates stay receivable.
-    drain_parameters(&params_sub, params_rec.as_mut())?;
-    if let Some(p) = params_rec {
+    ports.drain_parameters(sinks.params.as_mut())?;
+    if let Some(p) = sinks.params {
         p.finish()?;
     }
     swaps.shutdown();
-    let total_restarts: u32 = nodes.iter().map(|n| n.restarts).sum();
-    progress.draw(recorder.rows(), recorder.misses(), total_restarts, true);
+    let rec = &sinks.trace;
+    progress.draw(rec.rows(), rec.misses(), total_restarts(nodes), true);
     progress.finish();
-    let stats = recorder.finish()?;
+    Ok(sinks.trace.finish()?)
+}
 
+/// summary.json, report.md with its plots, the console summary, and once each the real-time
+/// set-up the nodes asked for and did not get.
+fn write_outputs(
+    cfg: &RunConfig,
+    info: &RunInfo,
+    stats: &RecordStats,
+    nodes: &[NodeProc],
+    restarts: &[RestartRecord],
+    swaps: &Supervisor,
+) -> Result<()> {
     let node_summaries: Vec<NodeSummary> = nodes
         .iter()
         .map(|n| NodeSummary {
@@ -516,84 +648,38 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             pid: *n.pids.last().expect("spawned"),
             pids: n.pids.clone(),
             restarts: n.restarts,
-            report: read_report(&out, n.role, n.instance),
+            report: NodeReports::read(&info.out, n.role, n.instance),
         })
         .collect();
-    let info = RunInfo {
-        out: out.clone(),
-        started_utc: util::utc_iso(started_unix),
-        wall_s: wall.elapsed().as_secs_f64(),
-        outcome: outcome.label(),
-        stale_nodes_removed: cleanup.dead_nodes_removed,
-        stale_services_removed: cleanup.services_removed,
-    };
-    let mut summary = summary::write(cfg, &info, &stats, &node_summaries, &restarts)?;
-    swaps.attach(&out, &mut summary)?;
+    let swap_records = swaps.summary_records(&info.out)?;
+    let summary = Summary::build(cfg, info, stats, node_summaries, restarts, swap_records)?;
+    summary.write(&info.out)?;
     if cfg.record.plots {
-        summary::write_report(cfg, &out, &summary, &stats, &restarts)?;
+        summary::write_report(cfg, &info.out, &summary, stats)?;
     }
     summary::print(&summary);
-    // The nodes' real-time set-up went to their logs; say once here what was not granted.
-    let mut warned = std::collections::BTreeSet::new();
-    for n in &node_summaries {
-        let warnings = n
-            .report
-            .as_ref()
-            .and_then(|r| r["rt"]["warnings"].as_array().cloned());
-        for w in warnings.unwrap_or_default() {
-            if let Some(w) = w.as_str() {
-                if warned.insert(w.to_string()) {
-                    eprintln!("hysteron: warning: {} node: {w}", n.name);
-                }
-            }
-        }
-    }
-    Ok(UpResult { out, outcome })
-}
-
-fn read_report(out: &Path, role: Role, instance: u32) -> Option<serde_json::Value> {
-    let text = std::fs::read_to_string(report_path(out, role.as_str(), instance)).ok()?;
-    serde_json::from_str(&text).ok()
-}
-
-fn drain(
-    sub: &iceoryx2::port::subscriber::Subscriber<transport::Svc, TraceRow, ()>,
-    rec: &mut Recorder,
-) -> Result<usize> {
-    let mut n = 0;
-    while let Some(row) = sub.receive().map_err(|e| anyhow!("trace receive: {e:?}"))? {
-        if !row.layout_ok() {
-            bail!("trace row with a foreign layout: rebuild every node from one binary");
-        }
-        rec.push(&row)?;
-        n += 1;
-    }
-    Ok(n)
-}
-
-fn drain_parameters(
-    sub: &iceoryx2::port::subscriber::Subscriber<transport::Svc, ParameterUpdate, ()>,
-    rec: Option<&mut ParameterRecorder>,
-) -> Result<()> {
-    let Some(rec) = rec else {
-        // no estimator: keep the queue empty
-        while let Ok(Some(_)) = sub.receive() {}
-        return Ok(());
-    };
-    while let Some(p) = sub
-        .receive()
-        .map_err(|e| anyhow!("parameter receive: {e:?}"))?
-    {
-        rec.push(&p)?;
-    }
+    warn_rt(&summary);
     Ok(())
 }
 
-fn wait_exit(n: &mut NodeProc, timeout: Duration, sub: &TraceSub, rec: &mut Option<&mut Recorder>) {
+/// The nodes' real-time set-up went to their logs; say once here what was not granted.
+fn warn_rt(summary: &Summary) {
+    let mut warned = std::collections::BTreeSet::new();
+    for n in &summary.nodes {
+        let Some(report) = &n.report else { continue };
+        for w in &report.rt().warnings {
+            if warned.insert(w.clone()) {
+                eprintln!("hysteron: warning: {} node: {w}", n.name);
+            }
+        }
+    }
+}
+
+fn wait_exit(n: &mut NodeProc, timeout: Duration, ports: &Ports, rec: &mut Option<&mut Recorder>) {
     let until = Instant::now() + timeout;
     while n.alive() && Instant::now() < until {
         if let Some(r) = rec.as_deref_mut() {
-            let _ = drain(sub, r);
+            let _ = ports.drain_trace(r);
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -604,37 +690,30 @@ fn wait_exit(n: &mut NodeProc, timeout: Duration, sub: &TraceSub, rec: &mut Opti
     }
 }
 
-type TraceSub = iceoryx2::port::subscriber::Subscriber<transport::Svc, TraceRow, ()>;
-
 /// Stop in order: the plant first — it ends its period, publishes the row flagged LAST and
 /// waits; once the recorder has that row the plant is told STOP and exits — then the rest.
-fn stop_all(
-    nodes: &mut [NodeProc],
-    sub: &TraceSub,
-    mut rec: Option<&mut Recorder>,
-    send_stop: &dyn Fn(),
-) {
+fn stop_all(nodes: &mut [NodeProc], ports: &Ports, mut rec: Option<&mut Recorder>) {
     for n in nodes.iter_mut().filter(|n| n.role == Role::Plant) {
         n.signal(libc::SIGTERM);
         let until = Instant::now() + Duration::from_secs(3);
         while let Some(r) = rec.as_deref_mut() {
-            let _ = drain(sub, r);
+            let _ = ports.drain_trace(r);
             if r.saw_last() || !n.alive() || Instant::now() > until {
                 break;
             }
             std::thread::sleep(Duration::from_millis(2));
         }
-        send_stop();
-        wait_exit(n, Duration::from_secs(3), sub, &mut rec);
+        ports.send_stop();
+        wait_exit(n, Duration::from_secs(3), ports, &mut rec);
     }
     if let Some(r) = rec.as_deref_mut() {
-        let _ = drain(sub, r);
+        let _ = ports.drain_trace(r);
     }
     for n in nodes.iter_mut().filter(|n| n.role != Role::Plant) {
         n.signal(libc::SIGTERM);
     }
     for n in nodes.iter_mut().filter(|n| n.role != Role::Plant) {
-        wait_exit(n, Duration::from_secs(3), sub, &mut rec);
+        wait_exit(n, Duration::from_secs(3), ports, &mut rec);
     }
 }
 

@@ -17,6 +17,7 @@ pub mod bench_cmd;
 pub mod estimation;
 pub mod launcher;
 pub mod model_cmd;
+pub mod process;
 pub mod record;
 pub mod report;
 pub mod summary;

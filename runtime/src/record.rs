@@ -21,12 +21,12 @@
 
 use crate::samples::{trace_flags, TraceRow};
 use hdrhistogram::Histogram;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
-/// The columns of `trace.csv`, in order (the minimum first; never rename).
+/// The columns of `trace.csv`, in order (never renamed; new ones go at the end).
 pub const COLUMNS: &str = "seq,t,r,ym,y,ydot,u_d,v,u,sigma,controller_id,latency_us,missed,safe_state,compute_us,wake_late_us,parameter_version,flags";
 
 /// Counts and distributions of one recording.
@@ -188,8 +188,8 @@ impl Recorder {
     }
 }
 
-/// Percentiles of a latency histogram, µs (the keys).
-#[derive(Debug, Clone, Serialize, PartialEq)]
+/// Percentiles of a latency histogram, µs (summary.json's keys; never renamed).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Percentiles {
     /// Number of values.
     pub count: u64,

@@ -1,18 +1,68 @@
-//! `summary.json` (the issue's keys, never renamed; more may be added) and `report.md` with
-//! its plots, both computed from the written `trace.csv` so they always agree with it.
+//! `summary.json` and `report.md` with its plots, both computed from the written `trace.csv`
+//! so they always agree with it.
+//!
+//! [`Summary`] is the file: its field names are the file's keys, kept as they are (keys may be
+//! added, never renamed). It is written through `serde_json::Value`, so the keys come out in
+//! the same (sorted) order as ever. The node reports inside it are read back as the types the
+//! nodes wrote ([`NodeReports`]): a renamed counter is a compile error here, not a `null` in
+//! the file.
 
 use crate::config::group::Mode;
 use crate::config::RunConfig;
 use crate::estimation;
+use crate::node::controller::ControllerNodeCounters;
+use crate::node::estimator::EstimatorNodeCounters;
+use crate::node::plant::PlantNodeCounters;
+use crate::node::{report_path, NodeReport};
 use crate::record::{read_trace, ErrorStats, Percentiles, RecordStats};
 use crate::report::{plot_histogram, plot_lines_marked};
+use crate::rt::RtOutcome;
+use crate::swap::record::SwapRecord;
+use crate::transport::Role;
 use anyhow::{Context, Result};
-use serde::Serialize;
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// A node's own report (`nodes/<role>-<instance>.json`), as the node wrote it.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum NodeReports {
+    /// The plant's.
+    Plant(NodeReport<PlantNodeCounters>),
+    /// A controller's.
+    Controller(NodeReport<ControllerNodeCounters>),
+    /// The estimator's.
+    Estimator(NodeReport<EstimatorNodeCounters>),
+}
+
+impl NodeReports {
+    /// Read the report of `role`'s `instance` from the run folder: `None` when the node wrote
+    /// none (it was killed); a report that does not parse as its role's type is said on stderr.
+    pub fn read(out: &Path, role: Role, instance: u32) -> Option<Self> {
+        let path = report_path(out, role.as_str(), instance);
+        let text = std::fs::read_to_string(&path).ok()?;
+        let parsed = match role {
+            Role::Plant => serde_json::from_str(&text).map(NodeReports::Plant),
+            Role::Estimator => serde_json::from_str(&text).map(NodeReports::Estimator),
+            _ => serde_json::from_str(&text).map(NodeReports::Controller),
+        };
+        parsed
+            .map_err(|e| eprintln!("hysteron: warning: {} does not parse: {e}", path.display()))
+            .ok()
+    }
+
+    /// What the node's real-time set-up achieved.
+    pub fn rt(&self) -> &RtOutcome {
+        match self {
+            NodeReports::Plant(r) => &r.rt,
+            NodeReports::Controller(r) => &r.rt,
+            NodeReports::Estimator(r) => &r.rt,
+        }
+    }
+}
+
 /// One node in the summary.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct NodeSummary {
     /// Role.
     pub name: String,
@@ -23,11 +73,11 @@ pub struct NodeSummary {
     /// Restarts.
     pub restarts: u32,
     /// The node's own report (counters, real-time set-up), if it wrote one.
-    pub report: Option<Value>,
+    pub report: Option<NodeReports>,
 }
 
 /// One restart, as recorded by the supervisor.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RestartRecord {
     /// Role.
     pub node: String,
@@ -45,6 +95,178 @@ pub struct RestartRecord {
     pub at_s: f64,
     /// Exit status of the ended instance.
     pub reason: String,
+}
+
+/// `summary.json`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Summary {
+    /// `group.name`.
+    pub group: String,
+    /// Controller kind.
+    pub controller: String,
+    /// `realtime` | `lockstep`.
+    pub mode: String,
+    /// `group.rate_hz`.
+    pub rate_hz: f64,
+    /// Rows recorded.
+    pub cycles: u64,
+    /// `cycles` in plant time, s.
+    pub duration_s: f64,
+    /// `group.duration_s`.
+    pub configured_duration_s: f64,
+    /// `complete` | `interrupted` | `failed: why`.
+    pub outcome: String,
+    /// Every node, with its report.
+    pub nodes: Vec<NodeSummary>,
+    /// y − ym.
+    pub tracking: Tracking,
+    /// u − u_d.
+    pub inversion_error: InversionError,
+    /// Deadline misses and what caused them.
+    pub deadline: Deadline,
+    /// Wall-clock distributions.
+    pub latency_us: Latency,
+    /// Trace rows published and recorded.
+    pub samples: Samples,
+    /// Periods in safe state.
+    pub safe_state: SafeState,
+    /// Estimator coefficient versions the plant saw take effect.
+    pub parameters: Parameters,
+    /// From `parameters.csv`; `null` without an estimator.
+    pub estimator: Option<EstimatorSummary>,
+    /// Restarts by the supervisor.
+    pub restarts: Vec<RestartRecord>,
+    /// Live and scheduled controller swaps.
+    pub swaps: Vec<SwapRecord>,
+    /// What the start-up clean-up removed.
+    pub stale_cleanup: StaleCleanup,
+    /// Start, UTC ISO-8601.
+    pub started_utc: String,
+    /// Wall-clock length of `up`, s.
+    pub wall_s: f64,
+    /// Run folder.
+    pub out_dir: String,
+}
+
+/// `tracking`: y − ym over the run (`null` values: no finite error).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Tracking {
+    /// RMS.
+    pub rmse: Option<f64>,
+    /// Largest |e|.
+    pub max_abs: Option<f64>,
+    /// RMS over the last quarter of the rows.
+    pub rmse_last_quarter: Option<f64>,
+    /// `y - ym`.
+    pub of: String,
+}
+
+/// `inversion_error`: u − u_d.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct InversionError {
+    /// RMS.
+    pub rmse: Option<f64>,
+    /// Largest |e|.
+    pub max_abs: Option<f64>,
+    /// RMS over the first tenth (by sequence).
+    pub rmse_first_tenth: Option<f64>,
+    /// RMS over the last tenth (by sequence).
+    pub rmse_last_tenth: Option<f64>,
+    /// `u - u_d`.
+    pub of: String,
+    /// `plant.u_measurable`.
+    pub u_measured: bool,
+}
+
+/// `deadline`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Deadline {
+    /// Period, µs.
+    pub period_us: f64,
+    /// Rows with the miss flag.
+    pub misses: u64,
+    /// misses / rows.
+    pub miss_rate: f64,
+    /// Plant wake-ups more than a period late.
+    pub overruns: u64,
+    /// Commands after their period.
+    pub late_commands: u64,
+    /// Commands rejected.
+    pub invalid_commands: u64,
+}
+
+/// `latency_us`: percentiles, µs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Latency {
+    /// Sample → command at the plant.
+    pub sensor_to_command: Percentiles,
+    /// Controller compute.
+    pub controller_compute: Percentiles,
+    /// The plant's timer wake-up lateness (the baseline).
+    pub timer_wake_late: Percentiles,
+    /// Realtime: the figures are wall-clock; lockstep: they are not part of the trace.
+    pub wall_clock: bool,
+}
+
+/// `samples`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Samples {
+    /// Trace rows the plant published.
+    pub published: u64,
+    /// Rows recorded.
+    pub recorded: u64,
+    /// published − recorded.
+    pub lost: u64,
+    /// Sequences never received.
+    pub gaps: u64,
+}
+
+/// `safe_state`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SafeState {
+    /// Rows in safe state.
+    pub periods: u64,
+}
+
+/// `parameters`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Parameters {
+    /// Rows where new coefficients took effect.
+    pub versions_applied: u64,
+}
+
+/// `estimator`: the updates in `parameters.csv` and the a-priori prediction error.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EstimatorSummary {
+    /// Coefficient publications.
+    pub updates: u64,
+    /// RMS over the first tenth of the run.
+    pub prediction_error_rms_first_tenth: Option<f64>,
+    /// RMS over the last tenth.
+    pub prediction_error_rms_last_tenth: Option<f64>,
+    /// RMS over the run.
+    pub prediction_error_rms: Option<f64>,
+    /// Samples with a prediction error.
+    pub prediction_error_samples: u64,
+    /// Θ̂ of the last publication.
+    pub coefficients_final: Vec<f64>,
+    /// Its version.
+    pub version_final: u64,
+    /// The estimator node's `samples_missed` (null: no report).
+    pub samples_missed: Option<u64>,
+    /// What the error is.
+    pub of: String,
+    /// `parameters.csv`.
+    pub file: String,
+}
+
+/// `stale_cleanup`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StaleCleanup {
+    /// Dead nodes removed at start.
+    pub dead_nodes_removed: usize,
+    /// Services removed at start.
+    pub services_removed: usize,
 }
 
 /// Run-level facts the launcher knows.
@@ -78,7 +300,7 @@ struct TraceStats {
 fn analyze(path: &Path, rows: u64) -> Result<TraceStats> {
     let mut s = TraceStats::default();
     let quarter_from = rows - rows / 4;
-    // the tenths of issue 6, by sequence as the estimator's prediction-error tenths
+    // tenths by sequence, split as the estimator's prediction-error tenths are
     let tenth = (rows / 10).max(1);
     let mut i = 0u64;
     read_trace(path, |r| {
@@ -100,148 +322,204 @@ fn analyze(path: &Path, rows: u64) -> Result<TraceStats> {
     Ok(s)
 }
 
-fn num(x: f64) -> Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        Value::Null
-    }
+/// A figure, `None` (`null` in the file, `–` in the report) when it is not finite.
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
 }
 
-fn node_counter(nodes: &[NodeSummary], name: &str, key: &str) -> Option<u64> {
-    nodes
-        .iter()
-        .find(|n| n.name == name)?
-        .report
-        .as_ref()?
-        .get("counters")?
-        .get(key)?
-        .as_u64()
+fn node_report<'a>(nodes: &'a [NodeSummary], name: &str) -> Option<&'a NodeReports> {
+    nodes.iter().find(|n| n.name == name)?.report.as_ref()
 }
 
-/// The `estimator` block (issue 6's keys; null without an estimator), from `parameters.csv`.
+/// The `estimator` block (`None` without an estimator), from `parameters.csv`.
 fn estimator_block(
     cfg: &RunConfig,
     out: &Path,
     cycles: u64,
     nodes: &[NodeSummary],
-) -> Result<Value> {
+) -> Result<Option<EstimatorSummary>> {
     let path = out.join(estimation::PARAMETERS_FILE);
     if !cfg.estimator_enabled() || !path.exists() {
-        return Ok(Value::Null);
+        return Ok(None);
     }
     let rows = estimation::read_parameters(&path)?;
     let tenths = estimation::ErrorTenths::of(&rows, cycles);
     let published: Vec<&estimation::ParameterRow> =
         rows.iter().filter(|r| !r.coefficients.is_empty()).collect();
-    let opt = |x: Option<f64>| x.map_or(Value::Null, num);
-    Ok(json!({
-        "updates": published.len(),
-        "prediction_error_rms_first_tenth": opt(tenths.first_rms),
-        "prediction_error_rms_last_tenth": opt(tenths.last_rms),
-        "prediction_error_rms": opt(tenths.all_rms),
-        "prediction_error_samples": tenths.samples,
-        "coefficients_final": published.last().map(|r| r.coefficients.clone()).unwrap_or_default(),
-        "version_final": published.last().map_or(0, |r| r.version),
-        "samples_missed": node_counter(nodes, "estimator", "samples_missed"),
-        "of": "û - u (a priori, eq. (6.7))",
-        "file": estimation::PARAMETERS_FILE,
+    let samples_missed = match node_report(nodes, "estimator") {
+        Some(NodeReports::Estimator(r)) => Some(r.counters.samples_missed),
+        _ => None,
+    };
+    Ok(Some(EstimatorSummary {
+        updates: published.len() as u64,
+        prediction_error_rms_first_tenth: tenths.first_rms.and_then(finite),
+        prediction_error_rms_last_tenth: tenths.last_rms.and_then(finite),
+        prediction_error_rms: tenths.all_rms.and_then(finite),
+        prediction_error_samples: tenths.samples,
+        coefficients_final: published
+            .last()
+            .map(|r| r.coefficients.clone())
+            .unwrap_or_default(),
+        version_final: published.last().map_or(0, |r| r.version),
+        samples_missed,
+        of: "û - u (a priori, eq. (6.7))".into(),
+        file: estimation::PARAMETERS_FILE.into(),
     }))
 }
 
-/// Build and write `summary.json`; returns it.
-pub fn write(
-    cfg: &RunConfig,
-    info: &RunInfo,
-    stats: &RecordStats,
-    nodes: &[NodeSummary],
-    restarts: &[RestartRecord],
-) -> Result<Value> {
-    let g = &cfg.group;
-    let trace = analyze(&info.out.join("trace.csv"), stats.rows)?;
-    let published = node_counter(nodes, "plant", "trace_published").unwrap_or(stats.seq_end);
-    let recorded = stats.rows;
-    let period_us = 1e6 / g.rate_hz;
-    let miss_rate = if recorded == 0 {
-        0.0
-    } else {
-        stats.misses as f64 / recorded as f64
-    };
-    let lat = |h| serde_json::to_value(Percentiles::of(h)).expect("serializable");
-    let estimator = estimator_block(cfg, &info.out, recorded, nodes)?;
-    let realtime = g.mode == Mode::Realtime;
-    let v = json!({
-        "group": g.name,
-        "controller": cfg.controller.kind.name(),
-        "mode": g.mode.name(),
-        "rate_hz": g.rate_hz,
-        "cycles": recorded,
-        "duration_s": recorded as f64 / g.rate_hz,
-        "configured_duration_s": g.duration_s,
-        "outcome": info.outcome,
-        "nodes": nodes,
-        "tracking": {
-            "rmse": num(trace.tracking.rmse()),
-            "max_abs": num(trace.tracking.max_abs()),
-            "rmse_last_quarter": num(trace.tracking_last_quarter.rmse()),
-            "of": "y - ym",
-        },
-        "inversion_error": {
-            "rmse": num(trace.inversion.rmse()),
-            "max_abs": num(trace.inversion.max_abs()),
-            "rmse_first_tenth": num(trace.inversion_first_tenth.rmse()),
-            "rmse_last_tenth": num(trace.inversion_last_tenth.rmse()),
-            "of": "u - u_d",
-            "u_measured": cfg.plant.u_measurable,
-        },
-        "deadline": {
-            "period_us": period_us,
-            "misses": stats.misses,
-            "miss_rate": miss_rate,
-            "overruns": stats.overruns,
-            "late_commands": stats.late_commands,
-            "invalid_commands": stats.invalid_commands,
-        },
-        "latency_us": {
-            "sensor_to_command": lat(&stats.latency),
-            "controller_compute": lat(&stats.compute),
-            "timer_wake_late": lat(&stats.wake_late),
-            "wall_clock": realtime,
-        },
-        "samples": {
-            "published": published,
-            "recorded": recorded,
-            "lost": published.saturating_sub(recorded),
-            "gaps": stats.gaps,
-        },
-        "safe_state": { "periods": stats.safe_state_rows },
-        "parameters": { "versions_applied": stats.parameter_updates },
-        "estimator": estimator,
-        "restarts": restarts,
-        "stale_cleanup": {
-            "dead_nodes_removed": info.stale_nodes_removed,
-            "services_removed": info.stale_services_removed,
-        },
-        "started_utc": info.started_utc,
-        "wall_s": info.wall_s,
-        "out_dir": info.out.display().to_string(),
-    });
-    let path = info.out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&v)?)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(v)
+impl Summary {
+    /// The summary of a finished run, from its trace.csv and parameters.csv.
+    pub fn build(
+        cfg: &RunConfig,
+        info: &RunInfo,
+        stats: &RecordStats,
+        nodes: Vec<NodeSummary>,
+        restarts: &[RestartRecord],
+        swaps: Vec<SwapRecord>,
+    ) -> Result<Summary> {
+        let g = &cfg.group;
+        let trace = analyze(&info.out.join("trace.csv"), stats.rows)?;
+        let published = match node_report(&nodes, "plant") {
+            Some(NodeReports::Plant(r)) => r.counters.trace_published,
+            _ => stats.seq_end,
+        };
+        let recorded = stats.rows;
+        let miss_rate = if recorded == 0 {
+            0.0
+        } else {
+            stats.misses as f64 / recorded as f64
+        };
+        let estimator = estimator_block(cfg, &info.out, recorded, &nodes)?;
+        Ok(Summary {
+            group: g.name.clone(),
+            controller: cfg.controller.kind.name().into(),
+            mode: g.mode.name().into(),
+            rate_hz: g.rate_hz,
+            cycles: recorded,
+            duration_s: recorded as f64 / g.rate_hz,
+            configured_duration_s: g.duration_s,
+            outcome: info.outcome.clone(),
+            nodes,
+            tracking: Tracking {
+                rmse: finite(trace.tracking.rmse()),
+                max_abs: finite(trace.tracking.max_abs()),
+                rmse_last_quarter: finite(trace.tracking_last_quarter.rmse()),
+                of: "y - ym".into(),
+            },
+            inversion_error: InversionError {
+                rmse: finite(trace.inversion.rmse()),
+                max_abs: finite(trace.inversion.max_abs()),
+                rmse_first_tenth: finite(trace.inversion_first_tenth.rmse()),
+                rmse_last_tenth: finite(trace.inversion_last_tenth.rmse()),
+                of: "u - u_d".into(),
+                u_measured: cfg.plant.u_measurable,
+            },
+            deadline: Deadline {
+                period_us: 1e6 / g.rate_hz,
+                misses: stats.misses,
+                miss_rate,
+                overruns: stats.overruns,
+                late_commands: stats.late_commands,
+                invalid_commands: stats.invalid_commands,
+            },
+            latency_us: Latency {
+                sensor_to_command: Percentiles::of(&stats.latency),
+                controller_compute: Percentiles::of(&stats.compute),
+                timer_wake_late: Percentiles::of(&stats.wake_late),
+                wall_clock: g.mode == Mode::Realtime,
+            },
+            samples: Samples {
+                published,
+                recorded,
+                lost: published.saturating_sub(recorded),
+                gaps: stats.gaps,
+            },
+            safe_state: SafeState {
+                periods: stats.safe_state_rows,
+            },
+            parameters: Parameters {
+                versions_applied: stats.parameter_updates,
+            },
+            estimator,
+            restarts: restarts.to_vec(),
+            swaps,
+            stale_cleanup: StaleCleanup {
+                dead_nodes_removed: info.stale_nodes_removed,
+                services_removed: info.stale_services_removed,
+            },
+            started_utc: info.started_utc.clone(),
+            wall_s: info.wall_s,
+            out_dir: info.out.display().to_string(),
+        })
+    }
+
+    /// Write `<out>/summary.json` (keys sorted, as `serde_json::Value` orders them).
+    pub fn write(&self, out: &Path) -> Result<()> {
+        let path = out.join("summary.json");
+        let v = serde_json::to_value(self)?;
+        std::fs::write(&path, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("cannot write {}", path.display()))
+    }
+
+    /// Plant times of the restarts and the switches, for the vertical marks on the plots.
+    pub fn marks(&self) -> Vec<f64> {
+        self.restarts
+            .iter()
+            .map(|r| r.at_s)
+            .chain(crate::swap::record::marks(&self.swaps, self.rate_hz))
+            .collect()
+    }
 }
 
-/// Plots and `report.md`.
-pub fn write_report(
-    cfg: &RunConfig,
-    out: &Path,
-    summary: &Value,
-    stats: &RecordStats,
-    restarts: &[RestartRecord],
-) -> Result<()> {
-    let rows = stats.rows.max(1);
-    let stride = rows.div_ceil(4000).max(1);
+/// A figure of report.md: integers as they are, other numbers to 4 digits, `–` for none.
+trait Cell {
+    fn cell(&self) -> String;
+}
+
+impl Cell for u64 {
+    fn cell(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl Cell for f64 {
+    fn cell(&self) -> String {
+        if (1e-2..1e5).contains(&self.abs()) {
+            format!("{self:.4}")
+        } else {
+            format!("{self:.4e}")
+        }
+    }
+}
+
+impl<T: Cell> Cell for Option<T> {
+    fn cell(&self) -> String {
+        self.as_ref().map_or_else(|| "–".into(), Cell::cell)
+    }
+}
+
+/// The plots of report.md: file and title.
+const PLOTS: [(&str, &str); 6] = [
+    (
+        "tracking.png",
+        "Output y, desired output ym and reference r",
+    ),
+    ("tracking_error.png", "Tracking error y − ym"),
+    (
+        "actuator.png",
+        "Desired actuator output u_d and actuator output u",
+    ),
+    ("field.png", "Applied field v"),
+    ("inversion_error.png", "Inversion error u − u_d"),
+    ("latency.png", "Sensor → command latency"),
+];
+
+/// Named series of one plot.
+type Lines<'a> = Vec<(&'a str, &'a [f64])>;
+
+/// The trace plots (the first five of [`PLOTS`]), decimated to at most 4000 points.
+fn write_trace_plots(out: &Path, rows: u64, marks: &[f64]) -> Result<()> {
+    let stride = rows.max(1).div_ceil(4000).max(1);
     let mut s = crate::report::Series::default();
     let mut err = Vec::new();
     let mut inv = Vec::new();
@@ -260,193 +538,103 @@ pub fn write_report(
         }
         i += 1;
     })?;
-    let marks: Vec<f64> = restarts
-        .iter()
-        .map(|r| r.at_s)
-        .chain(crate::swap::record::marks(summary))
-        .collect();
-    let plots = [
-        (
-            "tracking.png",
-            "Output y, desired output ym and reference r",
-        ),
-        ("tracking_error.png", "Tracking error y − ym"),
-        (
-            "actuator.png",
-            "Desired actuator output u_d and actuator output u",
-        ),
-        ("field.png", "Applied field v"),
-        ("inversion_error.png", "Inversion error u − u_d"),
-        ("latency.png", "Sensor → command latency"),
+    // (y label, lines) of each plot
+    let series: [(&str, Lines); 5] = [
+        ("", vec![("y", &s.y), ("ym", &s.ym), ("r", &s.r)]),
+        ("", vec![("y − ym", &err)]),
+        ("", vec![("u_d", &s.u_d), ("u", &s.u)]),
+        ("V/m", vec![("v", &s.v)]),
+        ("", vec![("u − u_d", &inv)]),
     ];
-    plot_lines_marked(
-        &out.join(plots[0].0),
-        plots[0].1,
-        "t (s)",
-        "",
-        &s.t,
-        &[("y", &s.y), ("ym", &s.ym), ("r", &s.r)],
-        &marks,
-    )?;
-    plot_lines_marked(
-        &out.join(plots[1].0),
-        plots[1].1,
-        "t (s)",
-        "",
-        &s.t,
-        &[("y − ym", &err)],
-        &marks,
-    )?;
-    plot_lines_marked(
-        &out.join(plots[2].0),
-        plots[2].1,
-        "t (s)",
-        "",
-        &s.t,
-        &[("u_d", &s.u_d), ("u", &s.u)],
-        &marks,
-    )?;
-    plot_lines_marked(
-        &out.join(plots[3].0),
-        plots[3].1,
-        "t (s)",
-        "V/m",
-        &s.t,
-        &[("v", &s.v)],
-        &marks,
-    )?;
-    plot_lines_marked(
-        &out.join(plots[4].0),
-        plots[4].1,
-        "t (s)",
-        "",
-        &s.t,
-        &[("u − u_d", &inv)],
-        &marks,
-    )?;
-    plot_histogram(&out.join(plots[5].0), plots[5].1, &stats.latency)?;
-    let estimator_plots = estimation::write_plots(out, cfg.group.rate_hz, &marks)?;
+    for ((file, title), (ylabel, lines)) in PLOTS.iter().zip(&series) {
+        plot_lines_marked(&out.join(file), title, "t (s)", ylabel, &s.t, lines, marks)?;
+    }
+    Ok(())
+}
 
-    let f = |p: &[&str]| {
-        let mut v = summary;
-        for k in p {
-            v = &v[*k];
-        }
-        match v {
-            Value::Number(n) => {
-                let x = n.as_f64().unwrap_or(0.0);
-                if n.is_u64() {
-                    format!("{}", n)
-                } else if (1e-2..1e5).contains(&x.abs()) {
-                    format!("{x:.4}")
-                } else {
-                    format!("{x:.4e}")
-                }
-            }
-            Value::String(s) => s.clone(),
-            Value::Null => "–".into(),
-            other => other.to_string(),
-        }
-    };
-    let mut md = String::new();
-    md.push_str(&format!(
-        "# hysteron run `{}`\n\n{} controller, {} mode, {} Hz, {} periods ({} s), outcome **{}**.\n\n",
-        f(&["group"]),
-        f(&["controller"]),
-        f(&["mode"]),
-        cfg.group.rate_hz,
-        f(&["cycles"]),
-        f(&["duration_s"]),
-        f(&["outcome"]),
-    ));
-    md.push_str("| figure | value |\n|---|---|\n");
-    for (label, path) in [
-        ("tracking RMSE (y − ym)", &["tracking", "rmse"][..]),
-        ("tracking max abs(y − ym)", &["tracking", "max_abs"]),
-        (
-            "tracking RMSE, last quarter",
-            &["tracking", "rmse_last_quarter"],
-        ),
-        ("inversion RMSE (u − u_d)", &["inversion_error", "rmse"]),
-        (
-            "inversion max abs(u − u_d)",
-            &["inversion_error", "max_abs"],
-        ),
+/// The figure table of report.md.
+fn figures(s: &Summary) -> Vec<(&'static str, String)> {
+    let (t, inv, d) = (&s.tracking, &s.inversion_error, &s.deadline);
+    let (lat, wake) = (
+        &s.latency_us.sensor_to_command,
+        &s.latency_us.timer_wake_late,
+    );
+    let est = s.estimator.as_ref();
+    vec![
+        ("tracking RMSE (y − ym)", t.rmse.cell()),
+        ("tracking max abs(y − ym)", t.max_abs.cell()),
+        ("tracking RMSE, last quarter", t.rmse_last_quarter.cell()),
+        ("inversion RMSE (u − u_d)", inv.rmse.cell()),
+        ("inversion max abs(u − u_d)", inv.max_abs.cell()),
         (
             "deadline misses (no valid command in the window)",
-            &["deadline", "misses"],
+            d.misses.cell(),
         ),
         (
             "timer overruns (plant woke > 1 period late)",
-            &["deadline", "overruns"],
+            d.overruns.cell(),
         ),
-        ("miss rate", &["deadline", "miss_rate"]),
-        (
-            "latency p50 (µs)",
-            &["latency_us", "sensor_to_command", "p50"],
-        ),
-        (
-            "latency p99 (µs)",
-            &["latency_us", "sensor_to_command", "p99"],
-        ),
-        (
-            "latency p99.9 (µs)",
-            &["latency_us", "sensor_to_command", "p999"],
-        ),
-        (
-            "latency p99.99 (µs)",
-            &["latency_us", "sensor_to_command", "p9999"],
-        ),
-        (
-            "latency max (µs)",
-            &["latency_us", "sensor_to_command", "max"],
-        ),
-        (
-            "timer wake-up p50 (µs, baseline)",
-            &["latency_us", "timer_wake_late", "p50"],
-        ),
-        (
-            "timer wake-up p99 (µs, baseline)",
-            &["latency_us", "timer_wake_late", "p99"],
-        ),
-        (
-            "timer wake-up p99.9 (µs, baseline)",
-            &["latency_us", "timer_wake_late", "p999"],
-        ),
-        (
-            "timer wake-up max (µs, baseline)",
-            &["latency_us", "timer_wake_late", "max"],
-        ),
-        ("samples published", &["samples", "published"]),
-        ("samples recorded", &["samples", "recorded"]),
-        ("samples lost", &["samples", "lost"]),
-        ("safe-state periods", &["safe_state", "periods"]),
-        (
-            "inversion RMSE, first tenth",
-            &["inversion_error", "rmse_first_tenth"],
-        ),
-        (
-            "inversion RMSE, last tenth",
-            &["inversion_error", "rmse_last_tenth"],
-        ),
-        ("estimator updates", &["estimator", "updates"]),
+        ("miss rate", d.miss_rate.cell()),
+        ("latency p50 (µs)", lat.p50.cell()),
+        ("latency p99 (µs)", lat.p99.cell()),
+        ("latency p99.9 (µs)", lat.p999.cell()),
+        ("latency p99.99 (µs)", lat.p9999.cell()),
+        ("latency max (µs)", lat.max.cell()),
+        ("timer wake-up p50 (µs, baseline)", wake.p50.cell()),
+        ("timer wake-up p99 (µs, baseline)", wake.p99.cell()),
+        ("timer wake-up p99.9 (µs, baseline)", wake.p999.cell()),
+        ("timer wake-up max (µs, baseline)", wake.max.cell()),
+        ("samples published", s.samples.published.cell()),
+        ("samples recorded", s.samples.recorded.cell()),
+        ("samples lost", s.samples.lost.cell()),
+        ("safe-state periods", s.safe_state.periods.cell()),
+        ("inversion RMSE, first tenth", inv.rmse_first_tenth.cell()),
+        ("inversion RMSE, last tenth", inv.rmse_last_tenth.cell()),
+        ("estimator updates", est.map(|e| e.updates).cell()),
         (
             "prediction error RMS (û − u), first tenth",
-            &["estimator", "prediction_error_rms_first_tenth"],
+            est.and_then(|e| e.prediction_error_rms_first_tenth).cell(),
         ),
         (
             "prediction error RMS (û − u), last tenth",
-            &["estimator", "prediction_error_rms_last_tenth"],
+            est.and_then(|e| e.prediction_error_rms_last_tenth).cell(),
         ),
-    ] {
-        md.push_str(&format!("| {label} | {} |\n", f(path)));
+    ]
+}
+
+/// Plots and `report.md`.
+pub fn write_report(
+    cfg: &RunConfig,
+    out: &Path,
+    summary: &Summary,
+    stats: &RecordStats,
+) -> Result<()> {
+    let marks = summary.marks();
+    write_trace_plots(out, stats.rows, &marks)?;
+    plot_histogram(&out.join(PLOTS[5].0), PLOTS[5].1, &stats.latency)?;
+    let estimator_plots = estimation::write_plots(out, cfg.group.rate_hz, &marks)?;
+
+    let mut md = String::new();
+    md.push_str(&format!(
+        "# hysteron run `{}`\n\n{} controller, {} mode, {} Hz, {} periods ({} s), outcome **{}**.\n\n",
+        summary.group,
+        summary.controller,
+        summary.mode,
+        cfg.group.rate_hz,
+        summary.cycles.cell(),
+        summary.duration_s.cell(),
+        summary.outcome,
+    ));
+    md.push_str("| figure | value |\n|---|---|\n");
+    for (label, value) in figures(summary) {
+        md.push_str(&format!("| {label} | {value} |\n"));
     }
     if cfg.group.mode == Mode::Lockstep {
         md.push_str("\nLockstep: the timing figures are wall-clock and not part of the deterministic trace.\n");
     }
-    if !restarts.is_empty() {
+    if !summary.restarts.is_empty() {
         md.push_str("\n## Restarts\n\n| node | at seq | at s | reason | pid → pid |\n|---|---|---|---|---|\n");
-        for r in restarts {
+        for r in &summary.restarts {
             md.push_str(&format!(
                 "| {} | {} | {:.3} | {} | {} → {} |\n",
                 r.node, r.at_seq, r.at_s, r.reason, r.old_pid, r.new_pid
@@ -454,39 +642,41 @@ pub fn write_report(
         }
         md.push_str("\nRestarts are marked by vertical lines in the plots.\n");
     }
-    md.push_str(&crate::swap::record::report_section(summary));
+    md.push_str(&crate::swap::record::report_section(&summary.swaps));
     md.push_str("\n## Plots\n\n");
-    for (file, title) in plots.into_iter().chain(estimator_plots) {
+    for (file, title) in PLOTS.into_iter().chain(estimator_plots) {
         md.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
     }
     std::fs::write(out.join("report.md"), md)?;
     Ok(())
 }
 
+/// A value as summary.json writes it (`null` for none, numbers as serde_json prints them).
+fn json<T: Serialize>(x: &T) -> String {
+    serde_json::to_string(x).unwrap_or_default()
+}
+
 /// A few lines on stdout.
-pub fn print(v: &Value) {
-    let p = |a: &str, b: &str| v[a][b].clone();
-    let lat = &v["latency_us"]["sensor_to_command"];
+pub fn print(s: &Summary) {
+    let lat = &s.latency_us.sensor_to_command;
     println!(
         "hysteron: group {} ({} controller, {} mode): {} cycles, {} misses, {} timer overruns, outcome {}",
-        v["group"].as_str().unwrap_or(""),
-        v["controller"].as_str().unwrap_or(""),
-        v["mode"].as_str().unwrap_or(""),
-        v["cycles"],
-        p("deadline", "misses"),
-        p("deadline", "overruns"),
-        v["outcome"].as_str().unwrap_or("")
+        s.group, s.controller, s.mode, s.cycles, s.deadline.misses, s.deadline.overruns, s.outcome
     );
     println!(
         "  latency µs: p50 {} p99 {} p99.9 {} p99.99 {} max {}",
-        lat["p50"], lat["p99"], lat["p999"], lat["p9999"], lat["max"]
+        json(&lat.p50),
+        json(&lat.p99),
+        json(&lat.p999),
+        json(&lat.p9999),
+        json(&lat.max)
     );
     println!(
         "  samples: published {} recorded {} lost {};  tracking rmse {}",
-        p("samples", "published"),
-        p("samples", "recorded"),
-        p("samples", "lost"),
-        p("tracking", "rmse")
+        s.samples.published,
+        s.samples.recorded,
+        s.samples.lost,
+        json(&s.tracking.rmse)
     );
-    println!("  record: {}", v["out_dir"].as_str().unwrap_or(""));
+    println!("  record: {}", s.out_dir);
 }

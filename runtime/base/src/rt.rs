@@ -7,7 +7,7 @@
 //! assert!(!got.fifo);
 //! ```
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What a node asks for.
@@ -22,7 +22,7 @@ pub struct RtRequest {
 }
 
 /// What the node got; written into the node's report.
-#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, Eq)]
 pub struct RtOutcome {
     /// Pinned core, if pinning succeeded.
     pub core: Option<usize>,

@@ -18,10 +18,10 @@ use hysteron_base::samples::{
 use hysteron_base::transport::{events, Endpoint, Role};
 use hysteron_base::wake::{wait_for, Waited};
 use hysteron_config::RunConfig;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What the controller counted.
-#[derive(Debug, Default, Serialize)]
+#[derive(Debug, Default, Serialize, Deserialize)]
 pub struct ControllerNodeCounters {
     /// Sensor samples answered.
     pub commands_sent: u64,

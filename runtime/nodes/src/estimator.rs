@@ -24,7 +24,7 @@ use hysteron_base::transport::{events, Endpoint, Role, ESTIMATOR_SENSOR_BUFFER};
 use hysteron_base::wake::{wait_for, Waited, WakeStrategy};
 use hysteron_config::group::Mode;
 use hysteron_config::RunConfig;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Warm-up of a restarted estimator when the config gives none, s of plant time: the model
 /// resynchronizes with the actuator once the field has swept each node's switching range
@@ -32,7 +32,7 @@ use serde::Serialize;
 pub const RESTART_WARMUP_S: f64 = 7.0;
 
 /// What the estimator node counted.
-#[derive(Debug, Default, Serialize)]
+#[derive(Debug, Default, Serialize, Deserialize)]
 pub struct EstimatorNodeCounters {
     /// Samples processed.
     pub samples: u64,
@@ -43,8 +43,10 @@ pub struct EstimatorNodeCounters {
     /// Library counters (its `Debug` text).
     pub library: String,
     /// Last a-priori prediction error û − u.
+    #[serde(deserialize_with = "crate::nan_if_null")]
     pub last_prediction_error: f64,
     /// RMS of the prediction error over this instance's samples.
+    #[serde(deserialize_with = "crate::nan_if_null")]
     pub prediction_error_rms: f64,
     /// Samples the model was only driven with before it could update (after a restart).
     pub warmup_samples: u64,

@@ -16,7 +16,7 @@ pub mod swap;
 use anyhow::{Context, Result};
 use hysteron_base::rt::RtOutcome;
 use hysteron_config::{self as config, Input, RunConfig};
-use serde::Serialize;
+use serde::{Deserialize, Deserializer, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Which node.
@@ -65,11 +65,12 @@ pub fn report_path(out: &Path, role: &str, instance: u32) -> PathBuf {
     out.join("nodes").join(format!("{role}-{instance}.json"))
 }
 
-/// Written by every node when it ends (normally or by SIGTERM).
-#[derive(Debug, Serialize)]
+/// Written by every node when it ends (normally or by SIGTERM); the launcher reads it back as
+/// the same type.
+#[derive(Debug, Serialize, Deserialize)]
 pub struct NodeReport<T: Serialize> {
     /// `plant`, `controller`, `estimator`.
-    pub role: &'static str,
+    pub role: String,
     /// Instance number.
     pub instance: u32,
     /// Process id.
@@ -91,7 +92,7 @@ pub fn write_report<T: Serialize>(
     let path = report_path(out, role, instance);
     std::fs::create_dir_all(path.parent().expect("has parent"))?;
     let r = NodeReport {
-        role,
+        role: role.to_string(),
         instance,
         pid: std::process::id(),
         rt,
@@ -99,6 +100,12 @@ pub fn write_report<T: Serialize>(
     };
     std::fs::write(&path, serde_json::to_string_pretty(&r)?)
         .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Reads a counter that is NaN when undefined: serde_json writes NaN as `null`, which
+/// `f64` alone would refuse.
+pub fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The period in ns of a config.

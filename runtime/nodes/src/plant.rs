@@ -22,11 +22,11 @@ use hysteron_base::wake::{wait_for, Waited, WakeStrategy};
 use hysteron_config::group::Mode;
 use hysteron_config::RunConfig;
 use plant::simulator::PlantSimulator;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
 /// What the plant counted.
-#[derive(Debug, Default, Serialize)]
+#[derive(Debug, Default, Serialize, Deserialize)]
 pub struct PlantNodeCounters {
     /// Periods run.
     pub cycles: u64,

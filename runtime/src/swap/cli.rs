@@ -9,6 +9,7 @@
 use super::channel::{self, Services};
 use super::config::{Fault, HandoverMode, SwapSpec};
 use super::messages::{kind, outcome, Exchange};
+use super::record::SwapRecord;
 use crate::clock::now_ns;
 use crate::samples::Sample;
 use controllers::ControllerKind;
@@ -193,46 +194,50 @@ pub fn run(args: &SwapArgs) -> u8 {
     }
 }
 
+/// A field of the swap record as the console shows it: `–` for none, JSON text otherwise.
+fn shown<T: serde::Serialize>(x: &Option<T>) -> String {
+    x.as_ref().map_or_else(
+        || "–".to_string(),
+        |v| serde_json::to_string(v).unwrap_or_default(),
+    )
+}
+
 fn report(args: &SwapArgs, r: &Exchange) -> u8 {
     let label = outcome::label(r.code);
     if r.code == outcome::REFUSED {
         eprintln!("hysteron swap: refused: {}", r.text());
         return EXIT_REFUSED;
     }
-    let rec: serde_json::Value = serde_json::from_str(r.text()).unwrap_or(serde_json::Value::Null);
+    // The launcher sends the record as JSON; a text that is not one is the reason itself.
+    let rec: Option<SwapRecord> = serde_json::from_str(r.text()).ok();
     if args.json {
-        println!(
-            "{}",
-            if rec.is_null() {
-                serde_json::json!({"outcome": label, "reason": r.text()})
-            } else {
-                rec.clone()
-            }
-        );
+        let v = match &rec {
+            Some(rec) => serde_json::to_value(rec).unwrap_or_default(),
+            None => serde_json::json!({"outcome": label, "reason": r.text()}),
+        };
+        println!("{v}");
     }
-    let f = |k: &str| match &rec[k] {
-        serde_json::Value::Null => "–".to_string(),
-        serde_json::Value::String(s) => s.clone(),
-        v => v.to_string(),
-    };
     if r.code == outcome::CONFIRMED {
         if !args.json {
+            let none = || "–".to_string();
+            let (from, to, at_seq, handover_us, jump, misses_during) = match &rec {
+                Some(r) => (
+                    r.from.clone(),
+                    r.to.clone(),
+                    shown(&r.at_seq),
+                    shown(&r.handover_us),
+                    shown(&r.jump),
+                    r.misses_during.to_string(),
+                ),
+                None => (none(), none(), none(), none(), none(), none()),
+            };
             println!(
-                "hysteron swap: {} → {} confirmed: switched at seq {}, handover {} µs, jump {} V/m, misses during {}",
-                f("from"),
-                f("to"),
-                f("at_seq"),
-                f("handover_us"),
-                f("jump"),
-                f("misses_during")
+                "hysteron swap: {from} → {to} confirmed: switched at seq {at_seq}, handover {handover_us} µs, jump {jump} V/m, misses during {misses_during}"
             );
         }
         EXIT_OK
     } else {
-        let why = rec["reason"]
-            .as_str()
-            .map(str::to_string)
-            .unwrap_or_else(|| r.text().to_string());
+        let why = rec.map_or_else(|| r.text().to_string(), |rec| rec.reason);
         eprintln!("hysteron swap: {label}: {why}");
         EXIT_ABANDONED
     }

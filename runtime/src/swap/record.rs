@@ -2,27 +2,31 @@
 //! the swap section of `report.md`.
 //!
 //! ```
-//! use runtime::swap::record::{marks, report_section};
-//! let summary = serde_json::json!({ "rate_hz": 1000.0, "swaps": [
-//!     { "at_seq": 2500, "from": "l1", "to": "l1", "outcome": "confirmed" } ] });
-//! assert_eq!(marks(&summary), vec![2.5]);
-//! assert!(report_section(&summary).contains("| 2500 |"));
+//! use runtime::swap::record::{marks, report_section, SwapRecord};
+//! let swaps = [SwapRecord {
+//!     at_seq: Some(2500),
+//!     from: "l1".into(),
+//!     to: "l1".into(),
+//!     outcome: "confirmed".into(),
+//!     ..Default::default()
+//! }];
+//! assert_eq!(marks(&swaps, 1000.0), vec![2.5]);
+//! assert!(report_section(&swaps).contains("| 2500 |"));
 //! ```
 
 use super::config::{HandoverMode, SwapSpec};
 use super::messages::{count, outcome, value, SwapMsg};
 use anyhow::{Context, Result};
 use controllers::ControllerKind;
-use serde::Serialize;
-use serde_json::Value;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Periods either side of the switch counted in `misses_around_switch` (the issue's "100
-/// periods around the switch").
+/// Periods either side of the switch counted in `misses_around_switch` (100 periods around
+/// the switch in all).
 pub const AROUND: u64 = 50;
 
-/// One swap, as `summary.json` gives it (the issue's keys first; more may be added).
-#[derive(Debug, Clone, Serialize)]
+/// One swap, as `summary.json` gives it (keys are never renamed; more may be added).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct SwapRecord {
     /// First period the new controller drove (null: it never did).
     pub at_seq: Option<u64>,
@@ -229,15 +233,15 @@ pub fn misses_around(rows: &[(u64, bool, f64)], at: u64, timer_us: f64) -> (u64,
     (all, timer)
 }
 
-/// Add `swaps` (with the trace-derived counts) to the summary and rewrite `summary.json`.
-/// `timer_us`: half the command window, µs (see [`SwapRecord::timer_misses_around_switch`]).
-pub fn attach(
+/// The records with their trace-derived counts (`at_s`, the misses around each switch) for
+/// `summary.json`. `timer_us`: half the command window, µs (see
+/// [`SwapRecord::timer_misses_around_switch`]).
+pub fn finalize(
     out: &Path,
-    summary: &mut Value,
     records: &[SwapRecord],
+    rate_hz: f64,
     timer_us: f64,
-) -> Result<()> {
-    let rate = summary["rate_hz"].as_f64().unwrap_or(1.0);
+) -> Result<Vec<SwapRecord>> {
     let mut records = records.to_vec();
     let rows = if records.iter().any(|r| r.at_seq.is_some()) {
         trace_misses(&out.join("trace.csv"))?
@@ -245,62 +249,58 @@ pub fn attach(
         Vec::new()
     };
     for r in records.iter_mut() {
-        r.at_s = r.at_seq.map(|s| s as f64 / rate);
+        r.at_s = r.at_seq.map(|s| s as f64 / rate_hz);
         if let Some(at) = r.at_seq {
             let (all, timer) = misses_around(&rows, at, timer_us);
             r.misses_around_switch = Some(all);
             r.timer_misses_around_switch = Some(timer);
         }
     }
-    summary["swaps"] = serde_json::to_value(&records)?;
-    let path = out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(summary)?)
-        .with_context(|| format!("cannot write {}", path.display()))
+    Ok(records)
 }
 
 /// Plant times of the switches, for the vertical marks on the plots.
-pub fn marks(summary: &Value) -> Vec<f64> {
-    let rate = summary["rate_hz"].as_f64().unwrap_or(1.0);
-    summary["swaps"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|s| s["at_seq"].as_u64())
-                .map(|s| s as f64 / rate)
-                .collect()
-        })
-        .unwrap_or_default()
+pub fn marks(swaps: &[SwapRecord], rate_hz: f64) -> Vec<f64> {
+    swaps
+        .iter()
+        .filter_map(|s| s.at_seq)
+        .map(|s| s as f64 / rate_hz)
+        .collect()
 }
 
-/// The `## Swaps` section of report.md (empty without swaps).
-pub fn report_section(summary: &Value) -> String {
-    let Some(swaps) = summary["swaps"].as_array().filter(|a| !a.is_empty()) else {
-        return String::new();
-    };
-    let cell = |v: &Value| match v {
-        Value::Null => "–".to_string(),
-        Value::String(s) => s.clone(),
-        Value::Number(n) => match n.as_f64() {
+/// A cell of the swap table: `–` for none, integers as they are, other numbers as `0.0000e0`.
+fn cell<T: Serialize>(x: &T) -> String {
+    match serde_json::to_value(x).unwrap_or_default() {
+        serde_json::Value::Null => "–".to_string(),
+        serde_json::Value::String(s) => s,
+        serde_json::Value::Number(n) => match n.as_f64() {
             Some(x) if !n.is_u64() => format!("{x:.4e}"),
             _ => n.to_string(),
         },
         other => other.to_string(),
-    };
+    }
+}
+
+/// The `## Swaps` section of report.md (empty without swaps).
+pub fn report_section(swaps: &[SwapRecord]) -> String {
+    if swaps.is_empty() {
+        return String::new();
+    }
     let mut md = String::from(
         "\n## Swaps\n\n| at seq | from → to | handover | handover µs | jump (V/m) | misses during | outcome | reason |\n|---|---|---|---|---|---|---|---|\n",
     );
     for s in swaps {
         md.push_str(&format!(
             "| {} | {} → {} | {} | {} | {} | {} | {} | {} |\n",
-            cell(&s["at_seq"]),
-            cell(&s["from"]),
-            cell(&s["to"]),
-            cell(&s["handover"]),
-            cell(&s["handover_us"]),
-            cell(&s["jump"]),
-            cell(&s["misses_during"]),
-            cell(&s["outcome"]),
-            cell(&s["reason"]).replace('|', "/"),
+            cell(&s.at_seq),
+            cell(&s.from),
+            cell(&s.to),
+            cell(&s.handover),
+            cell(&s.handover_us),
+            cell(&s.jump),
+            cell(&s.misses_during),
+            cell(&s.outcome),
+            cell(&s.reason).replace('|', "/"),
         ));
     }
     md.push_str("\nEach switch is marked by a vertical line in the plots (with the restarts).\n");

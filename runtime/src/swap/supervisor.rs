@@ -15,15 +15,14 @@ use super::record::SwapRecord;
 use crate::clock::now_ns;
 use crate::config::group::Mode;
 use crate::config::{self, Input, Loaded, RunConfig};
+use crate::process::{describe, log_line, signal, spawn_node, NodeSpawn};
 use crate::samples::Sample;
 use crate::transport::Endpoint;
 use anyhow::{Context, Result};
 use controllers::{ControllerConfig, ControllerKind};
 use std::collections::VecDeque;
-use std::fs::File;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 /// Requests waiting while a swap runs.
@@ -104,32 +103,6 @@ pub struct Supervisor {
     done: Option<SwapMsg>,
 }
 
-fn describe(st: &ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (st.code(), st.signal()) {
-        (Some(c), _) => format!("exit code {c}"),
-        (None, Some(s)) => format!("killed by signal {s}"),
-        _ => "unknown status".into(),
-    }
-}
-
-fn log_tail(path: &Path, lines: usize) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let all: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    let from = all.len().saturating_sub(lines);
-    let tail = all[from..].join(" | ");
-    if tail.is_empty() {
-        "(no output)".into()
-    } else {
-        tail
-    }
-}
-
-fn signal(child: &Child, sig: i32) {
-    // SAFETY: signalling our own child by pid.
-    unsafe { libc::kill(child.id() as i32, sig) };
-}
-
 impl Supervisor {
     /// Create the group's swap services (after the transport's stale clean-up succeeded, so
     /// leftovers of a killed run are removed first) and take the run's scheduled swaps.
@@ -182,11 +155,12 @@ impl Supervisor {
         &self.records
     }
 
-    /// Add `swaps` to the run's summary (see [`super::record::attach`]) and rewrite it.
-    pub fn attach(&self, out: &Path, summary: &mut serde_json::Value) -> Result<()> {
+    /// The swaps of the run for `summary.json`, with their trace-derived counts (see
+    /// [`super::record::finalize`]).
+    pub fn summary_records(&self, out: &Path) -> Result<Vec<SwapRecord>> {
         let g = &self.cfg.group;
         let half_window_us = 0.5 * g.command_window * g.period_s() * 1e6;
-        super::record::attach(out, summary, &self.records, half_window_us)
+        super::record::finalize(out, &self.records, g.rate_hz, half_window_us)
     }
 
     /// A swap is running.
@@ -370,8 +344,7 @@ impl Supervisor {
     }
 
     fn write_config(&self, swap_id: u32, sets: &[String], suffix: &str) -> Result<PathBuf> {
-        let loaded = config::load(&Input::File(self.base_config.clone()), sets)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let loaded = config::load(&Input::File(self.base_config.clone()), sets)?;
         let dir = self.out.join("swaps");
         std::fs::create_dir_all(&dir)?;
         let path = dir.join(format!("swap-{swap_id}{suffix}.toml"));
@@ -453,40 +426,21 @@ impl Supervisor {
         spec: &SwapSpec,
         prio: i32,
     ) -> Result<(Child, PathBuf)> {
-        let exe = std::env::current_exe().context("cannot find the hysteron executable")?;
-        let logs = self.out.join("logs");
-        std::fs::create_dir_all(&logs)?;
-        let log = logs.join(format!("controller-{instance}.log"));
-        let file = File::create(&log)?;
-        let mut cmd = Command::new(exe);
-        cmd.arg("node")
-            .arg("controller")
-            .arg("--config")
-            .arg(cfg_path)
-            .arg("--out")
-            .arg(&self.out)
-            .arg("--instance")
-            .arg(instance.to_string())
-            .env(ENV_SWAP_ID, swap_id.to_string())
-            .env(ENV_LIVE_PRIORITY, prio.max(0).to_string())
-            .stdin(Stdio::null())
-            .stdout(file.try_clone()?)
-            .stderr(file)
-            .process_group(0);
+        let mut env = vec![
+            (ENV_SWAP_ID, swap_id.to_string()),
+            (ENV_LIVE_PRIORITY, prio.max(0).to_string()),
+        ];
         if let Some(f) = &spec.fault {
-            cmd.env(ENV_FAULT, f.encode());
+            env.push((ENV_FAULT, f.encode()));
         }
-        // SAFETY: prctl is async-signal-safe; the node gets SIGTERM if the launcher dies.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
-        let child = cmd
-            .spawn()
-            .context("cannot start the new controller process")?;
-        Ok((child, log))
+        spawn_node(&NodeSpawn {
+            role: "controller",
+            instance,
+            config: cfg_path,
+            out: &self.out,
+            env: &env,
+        })
+        .context("cannot start the new controller process")
     }
 
     fn abort(&mut self, why: String) {
@@ -519,14 +473,14 @@ impl Supervisor {
                         format!("{text}; ")
                     },
                     c.log.display(),
-                    log_tail(&c.log, 3)
+                    log_line(&c.log, 3)
                 )
             } else {
                 format!(
                     "the new controller ended with {} during the handover (log {}: {})",
                     describe(&st),
                     c.log.display(),
-                    log_tail(&c.log, 3)
+                    log_line(&c.log, 3)
                 )
             })
         } else if c.ready_ns.is_none() && c.started.elapsed() > connect {
@@ -534,7 +488,7 @@ impl Supervisor {
                 "the new controller did not connect within {} s (group.connect_timeout_s); log {}: {}",
                 self.cfg.group.connect_timeout_s,
                 c.log.display(),
-                log_tail(&c.log, 3)
+                log_line(&c.log, 3)
             ))
         } else if c.started.elapsed() > Duration::from_secs_f64(c.pending.spec.timeout_s) {
             Some(format!(
@@ -577,30 +531,7 @@ impl Supervisor {
             (Some(d), None, _) => explain(d),
             (None, None, _) => "no answer from the plant".into(),
         };
-        let rec = SwapRecord::finished(
-            c.swap_id,
-            &c.pending.spec,
-            c.pending.index,
-            (c.from.kind, c.from.instance),
-            (c.to_kind, c.instance),
-            c.mode,
-            c.pending.requested_ns,
-            c.ready_ns,
-            c.begin.as_ref(),
-            done.as_ref(),
-            code,
-            reason_text,
-        );
-        let json = serde_json::to_string(&rec).unwrap_or_default();
-        self.reply(
-            kind::RESULT,
-            c.pending.request,
-            code,
-            c.swap_id,
-            c.instance,
-            &json,
-        );
-        self.records.push(rec);
+        self.conclude(&c, done.as_ref(), code, reason_text);
         if code == outcome::CONFIRMED {
             let restart_config = match self.write_config(c.swap_id, &c.pending.spec.sets(), "") {
                 Ok(p) => Some(p),
@@ -626,6 +557,34 @@ impl Supervisor {
         self.retiring.push((c.child, Instant::now()));
         channel::remove_dead_nodes(&self.group);
         None
+    }
+
+    /// Record how the swap in flight `c` ended and answer its requester with the record.
+    fn conclude(&mut self, c: &InFlight, done: Option<&SwapMsg>, code: u32, reason: String) {
+        let rec = SwapRecord::finished(
+            c.swap_id,
+            &c.pending.spec,
+            c.pending.index,
+            (c.from.kind, c.from.instance),
+            (c.to_kind, c.instance),
+            c.mode,
+            c.pending.requested_ns,
+            c.ready_ns,
+            c.begin.as_ref(),
+            done,
+            code,
+            reason,
+        );
+        let json = serde_json::to_string(&rec).unwrap_or_default();
+        self.reply(
+            kind::RESULT,
+            c.pending.request,
+            code,
+            c.swap_id,
+            c.instance,
+            &json,
+        );
+        self.records.push(rec);
     }
 
     /// Stop the process a confirmed swap replaced.
@@ -668,30 +627,13 @@ impl Supervisor {
                 signal(&c.child, libc::SIGKILL);
                 let _ = c.child.wait();
             }
-            let rec = SwapRecord::finished(
-                c.swap_id,
-                &c.pending.spec,
-                c.pending.index,
-                (c.from.kind, c.from.instance),
-                (c.to_kind, c.instance),
-                c.mode,
-                c.pending.requested_ns,
-                c.ready_ns,
-                c.begin.as_ref(),
-                self.done.as_ref(),
+            let done = self.done;
+            self.conclude(
+                &c,
+                done.as_ref(),
                 outcome::INTERRUPTED,
                 "the run ended before the handover did".into(),
             );
-            let json = serde_json::to_string(&rec).unwrap_or_default();
-            self.reply(
-                kind::RESULT,
-                c.pending.request,
-                outcome::INTERRUPTED,
-                c.swap_id,
-                c.instance,
-                &json,
-            );
-            self.records.push(rec);
         }
         for p in std::mem::take(&mut self.queue) {
             self.reply(

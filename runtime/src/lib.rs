@@ -14,6 +14,7 @@ pub use hysteron_config as config;
 pub use hysteron_nodes as node;
 
 pub mod bench_cmd;
+pub mod error;
 pub mod estimation;
 pub mod launcher;
 pub mod model_cmd;

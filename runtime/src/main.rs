@@ -2,13 +2,14 @@
 
 use clap::{Parser, Subcommand};
 use runtime::config::{self, Input};
+use runtime::error::CliError;
 use runtime::launcher::{self, Outcome, UpOptions};
 use runtime::node::{self, NodeArgs};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Exit code of an invalid config.
-const EXIT_CONFIG: u8 = 2;
+/// Exit code of a run stopped by SIGINT/SIGTERM (128 + SIGINT, as a shell reports it).
+const EXIT_INTERRUPTED: u8 = 130;
 
 #[derive(Parser)]
 #[command(
@@ -66,122 +67,108 @@ enum Cmd {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    let (who, result) = match cli.command {
         Cmd::Up {
             config,
             duration,
             out,
             sets,
-        } => {
-            let opts = UpOptions {
+        } => (
+            "hysteron".to_string(),
+            up(UpOptions {
                 config,
                 duration,
                 out,
                 sets,
-            };
-            let loaded = match launcher::resolve(&opts) {
-                Ok(l) => l,
-                Err(e) => {
-                    eprintln!("hysteron: {e}");
-                    return ExitCode::from(EXIT_CONFIG);
-                }
-            };
-            match launcher::up(&loaded, &opts) {
-                Ok(r) => match r.outcome {
-                    Outcome::Complete => ExitCode::SUCCESS,
-                    Outcome::Interrupted => ExitCode::from(130),
-                    Outcome::Failed(why) => {
-                        eprintln!("hysteron: run failed: {why}");
-                        ExitCode::FAILURE
-                    }
-                },
-                Err(e) => {
-                    eprintln!("hysteron: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
-        }
+            }),
+        ),
         Cmd::Check {
             config,
             design,
             sets,
-        } => match config::load(&Input::File(config.clone()), &sets) {
-            Ok(l) => {
-                let c = &l.config;
-                let mut nodes = vec!["plant", "controller"];
-                if c.estimator_enabled() {
-                    nodes.push("estimator");
-                }
-                println!(
-                    "ok: {}: group {}, {} controller, {} mode, {} Hz for {} s ({} periods), nodes: {}",
-                    config.display(),
-                    c.group.name,
-                    c.controller.kind.name(),
-                    c.group.mode.name(),
-                    c.group.rate_hz,
-                    c.group.duration_s,
-                    c.group.cycles(),
-                    nodes.join(", ")
-                );
-                if design {
-                    match controllers::design_check(&c.controller) {
-                        Some(report) => println!("L1 design check: {report}"),
-                        None => println!(
-                            "design check: only the L1 controller has one (this is {})",
-                            c.controller.kind.name()
-                        ),
-                    }
-                }
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("hysteron: {e}");
-                ExitCode::from(EXIT_CONFIG)
-            }
-        },
-        Cmd::Swap(args) => ExitCode::from(runtime::swap::cli::run(&args)),
-        Cmd::Status => match launcher::status() {
-            Ok(s) => {
-                print!("{s}");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("hysteron: {e:#}");
-                ExitCode::FAILURE
-            }
-        },
-        Cmd::Model(args) => match runtime::model_cmd::run(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("hysteron model: {e:#}");
-                // An invalid parameter file is a config error, like `check`.
-                if e.downcast_ref::<plant::ParamError>().is_some() {
-                    ExitCode::from(EXIT_CONFIG)
-                } else {
-                    ExitCode::FAILURE
-                }
-            }
-        },
-        Cmd::Bench(args) => match runtime::bench_cmd::run(&args) {
-            Ok(code) => ExitCode::from(code.clamp(0, 255) as u8),
-            Err(e) => {
-                eprintln!("hysteron bench: {e:#}");
-                ExitCode::FAILURE
-            }
-        },
-        Cmd::BenchPeer(args) => match runtime::bench_cmd::run_peer(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("hysteron bench-peer: {e:#}");
-                ExitCode::FAILURE
-            }
-        },
-        Cmd::Node(args) => match node::run(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("hysteron node {:?}: {e:#}", args.kind);
-                ExitCode::FAILURE
-            }
-        },
+        } => ("hysteron".into(), check(&config, design, &sets)),
+        Cmd::Swap(args) => (
+            "hysteron swap".into(),
+            Ok(ExitCode::from(runtime::swap::cli::run(&args))),
+        ),
+        Cmd::Status => (
+            "hysteron".into(),
+            launcher::status()
+                .map(|s| {
+                    print!("{s}");
+                    ExitCode::SUCCESS
+                })
+                .map_err(CliError::from),
+        ),
+        Cmd::Model(args) => (
+            "hysteron model".into(),
+            runtime::model_cmd::run(&args).map(|()| ExitCode::SUCCESS),
+        ),
+        Cmd::Bench(args) => (
+            "hysteron bench".into(),
+            runtime::bench_cmd::run(&args)
+                .map(|code| ExitCode::from(code.clamp(0, 255) as u8))
+                .map_err(CliError::from),
+        ),
+        Cmd::BenchPeer(args) => (
+            "hysteron bench-peer".into(),
+            runtime::bench_cmd::run_peer(&args)
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(CliError::from),
+        ),
+        Cmd::Node(args) => (
+            format!("hysteron node {:?}", args.kind),
+            node::run(&args)
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(CliError::from),
+        ),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{who}: {e:#}");
+            ExitCode::from(e.exit_code())
+        }
     }
+}
+
+/// `hysteron up`: an invalid config is exit 2, a failed run 1, an interrupted one 130.
+fn up(opts: UpOptions) -> Result<ExitCode, CliError> {
+    let loaded = launcher::resolve(&opts)?;
+    match launcher::up(&loaded, &opts)?.outcome {
+        Outcome::Complete => Ok(ExitCode::SUCCESS),
+        Outcome::Interrupted => Ok(ExitCode::from(EXIT_INTERRUPTED)),
+        Outcome::Failed(why) => Err(anyhow::anyhow!("run failed: {why}").into()),
+    }
+}
+
+/// `hysteron check`: validate a config, print what would run (exit 2 when invalid).
+fn check(config: &Path, design: bool, sets: &[String]) -> Result<ExitCode, CliError> {
+    let l = config::load(&Input::File(config.to_path_buf()), sets)?;
+    let c = &l.config;
+    let mut nodes = vec!["plant", "controller"];
+    if c.estimator_enabled() {
+        nodes.push("estimator");
+    }
+    println!(
+        "ok: {}: group {}, {} controller, {} mode, {} Hz for {} s ({} periods), nodes: {}",
+        config.display(),
+        c.group.name,
+        c.controller.kind.name(),
+        c.group.mode.name(),
+        c.group.rate_hz,
+        c.group.duration_s,
+        c.group.cycles(),
+        nodes.join(", ")
+    );
+    if design {
+        match controllers::design_check(&c.controller) {
+            Some(report) => println!("L1 design check: {report}"),
+            None => println!(
+                "design check: only the L1 controller has one (this is {})",
+                c.controller.kind.name()
+            ),
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -16,6 +16,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use crate::error::{CliError, Invalid};
+use crate::invalid;
 use anyhow::{bail, Context, Result};
 use plant::{ActuatorParams, Hem, InitialState, InverseMethod, ParamError};
 
@@ -53,16 +55,18 @@ pub struct ModelArgs {
     pub dt: f64,
 }
 
-/// Runs `hysteron model`.
-pub fn run(args: &ModelArgs) -> Result<()> {
-    let mut params = read_params(&args.params)?;
+/// Runs `hysteron model`. Every error is invalid input (exit 2) — the parameter file, the
+/// CSV, an argument, or a value the model rejects at a data row — except writing `--out`.
+pub fn run(args: &ModelArgs) -> Result<(), CliError> {
+    let mut params = read_params(&args.params).invalid()?;
     if let Some(s) = &args.initial_state {
-        params.initial_state = s
-            .parse::<InitialState>()
-            .map_err(|e| anyhow::anyhow!("--initial-state: {}", e.fix))?;
+        params.initial_state = match s.parse::<InitialState>() {
+            Ok(state) => state,
+            Err(e) => invalid!("--initial-state: {}", e.fix),
+        };
     }
     if !(args.dt.is_finite() && args.dt > 0.0) {
-        bail!("--dt = {} must be a finite time step > 0 s", args.dt);
+        invalid!("--dt = {} must be a finite time step > 0 s", args.dt);
     }
     let source = std::fs::read_to_string(&args.params).unwrap_or_default();
     let mut hem = Hem::new(&params).map_err(|e| param_error(&args.params, &source, &e))?;
@@ -70,69 +74,93 @@ pub fn run(args: &ModelArgs) -> Result<()> {
     let (path, column) = match (&args.input, &args.inverse) {
         (Some(p), None) => (p, "E"),
         (None, Some(p)) => (p, "P"),
-        _ => bail!("give exactly one of --input FIELD.csv and --inverse TARGET.csv"),
+        _ => invalid!("give exactly one of --input FIELD.csv and --inverse TARGET.csv"),
     };
-    let table = read_csv(path, column)?;
-    let times = sample_times(&table, args.dt, path)?;
-    let mut out = String::with_capacity(64 * table.values.len());
-
+    let table = read_csv(path, column).invalid()?;
+    let times = sample_times(&table, args.dt, path).invalid()?;
     if args.input.is_some() {
-        if args.inverse_method.is_some() || args.step.is_some() {
-            bail!("--inverse-method and --step only apply with --inverse");
-        }
-        out.push_str("t,E,P\n");
-        for (k, (&e, &(t, dt))) in table.values.iter().zip(&times).enumerate() {
-            let p = hem
-                .forward(e, dt)
-                .with_context(|| format!("{}: data row {}", path.display(), k + 1))?;
-            writeln!(out, "{t},{e},{p}").expect("write to String");
-        }
-        write_out(&args.out, &out)?;
-        println!(
-            "wrote {} rows to {}",
-            table.values.len(),
-            args.out.display()
-        );
+        evaluate(args, &mut hem, path, &table.values, &times)
     } else {
-        let method = match &args.inverse_method {
-            Some(name) => InverseMethod::parse(name, args.step)
-                .map_err(|e| anyhow::anyhow!("--inverse-method: {}", e.fix))?,
-            None => {
-                if args.step.is_some() {
-                    bail!("--step needs --inverse-method step");
-                }
-                InverseMethod::default_for(params.kernel)
-            }
-        };
-        params
-            .check_method(method)
-            .map_err(|e| anyhow::anyhow!("--inverse-method {}: {}", method.name(), e.fix))?;
-        out.push_str("t,P_target,E,P,residual\n");
-        let (mut worst, mut saturated) = (0.0f64, 0usize);
-        for (k, (&target, &(t, dt))) in table.values.iter().zip(&times).enumerate() {
-            let inv = hem
-                .inverse(target, dt, method)
-                .with_context(|| format!("{}: data row {}", path.display(), k + 1))?;
-            if inv.saturated {
-                saturated += 1;
-            } else {
-                worst = worst.max(inv.residual.abs());
-            }
-            writeln!(
-                out,
-                "{t},{target},{},{},{}",
-                inv.field, inv.polarization, inv.residual
-            )
-            .expect("write to String");
-        }
-        write_out(&args.out, &out)?;
-        println!(
-            "wrote {} rows to {} ({} method; max |residual| {worst:.3e} C/m² off saturation; {saturated} targets beyond ±E_max)",
-            table.values.len(),
-            args.out.display(),
-            method.name()
-        );
+        invert(args, &params, &mut hem, path, &table.values, &times)
     }
+}
+
+/// `--input`: P of every field E, written as `t,E,P`.
+fn evaluate(
+    args: &ModelArgs,
+    hem: &mut Hem,
+    path: &Path,
+    fields: &[f64],
+    times: &[(f64, f64)],
+) -> Result<(), CliError> {
+    if args.inverse_method.is_some() || args.step.is_some() {
+        invalid!("--inverse-method and --step only apply with --inverse");
+    }
+    let mut out = String::with_capacity(64 * fields.len());
+    out.push_str("t,E,P\n");
+    for (k, (&e, &(t, dt))) in fields.iter().zip(times).enumerate() {
+        let p = hem
+            .forward(e, dt)
+            .with_context(|| format!("{}: data row {}", path.display(), k + 1))
+            .invalid()?;
+        writeln!(out, "{t},{e},{p}").expect("write to String");
+    }
+    write_out(&args.out, &out)?;
+    println!("wrote {} rows to {}", fields.len(), args.out.display());
+    Ok(())
+}
+
+/// `--inverse`: the field E that reaches every target P, written as `t,P_target,E,P,residual`.
+fn invert(
+    args: &ModelArgs,
+    params: &ActuatorParams,
+    hem: &mut Hem,
+    path: &Path,
+    targets: &[f64],
+    times: &[(f64, f64)],
+) -> Result<(), CliError> {
+    let method = match &args.inverse_method {
+        Some(name) => match InverseMethod::parse(name, args.step) {
+            Ok(m) => m,
+            Err(e) => invalid!("--inverse-method: {}", e.fix),
+        },
+        None => {
+            if args.step.is_some() {
+                invalid!("--step needs --inverse-method step");
+            }
+            InverseMethod::default_for(params.kernel)
+        }
+    };
+    if let Err(e) = params.check_method(method) {
+        invalid!("--inverse-method {}: {}", method.name(), e.fix);
+    }
+    let mut out = String::with_capacity(64 * targets.len());
+    out.push_str("t,P_target,E,P,residual\n");
+    let (mut worst, mut saturated) = (0.0f64, 0usize);
+    for (k, (&target, &(t, dt))) in targets.iter().zip(times).enumerate() {
+        let inv = hem
+            .inverse(target, dt, method)
+            .with_context(|| format!("{}: data row {}", path.display(), k + 1))
+            .invalid()?;
+        if inv.saturated {
+            saturated += 1;
+        } else {
+            worst = worst.max(inv.residual.abs());
+        }
+        writeln!(
+            out,
+            "{t},{target},{},{},{}",
+            inv.field, inv.polarization, inv.residual
+        )
+        .expect("write to String");
+    }
+    write_out(&args.out, &out)?;
+    println!(
+        "wrote {} rows to {} ({} method; max |residual| {worst:.3e} C/m² off saturation; {saturated} targets beyond ±E_max)",
+        targets.len(),
+        args.out.display(),
+        method.name()
+    );
     Ok(())
 }
 
@@ -157,8 +185,8 @@ pub fn read_params(path: &Path) -> Result<ActuatorParams> {
     Ok(params)
 }
 
-/// A ParamError as a message with the file and, when the key can be found, its line.
-fn param_error(path: &Path, source: &str, e: &ParamError) -> anyhow::Error {
+/// A ParamError as invalid input, with the file and, when the key can be found, its line.
+fn param_error(path: &Path, source: &str, e: &ParamError) -> CliError {
     let leaf = e.key.rsplit('.').next().unwrap_or(&e.key);
     let leaf = leaf.split('[').next().unwrap_or(leaf);
     let line = source.lines().position(|l| {
@@ -167,8 +195,8 @@ fn param_error(path: &Path, source: &str, e: &ParamError) -> anyhow::Error {
             .is_some_and(|rest| rest.trim_start().starts_with('='))
     });
     match line {
-        Some(n) => anyhow::anyhow!("{}:{}: {e}", path.display(), n + 1),
-        None => anyhow::anyhow!("{}: {e}", path.display()),
+        Some(n) => CliError::invalid(format!("{}:{}: {e}", path.display(), n + 1)),
+        None => CliError::invalid(format!("{}: {e}", path.display())),
     }
 }
 

@@ -154,3 +154,49 @@ fn every_scenario_in_configs_passes_check() {
     }
     assert!(n >= 1);
 }
+
+/// `hysteron model --params … --input … --out …` in `dir`.
+fn model(dir: &Path, params: &str, csv: &str, out: &Path) -> std::process::Output {
+    std::fs::write(dir.join("a.toml"), params).unwrap();
+    std::fs::write(dir.join("e.csv"), csv).unwrap();
+    hysteron()
+        .arg("model")
+        .arg("--params")
+        .arg(dir.join("a.toml"))
+        .arg("--input")
+        .arg(dir.join("e.csv"))
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("run hysteron model")
+}
+
+#[test]
+fn model_exits_2_for_invalid_params_and_csv_and_1_when_it_cannot_write() {
+    let dir = tempdir();
+    let d = dir.path();
+    // a whole run config works as a parameter file (its [plant.actuator] table)
+    let actuator = DEFAULT.to_string();
+    let out = d.join("p.csv");
+    let good = model(d, &actuator, "t,E\n0,1\n0.001,2\n", &out);
+    assert!(good.status.success(), "{}", show(&good));
+
+    // a parameter the library rejects (ParamError): exit 2, naming the file and the key
+    let bad = actuator.replacen("remanence = 0.045 ", "remanence = -1.0 ", 1);
+    assert_ne!(bad, actuator, "the default actuator has remanence = 0.045");
+    let o = model(d, &bad, "t,E\n0,1\n", &out);
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("a.toml") && err.contains("remanence"), "{err}");
+    // not TOML at all
+    let o = model(d, "kernel = [", "t,E\n0,1\n", &out);
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+    // a CSV without the column, and one with a value that is not a number
+    let o = model(d, &actuator, "t,field\n0,1\n", &out);
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+    let o = model(d, &actuator, "t,E\n0,1\n0.001,abc\n", &out);
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+    // an output that cannot be written is a failure while running, not invalid input
+    let o = model(d, &actuator, "t,E\n0,1\n", &d.join("no/such/dir/p.csv"));
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+}

@@ -10,8 +10,10 @@
 //! let _ = Series::default();
 //! ```
 
-use anyhow::{anyhow, Result};
+use anyhow::{Context, Result};
 use hdrhistogram::Histogram;
+use plotters::backend::DrawingBackend;
+use plotters::drawing::DrawingAreaErrorKind;
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
@@ -106,6 +108,10 @@ pub fn plot_lines(
     plot_lines_marked(path, title, xlabel, ylabel, t, series, &[])
 }
 
+/// What drawing on the bitmap backend can fail with.
+type Drawn =
+    Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
+
 /// [`plot_lines`] with vertical marks (restarts, swaps).
 pub fn plot_lines_marked(
     path: &Path,
@@ -117,8 +123,21 @@ pub fn plot_lines_marked(
     marks: &[f64],
 ) -> Result<()> {
     register_fonts();
+    draw_lines(path, title, xlabel, ylabel, t, series, marks)
+        .with_context(|| format!("cannot draw {}", path.display()))
+}
+
+fn draw_lines(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    t: &[f64],
+    series: &[(&str, &[f64])],
+    marks: &[f64],
+) -> Drawn {
     let root = BitMapBackend::new(path, (1000, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
+    root.fill(&WHITE)?;
     let (x0, x1) = finite_range(&[t]);
     let all: Vec<&[f64]> = series.iter().map(|(_, s)| *s).collect();
     let (y0, y1) = finite_range(&all);
@@ -127,20 +146,16 @@ pub fn plot_lines_marked(
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| anyhow!("{e:?}"))?;
+        .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
         .x_desc(xlabel)
         .y_desc(ylabel)
         .label_style(("sans-serif", 14))
         .y_label_formatter(&|v| axis_label(*v))
-        .draw()
-        .map_err(|e| anyhow!("{e:?}"))?;
+        .draw()?;
     for &m in marks {
-        chart
-            .draw_series(LineSeries::new([(m, y0), (m, y1)], BLACK.mix(0.5)))
-            .map_err(|e| anyhow!("{e:?}"))?;
+        chart.draw_series(LineSeries::new([(m, y0), (m, y1)], BLACK.mix(0.5)))?;
     }
     for (i, (name, s)) in series.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
@@ -155,9 +170,7 @@ pub fn plot_lines_marked(
         }
         let mut first = true;
         for seg in segments.into_iter().filter(|s| !s.is_empty()) {
-            let drawn = chart
-                .draw_series(LineSeries::new(seg, color.stroke_width(2)))
-                .map_err(|e| anyhow!("{e:?}"))?;
+            let drawn = chart.draw_series(LineSeries::new(seg, color.stroke_width(2)))?;
             if first {
                 drawn.label(*name).legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
@@ -171,17 +184,20 @@ pub fn plot_lines_marked(
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| anyhow!("{e:?}"))?;
-    root.present().map_err(|e| anyhow!("{e:?}"))?;
+        .draw()?;
+    root.present()?;
     Ok(())
 }
 
 /// Histogram of a latency distribution (ns values), x in µs, log count axis.
 pub fn plot_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Result<()> {
     register_fonts();
+    draw_histogram(path, title, h).with_context(|| format!("cannot draw {}", path.display()))
+}
+
+fn draw_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Drawn {
     let root = BitMapBackend::new(path, (1000, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
+    root.fill(&WHITE)?;
     let bins = 80usize;
     let (hi_us, counts) = if h.is_empty() {
         (1.0, vec![0u64; bins])
@@ -213,31 +229,27 @@ pub fn plot_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Result<()
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(70)
-        .build_cartesian_2d(0.0..hi_us, (0.8..cmax * 2.0).log_scale())
-        .map_err(|e| anyhow!("{e:?}"))?;
+        .build_cartesian_2d(0.0..hi_us, (0.8..cmax * 2.0).log_scale())?;
     chart
         .configure_mesh()
         .x_desc("µs")
         .y_desc("periods")
         .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| anyhow!("{e:?}"))?;
+        .draw()?;
     let w = hi_us / bins as f64;
-    chart
-        .draw_series(
-            counts
-                .iter()
-                .enumerate()
-                .filter(|(_, &c)| c > 0)
-                .map(|(i, &c)| {
-                    Rectangle::new(
-                        [(i as f64 * w, 0.8), ((i + 1) as f64 * w, c as f64)],
-                        COLORS[0].filled(),
-                    )
-                }),
-        )
-        .map_err(|e| anyhow!("{e:?}"))?;
-    root.present().map_err(|e| anyhow!("{e:?}"))?;
+    chart.draw_series(
+        counts
+            .iter()
+            .enumerate()
+            .filter(|(_, &c)| c > 0)
+            .map(|(i, &c)| {
+                Rectangle::new(
+                    [(i as f64 * w, 0.8), ((i + 1) as f64 * w, c as f64)],
+                    COLORS[0].filled(),
+                )
+            }),
+    )?;
+    root.present()?;
     Ok(())
 }
 

@@ -7,26 +7,21 @@
 
 /// `YYYYMMDDTHHMMSSZ` of a Unix time (proleptic Gregorian calendar).
 pub fn utc_stamp(unix_s: u64) -> String {
-    let (y, m, d) = civil_from_days((unix_s / 86_400) as i64);
-    let s = unix_s % 86_400;
-    format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
-        s / 3600,
-        (s / 60) % 60,
-        s % 60
-    )
+    let (y, m, d, hh, mm, ss) = civil(unix_s);
+    format!("{y:04}{m:02}{d:02}T{hh:02}{mm:02}{ss:02}Z")
 }
 
 /// ISO-8601 `YYYY-MM-DDTHH:MM:SSZ`.
 pub fn utc_iso(unix_s: u64) -> String {
+    let (y, m, d, hh, mm, ss) = civil(unix_s);
+    format!("{y:04}-{m:02}-{d:02}T{hh:02}:{mm:02}:{ss:02}Z")
+}
+
+/// (year, month, day, hour, minute, second) of a Unix time.
+fn civil(unix_s: u64) -> (i64, u32, u32, u64, u64, u64) {
     let (y, m, d) = civil_from_days((unix_s / 86_400) as i64);
     let s = unix_s % 86_400;
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
-        s / 3600,
-        (s / 60) % 60,
-        s % 60
-    )
+    (y, m, d, s / 3600, (s / 60) % 60, s % 60)
 }
 
 /// Now as Unix seconds.

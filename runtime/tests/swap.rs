@@ -1,9 +1,11 @@
-//! Live controller swaps as real processes (issue 8): `hysteron up` with `hysteron swap` or
+//! Live controller swaps as real processes: `hysteron up` with `hysteron swap` or
 //! `[[swap]]`. Each test has its own group name. The tests that start a group take a lock so
 //! they do not share the two cores with each other — a lockstep group runs flat out at
 //! SCHED_FIFO on the same cores (the deadline checks compare with the plant's own timer in the
 //! same run, never with a fixed time).
 
+mod common;
+use common::{group, hysteron, show, summary, tempdir};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -14,30 +16,6 @@ static REALTIME: Mutex<()> = Mutex::new(());
 
 fn realtime_lock() -> std::sync::MutexGuard<'static, ()> {
     REALTIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn hysteron() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_hysteron"))
-}
-
-fn group(name: &str) -> String {
-    format!("sw-{name}-{}", std::process::id())
-}
-
-fn tempdir() -> tempfile::TempDir {
-    tempfile::Builder::new()
-        .prefix("hysteron-swap-")
-        .tempdir()
-        .expect("temp dir")
-}
-
-fn show(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 /// The default config (or `base`) with `extra` TOML appended, written to `dir/name.toml`.
@@ -100,10 +78,6 @@ fn swap(group: &str, args: &[&str]) -> (Output, Value) {
     let o = c.output().expect("run hysteron swap");
     let v = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
     (o, v)
-}
-
-fn summary(out: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
 
 struct Row {

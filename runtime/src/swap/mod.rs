@@ -1,4 +1,4 @@
-//! Swapping a controller process live (issue 8): `hysteron swap` while `hysteron up` runs, and
+//! Swapping a controller process live: `hysteron swap` while `hysteron up` runs, and
 //! `[[swap]]` entries of the config.
 //!
 //! The protocol, between the launcher (L), the plant (P), the running controller (A) and the

@@ -295,9 +295,11 @@ impl Progress {
         ));
     }
 
+    /// Leave the bar drawn at its last state; what follows starts on a line of its own.
     fn finish(&self) {
         if let Some(bar) = &self.bar {
             bar.finish();
+            println!();
         }
     }
 }

@@ -6,7 +6,7 @@
 //! first; 2 the request was refused (invalid kind, override, option); 3 the group is not
 //! running or did not answer.
 
-use super::channel::{self, Services};
+use super::channel::{self, ExchangeSub, Services};
 use super::config::{Fault, HandoverMode, SwapSpec};
 use super::messages::{kind, outcome, Exchange};
 use super::record::SwapRecord;
@@ -151,6 +151,11 @@ pub fn run(args: &SwapArgs) -> u8 {
         );
         return EXIT_UNREACHABLE;
     }
+    wait_for_result(args, &spec, &sub, request)
+}
+
+/// Wait for the launcher's answers to `request`: ACCEPTED (said on stderr), then RESULT.
+fn wait_for_result(args: &SwapArgs, spec: &SwapSpec, sub: &ExchangeSub, request: u64) -> u8 {
     // The launcher answers within a few ms; the handover itself may take the warm-up, the
     // confirmation and the time-out.
     let accept_by = Instant::now() + Duration::from_secs(5);

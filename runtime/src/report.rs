@@ -123,134 +123,120 @@ pub fn plot_lines_marked(
     marks: &[f64],
 ) -> Result<()> {
     register_fonts();
-    draw_lines(path, title, xlabel, ylabel, t, series, marks)
-        .with_context(|| format!("cannot draw {}", path.display()))
-}
-
-fn draw_lines(
-    path: &Path,
-    title: &str,
-    xlabel: &str,
-    ylabel: &str,
-    t: &[f64],
-    series: &[(&str, &[f64])],
-    marks: &[f64],
-) -> Drawn {
-    let root = BitMapBackend::new(path, (1000, 450)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (x0, x1) = finite_range(&[t]);
-    let all: Vec<&[f64]> = series.iter().map(|(_, s)| *s).collect();
-    let (y0, y1) = finite_range(&all);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
-    chart
-        .configure_mesh()
-        .x_desc(xlabel)
-        .y_desc(ylabel)
-        .label_style(("sans-serif", 14))
-        .y_label_formatter(&|v| axis_label(*v))
-        .draw()?;
-    for &m in marks {
-        chart.draw_series(LineSeries::new([(m, y0), (m, y1)], BLACK.mix(0.5)))?;
-    }
-    for (i, (name, s)) in series.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
-        // Split at NaN so a missing value does not draw a line to nowhere.
-        let mut segments: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
-        for (&x, &y) in t.iter().zip(s.iter()) {
-            if x.is_finite() && y.is_finite() {
-                segments.last_mut().expect("non-empty").push((x, y));
-            } else if !segments.last().expect("non-empty").is_empty() {
-                segments.push(Vec::new());
+    let draw = || -> Drawn {
+        let root = BitMapBackend::new(path, (1000, 450)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (x0, x1) = finite_range(&[t]);
+        let all: Vec<&[f64]> = series.iter().map(|(_, s)| *s).collect();
+        let (y0, y1) = finite_range(&all);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel)
+            .label_style(("sans-serif", 14))
+            .y_label_formatter(&|v| axis_label(*v))
+            .draw()?;
+        for &m in marks {
+            chart.draw_series(LineSeries::new([(m, y0), (m, y1)], BLACK.mix(0.5)))?;
+        }
+        for (i, (name, s)) in series.iter().enumerate() {
+            let color = COLORS[i % COLORS.len()];
+            // Split at NaN so a missing value does not draw a line to nowhere.
+            let mut segments: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+            for (&x, &y) in t.iter().zip(s.iter()) {
+                if x.is_finite() && y.is_finite() {
+                    segments.last_mut().expect("non-empty").push((x, y));
+                } else if !segments.last().expect("non-empty").is_empty() {
+                    segments.push(Vec::new());
+                }
+            }
+            let mut first = true;
+            for seg in segments.into_iter().filter(|s| !s.is_empty()) {
+                let drawn = chart.draw_series(LineSeries::new(seg, color.stroke_width(2)))?;
+                if first {
+                    drawn.label(*name).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+                    first = false;
+                }
             }
         }
-        let mut first = true;
-        for seg in segments.into_iter().filter(|s| !s.is_empty()) {
-            let drawn = chart.draw_series(LineSeries::new(seg, color.stroke_width(2)))?;
-            if first {
-                drawn.label(*name).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-                first = false;
-            }
-        }
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
-    root.present()?;
-    Ok(())
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().with_context(|| format!("cannot draw {}", path.display()))
 }
 
 /// Histogram of a latency distribution (ns values), x in µs, log count axis.
 pub fn plot_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Result<()> {
     register_fonts();
-    draw_histogram(path, title, h).with_context(|| format!("cannot draw {}", path.display()))
-}
-
-fn draw_histogram(path: &Path, title: &str, h: &Histogram<u64>) -> Drawn {
-    let root = BitMapBackend::new(path, (1000, 450)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let bins = 80usize;
-    let (hi_us, counts) = if h.is_empty() {
-        (1.0, vec![0u64; bins])
-    } else {
-        // Show up to p99.9 (×1.5) so the body is visible; everything beyond lands in the
-        // last bin, and the title says how far the maximum went.
-        let top = (h.value_at_quantile(0.999) as f64 * 1.5).max(1.0) / 1e3;
-        let mut counts = vec![0u64; bins];
-        for v in h.iter_recorded() {
-            let x = v.value_iterated_to() as f64 / 1e3;
-            let b = ((x / top) * bins as f64) as usize;
-            counts[b.min(bins - 1)] += v.count_at_value();
-        }
-        (top, counts)
-    };
-    let cmax = counts.iter().copied().max().unwrap_or(1).max(1) as f64;
-    let full_title = if h.is_empty() {
-        format!("{title} (no samples)")
-    } else {
-        format!(
-            "{title}: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-            h.value_at_quantile(0.5) as f64 / 1e3,
-            h.value_at_quantile(0.99) as f64 / 1e3,
-            h.max() as f64 / 1e3
-        )
-    };
-    let mut chart = ChartBuilder::on(&root)
-        .caption(full_title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..hi_us, (0.8..cmax * 2.0).log_scale())?;
-    chart
-        .configure_mesh()
-        .x_desc("µs")
-        .y_desc("periods")
-        .label_style(("sans-serif", 14))
-        .draw()?;
-    let w = hi_us / bins as f64;
-    chart.draw_series(
-        counts
-            .iter()
-            .enumerate()
-            .filter(|(_, &c)| c > 0)
-            .map(|(i, &c)| {
-                Rectangle::new(
-                    [(i as f64 * w, 0.8), ((i + 1) as f64 * w, c as f64)],
-                    COLORS[0].filled(),
+    let draw =
+        || -> Drawn {
+            let root = BitMapBackend::new(path, (1000, 450)).into_drawing_area();
+            root.fill(&WHITE)?;
+            let bins = 80usize;
+            let (hi_us, counts) = if h.is_empty() {
+                (1.0, vec![0u64; bins])
+            } else {
+                // Show up to p99.9 (×1.5) so the body is visible; everything beyond lands in the
+                // last bin, and the title says how far the maximum went.
+                let top = (h.value_at_quantile(0.999) as f64 * 1.5).max(1.0) / 1e3;
+                let mut counts = vec![0u64; bins];
+                for v in h.iter_recorded() {
+                    let x = v.value_iterated_to() as f64 / 1e3;
+                    let b = ((x / top) * bins as f64) as usize;
+                    counts[b.min(bins - 1)] += v.count_at_value();
+                }
+                (top, counts)
+            };
+            let cmax = counts.iter().copied().max().unwrap_or(1).max(1) as f64;
+            let full_title = if h.is_empty() {
+                format!("{title} (no samples)")
+            } else {
+                format!(
+                    "{title}: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                    h.value_at_quantile(0.5) as f64 / 1e3,
+                    h.value_at_quantile(0.99) as f64 / 1e3,
+                    h.max() as f64 / 1e3
                 )
-            }),
-    )?;
-    root.present()?;
-    Ok(())
+            };
+            let mut chart = ChartBuilder::on(&root)
+                .caption(full_title, ("sans-serif", 20))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(70)
+                .build_cartesian_2d(0.0..hi_us, (0.8..cmax * 2.0).log_scale())?;
+            chart
+                .configure_mesh()
+                .x_desc("µs")
+                .y_desc("periods")
+                .label_style(("sans-serif", 14))
+                .draw()?;
+            let w = hi_us / bins as f64;
+            chart.draw_series(counts.iter().enumerate().filter(|(_, &c)| c > 0).map(
+                |(i, &c)| {
+                    Rectangle::new(
+                        [(i as f64 * w, 0.8), ((i + 1) as f64 * w, c as f64)],
+                        COLORS[0].filled(),
+                    )
+                },
+            ))?;
+            root.present()?;
+            Ok(())
+        };
+    draw().with_context(|| format!("cannot draw {}", path.display()))
 }
 
 #[cfg(test)]

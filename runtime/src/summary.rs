@@ -367,6 +367,30 @@ fn estimator_block(
     }))
 }
 
+impl Tracking {
+    fn of(trace: &TraceStats) -> Tracking {
+        Tracking {
+            rmse: finite(trace.tracking.rmse()),
+            max_abs: finite(trace.tracking.max_abs()),
+            rmse_last_quarter: finite(trace.tracking_last_quarter.rmse()),
+            of: "y - ym".into(),
+        }
+    }
+}
+
+impl InversionError {
+    fn of(trace: &TraceStats, u_measured: bool) -> InversionError {
+        InversionError {
+            rmse: finite(trace.inversion.rmse()),
+            max_abs: finite(trace.inversion.max_abs()),
+            rmse_first_tenth: finite(trace.inversion_first_tenth.rmse()),
+            rmse_last_tenth: finite(trace.inversion_last_tenth.rmse()),
+            of: "u - u_d".into(),
+            u_measured,
+        }
+    }
+}
+
 impl Summary {
     /// The summary of a finished run, from its trace.csv and parameters.csv.
     pub fn build(
@@ -400,20 +424,8 @@ impl Summary {
             configured_duration_s: g.duration_s,
             outcome: info.outcome.clone(),
             nodes,
-            tracking: Tracking {
-                rmse: finite(trace.tracking.rmse()),
-                max_abs: finite(trace.tracking.max_abs()),
-                rmse_last_quarter: finite(trace.tracking_last_quarter.rmse()),
-                of: "y - ym".into(),
-            },
-            inversion_error: InversionError {
-                rmse: finite(trace.inversion.rmse()),
-                max_abs: finite(trace.inversion.max_abs()),
-                rmse_first_tenth: finite(trace.inversion_first_tenth.rmse()),
-                rmse_last_tenth: finite(trace.inversion_last_tenth.rmse()),
-                of: "u - u_d".into(),
-                u_measured: cfg.plant.u_measurable,
-            },
+            tracking: Tracking::of(&trace),
+            inversion_error: InversionError::of(&trace, cfg.plant.u_measurable),
             deadline: Deadline {
                 period_us: 1e6 / g.rate_hz,
                 misses: stats.misses,

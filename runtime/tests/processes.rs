@@ -66,6 +66,45 @@ fn lockstep_runs_are_byte_identical() {
     assert!(traces[0] == traces[1], "lockstep traces differ");
 }
 
+/// summary.json reads back as the `Summary` it was written from, with every node report as
+/// its role's type: a key or counter renamed on one side only fails here.
+#[test]
+fn summary_json_reads_back_as_the_typed_summary() {
+    use runtime::summary::{NodeReports, Summary};
+    let dir = tempdir();
+    let out = dir.path().join("run");
+    let mut sets = base_sets(&group("typed-summary"), 0.5);
+    sets.push("group.mode=lockstep".into());
+    let o = up(&out, &sets);
+    assert!(o.status.success(), "{}", show(&o));
+    let text = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    let s: Summary = serde_json::from_str(&text).expect("summary.json is a Summary");
+    assert_eq!(s.cycles, 500);
+    let roles: Vec<&str> = s.nodes.iter().map(|n| n.name.as_str()).collect();
+    assert_eq!(roles, ["plant", "controller", "estimator"]);
+    for n in &s.nodes {
+        match (n.name.as_str(), n.report.as_ref()) {
+            ("plant", Some(NodeReports::Plant(r))) => {
+                assert_eq!(r.counters.trace_published, s.samples.published)
+            }
+            ("controller", Some(NodeReports::Controller(r))) => {
+                assert_eq!(r.counters.commands_sent, 500)
+            }
+            ("estimator", Some(NodeReports::Estimator(r))) => assert_eq!(
+                Some(r.counters.samples_missed),
+                s.estimator.as_ref().and_then(|e| e.samples_missed)
+            ),
+            (name, report) => panic!("{name}: report {report:?}"),
+        }
+    }
+    // and it is written back key for key
+    let again = serde_json::to_value(&s).unwrap();
+    assert_eq!(
+        again,
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()
+    );
+}
+
 #[test]
 fn realtime_1khz_3s_loses_nothing_and_runs_three_processes() {
     let dir = tempdir();

@@ -1,4 +1,4 @@
-//! The CI smoke bench (issue 7): `hysteron bench` at one rate for half a second per part (about
+//! The CI smoke bench: `hysteron bench` at one rate for half a second per part (about
 //! 10 s in all with a debug build), then the shape of every report it writes — never its
 //! numbers (this machine's timing is not a test result; the verdict may pass or fail, the exit
 //! code only has to be the verdict's).

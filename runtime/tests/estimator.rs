@@ -1,4 +1,4 @@
-//! The estimator as a real process (issue 6): in `l1_estimator` the inversion error of the
+//! The estimator as a real process: in `l1_estimator` the inversion error of the
 //! last tenth is at least 10× below the first tenth's, and a SIGKILLed estimator leaves the
 //! loop running on its last coefficients until the restarted one continues the versions.
 //! Every test uses its own group name.

@@ -642,7 +642,8 @@ fn invalid_swap_configs_and_requests_are_refused() {
     assert_eq!(o.status.code(), Some(2), "{}", show(&o));
 }
 
-/// The figures of issue 8's closing note: 20 consecutive live L1 → L1 swaps at 1 kHz.
+/// The live-swap figures: 20 consecutive live L1 → L1 swaps at 1 kHz (handover time, jump,
+/// misses around each switch).
 /// `cargo test --release -p runtime --test swap -- --ignored twenty --nocapture`
 #[test]
 #[ignore = "a 16 s measurement; run it by name"]

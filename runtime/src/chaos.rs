@@ -22,6 +22,7 @@
 //! ```
 
 use crate::config::{self, Input};
+use crate::error::CliError;
 use crate::samples::trace_flags;
 use crate::transport;
 use anyhow::{bail, Context, Result};
@@ -190,25 +191,16 @@ pub struct ChaosReport {
     pub faults: Vec<FaultRecord>,
 }
 
-/// Exit code of an invalid argument or config.
-const EXIT_INVALID: i32 = 2;
-
 /// Run the suite; returns the exit code (0: every fault recovered or had no effect, 1: one did
-/// not or the run failed, 2: invalid arguments or config).
-pub fn run(args: &ChaosArgs) -> Result<i32> {
-    let faults = match parse_faults(args.faults.as_deref()) {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("hysteron chaos: --faults: {e}");
-            return Ok(EXIT_INVALID);
-        }
-    };
+/// not or the run failed); invalid arguments or config are a [`CliError`] (exit 2).
+pub fn run(args: &ChaosArgs) -> Result<i32, CliError> {
+    let faults = parse_faults(args.faults.as_deref())
+        .map_err(|e| CliError::invalid(format!("--faults: {e}")))?;
     if !(args.gap_s.is_finite() && args.gap_s >= 1.0) {
-        eprintln!(
-            "hysteron chaos: --gap-s {}: give at least 1 s between faults so the loop recovers",
+        crate::invalid!(
+            "--gap-s {}: give at least 1 s between faults so the loop recovers",
             args.gap_s
         );
-        return Ok(EXIT_INVALID);
     }
     let input = match &args.config {
         Some(p) => Input::File(p.clone()),
@@ -222,13 +214,18 @@ pub fn run(args: &ChaosArgs) -> Result<i32> {
         format!("group.name={group}"),
         format!("group.duration_s={duration}"),
     ]);
-    let loaded = match config::load(&input, &sets) {
-        Ok(l) => l,
-        Err(e) => {
-            eprintln!("hysteron chaos: {e}");
-            return Ok(EXIT_INVALID);
-        }
-    };
+    let loaded = config::load(&input, &sets)?;
+    Ok(run_suite(args, &faults, &loaded, &sets)?)
+}
+
+fn run_suite(
+    args: &ChaosArgs,
+    faults: &[Fault],
+    loaded: &config::Loaded,
+    sets: &[String],
+) -> Result<i32> {
+    let group = &loaded.config.group.name;
+    let duration = loaded.config.group.duration_s;
     let cfg = &loaded.config;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(&cfg.record.dir).join(format!(
@@ -246,7 +243,7 @@ pub fn run(args: &ChaosArgs) -> Result<i32> {
         up.arg(p);
     }
     up.arg("--out").arg(&run_dir);
-    for s in &sets {
+    for s in sets {
         up.arg("--set").arg(s);
     }
     let log = std::fs::File::create(out.join("up.log"))?;
@@ -261,7 +258,7 @@ pub fn run(args: &ChaosArgs) -> Result<i32> {
         cfg.group.rate_hz,
         run_dir.display()
     );
-    let started = wait_running(&group, cfg.estimator_enabled(), &mut child)?;
+    let started = wait_running(group, cfg.estimator_enabled(), &mut child)?;
     let mut injected = Vec::with_capacity(faults.len());
     for (i, &fault) in faults.iter().enumerate() {
         let at = LEAD_S + i as f64 * args.gap_s;
@@ -270,7 +267,7 @@ pub fn run(args: &ChaosArgs) -> Result<i32> {
         let skipped = if fault.needs_estimator() && !cfg.estimator_enabled() {
             Some("the config runs no estimator".to_string())
         } else {
-            inject(fault, &group, cfg, &exe)
+            inject(fault, group, cfg, &exe)
                 .err()
                 .map(|e| format!("{e:#}"))
         };

@@ -15,9 +15,11 @@ pub use hysteron_nodes as node;
 
 pub mod bench_cmd;
 pub mod chaos;
+pub mod error;
 pub mod estimation;
 pub mod launcher;
 pub mod model_cmd;
+pub mod process;
 pub mod record;
 pub mod report;
 pub mod summary;

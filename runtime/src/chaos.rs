@@ -41,6 +41,10 @@ const STOP_S: f64 = 1.0;
 const PLANT_STOP_S: f64 = 0.2;
 /// How long the CPU hog runs on the controller's core.
 const HOG_S: f64 = 1.0;
+/// A fault's window in the record opens this long before the suite's clock says it was
+/// injected: the suite's time zero (every node listed) and the plant's first period are tens
+/// of ms apart, in either direction.
+const WINDOW_MARGIN_S: f64 = 0.25;
 
 /// Arguments of `hysteron chaos`.
 #[derive(Debug, Clone, clap::Args)]
@@ -545,11 +549,12 @@ fn analyze(
     let start_us = |r: &Row| r.seq as f64 * period_us + r.wake_late_us;
     let mut faults = Vec::with_capacity(injected.len());
     for (i, (fault, at_s, skipped)) in injected.iter().enumerate() {
-        let from = (at_s * rate) as u64;
+        let seq_at = |t: f64| ((t - WINDOW_MARGIN_S).max(0.0) * rate) as u64;
+        let from = seq_at(*at_s);
         let to = injected
             .get(i + 1)
-            .map(|(_, t, _)| (t * rate) as u64)
-            .unwrap_or(((at_s + gap_s) * rate) as u64);
+            .map(|(_, t, _)| seq_at(*t))
+            .unwrap_or(seq_at(at_s + gap_s));
         let before: Vec<f64> = rows
             .iter()
             .filter(|r| r.seq + rate as u64 >= from && r.seq < from)

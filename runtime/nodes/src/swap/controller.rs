@@ -27,8 +27,10 @@
 //! receives, in shadow one state export and (after a period another controller drove) one
 //! import per period, and, once per swap, the handover export or import.
 
+pub use crate::controller::Gate;
+use crate::controller::SwapGate;
 use crate::pending::{PendingUpdates, MAX_HANDOVER_VALUES};
-use anyhow::Result;
+use crate::{NodeError, TransportResult};
 use controllers::{Applied, Command, ControlLaw, Observation};
 use hysteron_base::samples::{Sample, SensorSample};
 use hysteron_base::swap::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
@@ -45,19 +47,6 @@ pub const ENV_SWAP_ID: &str = "HYSTERON_SWAP_ID";
 pub const ENV_FAULT: &str = "HYSTERON_SWAP_FAULT";
 /// Environment of a candidate: the SCHED_FIFO priority to take once confirmed (0: none).
 pub const ENV_LIVE_PRIORITY: &str = "HYSTERON_SWAP_PRIORITY";
-
-/// What the controller loop does with a sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Gate {
-    /// Answer it (step the law, publish the command). `parameter_version`: the estimator
-    /// version that came with an imported state.
-    Answer {
-        /// Set after an import.
-        parameter_version: Option<u64>,
-    },
-    /// Do not answer (candidate before its first sample).
-    Skip,
-}
 
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
@@ -91,10 +80,6 @@ pub struct ControllerSide {
     snapshot: Vec<f64>,
     snapshot_seq: Option<u64>,
     prev_obs: Observation,
-    /// Exports written (for the node report).
-    pub exports: u64,
-    /// Shadow periods re-run in tracking mode on the applied command (for the node report).
-    pub tracked: u64,
 }
 
 fn env_u32(name: &str) -> Option<u32> {
@@ -110,8 +95,8 @@ impl ControllerSide {
         cfg: &RunConfig,
         law: &dyn ControlLaw,
         instance: u32,
-    ) -> Result<Self> {
-        let services = Services::new(ep, false)?;
+    ) -> Result<Self, NodeError> {
+        let services = Services::new(ep, false).transport()?;
         let candidate = env_u32(ENV_SWAP_ID).map(|swap_id| Candidate {
             swap_id,
             begin: None,
@@ -138,15 +123,15 @@ impl ControllerSide {
         }
         let state_len = law.state_len();
         let chunk_sub = if candidate.is_some() {
-            Some(services.chunk_sub()?)
+            Some(services.chunk_sub().transport()?)
         } else {
             None
         };
         Ok(ControllerSide {
             id: instance,
-            msg_pub: services.msg_pub()?,
-            msg_sub: services.msg_sub()?,
-            chunk_pub: services.chunk_pub()?,
+            msg_pub: services.msg_pub().transport()?,
+            msg_sub: services.msg_sub().transport()?,
+            chunk_pub: services.chunk_pub().transport()?,
             chunk_sub,
             _services: services,
             // the state, then the pending estimator updates
@@ -167,8 +152,6 @@ impl ControllerSide {
                 ydot: f64::NAN,
                 u_measured: f64::NAN,
             },
-            exports: 0,
-            tracked: 0,
         })
     }
 
@@ -279,9 +262,9 @@ impl ControllerSide {
     /// Before the law steps on sample `s` (and before the estimator updates received for it
     /// are queued): take messages, import a state and the exporter's pending updates into
     /// `pending`, decide whether to answer.
-    pub fn gate(
+    pub fn gate<L: ControlLaw + ?Sized>(
         &mut self,
-        law: &mut dyn ControlLaw,
+        law: &mut L,
         s: &SensorSample,
         pending: &mut PendingUpdates,
     ) -> Gate {
@@ -403,7 +386,7 @@ impl ControllerSide {
     /// held its field), so re-run it in tracking mode on the field the plant applied. Only when
     /// the state before that step was kept and the sample is the next one (a skipped sample
     /// leaves the state as it is).
-    fn track_previous(&mut self, law: &mut dyn ControlLaw, s: &SensorSample) {
+    fn track_previous<L: ControlLaw + ?Sized>(&mut self, law: &mut L, s: &SensorSample) {
         let Some(q) = self.snapshot_seq.take() else {
             return;
         };
@@ -420,12 +403,11 @@ impl ControllerSide {
                 u_d: f64::NAN,
             },
         );
-        self.tracked += 1;
     }
 
     /// Right before the law steps on `obs` (after the estimator updates due at this sample):
     /// in shadow, keep the state so the period can be re-run on the applied command.
-    pub fn before_step(&mut self, law: &dyn ControlLaw, obs: &Observation) {
+    pub fn before_step<L: ControlLaw + ?Sized>(&mut self, law: &L, obs: &Observation) {
         if !self.shadowing() || self.snapshot.len() != law.state_len() {
             self.snapshot_seq = None;
             return;
@@ -445,9 +427,9 @@ impl ControllerSide {
     /// After the law stepped on `s` and before its command is published: export the state
     /// with the estimator updates still `pending` when asked to (the running controller),
     /// inject a fault (a test candidate).
-    pub fn after_step(
+    pub fn after_step<L: ControlLaw + ?Sized>(
         &mut self,
-        law: &dyn ControlLaw,
+        law: &L,
         s: &SensorSample,
         cmd: &mut Command,
         parameter_version: u64,
@@ -473,9 +455,9 @@ impl ControllerSide {
         self.answered += 1;
     }
 
-    fn export_state(
+    fn export_state<L: ControlLaw + ?Sized>(
         &mut self,
-        law: &dyn ControlLaw,
+        law: &L,
         swap_id: u32,
         seq: u64,
         parameter_version: u64,
@@ -515,6 +497,29 @@ impl ControllerSide {
             }
             off += CHUNK_VALUES;
         }
-        self.exports += 1;
+    }
+}
+
+impl SwapGate for ControllerSide {
+    fn gate<L: ControlLaw + ?Sized>(
+        &mut self,
+        law: &mut L,
+        s: &SensorSample,
+        pending: &mut PendingUpdates,
+    ) -> Gate {
+        ControllerSide::gate(self, law, s, pending)
+    }
+    fn before_step<L: ControlLaw + ?Sized>(&mut self, law: &L, obs: &Observation) {
+        ControllerSide::before_step(self, law, obs)
+    }
+    fn after_step<L: ControlLaw + ?Sized>(
+        &mut self,
+        law: &L,
+        s: &SensorSample,
+        cmd: &mut Command,
+        parameter_version: u64,
+        pending: &PendingUpdates,
+    ) {
+        ControllerSide::after_step(self, law, s, cmd, parameter_version, pending)
     }
 }

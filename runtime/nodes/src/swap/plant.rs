@@ -1,22 +1,27 @@
 //! The plant's side of a swap: which controller's command is applied, period by period.
 //!
 //! [`Switchboard`] is the pure state machine (no I/O, no allocation after construction), so
-//! it is tested without processes; [`Handover`] wraps it with the iceoryx2 ports the plant
-//! node uses. Per period k the plant calls, in order:
+//! it is tested without processes; the plant's [`CommandArbiter`] owns it and calls it in the
+//! order its period requires, and [`Handover`] carries its messages in and its events out
+//! over the iceoryx2 swap services. Per period k:
 //!
-//! 1. [`Handover::before_sample`]`(k)`: take the launcher's and the candidate's messages; when
-//!    the candidate is ready, announce `BEGIN` at k (before sample k is published, so both
-//!    controllers see it when they take sample k); in lockstep, wait at a scheduled swap's
-//!    sequence until its candidate is ready (deterministic begin).
-//! 2. [`Handover::route`] for each command answering k: `true` = the command of the source in
-//!    charge (the plant's usual path applies it), `false` = held here (the candidate before
+//! 1. [`Switchboard::begin_period`]`(k)`: when the candidate is ready, announce `BEGIN` at k
+//!    (published before sample k, so both controllers see it when they take sample k). Before
+//!    it, [`Handover::before_period`] takes the launcher's and the candidate's messages and,
+//!    in lockstep, waits at a scheduled swap's sequence until its candidate is ready
+//!    (deterministic begin).
+//! 2. [`Switchboard::route`] for each command answering k: `true` = the command of the source
+//!    in charge (the plant's usual path applies it), `false` = held here (the candidate before
 //!    the switch, the old controller after it) or dropped (a retired controller).
-//! 3. [`Handover::settled`] wraps the plant's "done waiting" condition: during a handover the
-//!    plant waits (within the same window) for both commands.
-//! 4. [`Handover::resolve`]: judge the candidate's command (valid, on time, and — same config,
-//!    imported state — equal to the running one's to 1e-9 relative), switch at the sample
-//!    boundary k+1 once it has warmed up, fall back to the old controller's command of the
-//!    same period when the new one fails after the switch, and end the handover.
+//! 3. [`Switchboard::settled`] wraps the plant's "done waiting" condition: during a handover
+//!    the plant waits (within the same window) for both commands.
+//! 4. [`Switchboard::resolve`]: judge the candidate's command (valid, on time, and — same
+//!    config, imported state — equal to the running one's to [`BUMPLESS_REL_TOL`] relative),
+//!    switch at the sample boundary k+1 once it has warmed up, fall back to the old
+//!    controller's command of the same period when the new one fails after the switch, and
+//!    end the handover.
+//!
+//! [`CommandArbiter`]: crate::plant::CommandArbiter
 //!
 //! The loop therefore never lacks a valid command because of a swap: until confirmation the
 //! old controller computes every period and its command is at hand.
@@ -31,7 +36,7 @@
 //! assert!(sb.in_handover());
 //! ```
 
-use anyhow::Result;
+use crate::{NodeError, TransportResult};
 use hysteron_base::clock::now_ns;
 use hysteron_base::samples::{ActuatorCommand, Sample};
 use hysteron_base::swap::channel::{self, MsgPub, MsgSub, Services};
@@ -40,11 +45,11 @@ use hysteron_base::swap::messages::{
 };
 use hysteron_base::swap::trace_bits;
 use hysteron_base::transport::Endpoint;
-use hysteron_config::group::Mode;
 use hysteron_config::RunConfig;
 
 /// Relative tolerance of "the command at the switch equals what the old controller would
-/// have sent" (issue 8).
+/// have sent": a same-kind handover of an imported state must reproduce the running
+/// controller's command to this, or it is abandoned before it drives.
 pub const BUMPLESS_REL_TOL: f64 = 1e-9;
 /// A lost state is asked for again at most this many times.
 const MAX_BEGINS: u64 = 4;
@@ -130,14 +135,12 @@ enum Phase {
         ready: bool,
     },
     Warm {
-        begin_seq: u64,
         answer_from: u64,
         good: u32,
         in_row: u32,
         again: bool,
     },
     Confirm {
-        switch_seq: u64,
         good: u32,
         in_row: u32,
         drove: bool,
@@ -423,7 +426,6 @@ impl Switchboard {
                 self.next_scheduled = self.plan.index as usize;
             }
             self.phase = Phase::Warm {
-                begin_seq: k,
                 answer_from: if self.plan.import { k + 1 } else { k },
                 good: 0,
                 in_row: 0,
@@ -521,7 +523,6 @@ impl Switchboard {
         match self.phase {
             Phase::Idle | Phase::Prepared { .. } => return 0,
             Phase::Warm {
-                begin_seq,
                 answer_from,
                 mut good,
                 mut in_row,
@@ -566,14 +567,12 @@ impl Switchboard {
                 self.phase = if good >= self.plan.warm {
                     // The switch is named by sequence: the next sample boundary.
                     Phase::Confirm {
-                        switch_seq: k + 1,
                         good: 0,
                         in_row: 0,
                         drove: false,
                     }
                 } else {
                     Phase::Warm {
-                        begin_seq,
                         answer_from,
                         good,
                         in_row,
@@ -582,7 +581,6 @@ impl Switchboard {
                 };
             }
             Phase::Confirm {
-                switch_seq,
                 mut good,
                 mut in_row,
                 mut drove,
@@ -622,7 +620,6 @@ impl Switchboard {
                             self.figures.misses_during += 1;
                         }
                         self.phase = Phase::Confirm {
-                            switch_seq,
                             good,
                             in_row,
                             drove,
@@ -640,7 +637,6 @@ impl Switchboard {
                                 self.figures.misses_during += 1;
                             }
                             self.phase = Phase::Confirm {
-                                switch_seq,
                                 good,
                                 in_row,
                                 drove,
@@ -667,7 +663,6 @@ impl Switchboard {
                     });
                 } else {
                     self.phase = Phase::Confirm {
-                        switch_seq,
                         good,
                         in_row,
                         drove,
@@ -704,138 +699,109 @@ impl Switchboard {
     }
 }
 
-/// The plant node's swap ports around a [`Switchboard`].
+/// The plant node's swap ports: messages in to a [`Switchboard`], its events out.
 pub struct Handover {
-    board: Switchboard,
     _services: Services,
     msg_pub: MsgPub,
     msg_sub: MsgSub,
     wait_timeout_ns: u64,
-    /// Scheduled swaps the lockstep plant gave up waiting for.
-    pub scheduled_timeouts: u64,
 }
 
 impl Handover {
     /// Open the group's swap services (created by the launcher).
-    pub fn new(ep: &Endpoint, cfg: &RunConfig) -> Result<Self> {
-        let services = Services::new(ep, false)?;
-        let msg_pub = services.msg_pub()?;
-        let msg_sub = services.msg_sub()?;
-        let scheduled: Vec<u64> = cfg
-            .swap
-            .iter()
-            .filter_map(|s| s.at_s)
-            .map(|t| hysteron_config::swap::at_seq(t, cfg.group.rate_hz))
-            .collect();
+    pub fn new(ep: &Endpoint, cfg: &RunConfig) -> Result<Self, NodeError> {
+        let services = Services::new(ep, false).transport()?;
+        let msg_pub = services.msg_pub().transport()?;
+        let msg_sub = services.msg_sub().transport()?;
         Ok(Handover {
-            board: Switchboard::new(cfg.group.mode == Mode::Lockstep, &scheduled),
             _services: services,
             msg_pub,
             msg_sub,
             wait_timeout_ns: ((cfg.group.connect_timeout_s + 5.0) * 1e9) as u64,
-            scheduled_timeouts: 0,
         })
     }
 
-    /// The state machine (for the plant's report).
-    pub fn board(&self) -> &Switchboard {
-        &self.board
-    }
-
-    fn drain(&mut self) {
+    fn drain(&mut self, board: &mut Switchboard) {
         while let Ok(Some(m)) = self.msg_sub.receive() {
-            self.board.on_message(&m);
+            board.on_message(&m);
         }
     }
 
-    /// Start of period `k` (before its sample is published); see the module docs.
-    pub fn before_sample(&mut self, k: u64, deadline_ns: u64) {
-        self.drain();
-        if self.board.must_wait(k) {
-            let give_up = now_ns() + self.wait_timeout_ns;
-            while self.board.must_wait(k) {
-                if hysteron_base::signals::stop_requested() {
-                    break;
-                }
-                if now_ns() > give_up {
-                    self.board.skip_scheduled();
-                    self.scheduled_timeouts += 1;
-                    break;
-                }
-                std::thread::sleep(std::time::Duration::from_micros(200));
-                self.drain();
-            }
+    /// Before period `k` begins: take the launcher's and the candidate's messages; in
+    /// lockstep, wait at a scheduled swap's sequence until its candidate is ready (so the
+    /// handover begins at the same sequence in every run), giving up after the connect
+    /// timeout (the switchboard then skips that swap).
+    pub fn before_period(&mut self, board: &mut Switchboard, k: u64) {
+        self.drain(board);
+        if !board.must_wait(k) {
+            return;
         }
-        self.board.begin_period(k, deadline_ns);
-        self.flush();
-    }
-
-    /// See [`Switchboard::route`].
-    #[inline]
-    pub fn route(&mut self, c: &ActuatorCommand, taken_ns: u64) -> bool {
-        self.board.route(c, taken_ns)
-    }
-
-    /// See [`Switchboard::settled`].
-    #[inline]
-    pub fn settled(&self, base: bool) -> bool {
-        self.board.settled(base)
-    }
-
-    /// See [`Switchboard::resolve`]; publishes what happened.
-    pub fn resolve(&mut self, chosen: &mut Option<ActuatorCommand>, taken_ns: &mut u64) -> u32 {
-        let bits = self.board.resolve(chosen, taken_ns);
-        self.flush();
-        bits
-    }
-
-    fn flush(&mut self) {
-        for e in self.board.take_events().into_iter().flatten() {
-            let p = *self.board.plan();
-            let f = *self.board.figures();
-            let mut m = SwapMsg::new(match e {
-                Event::Begin { .. } => kind::BEGIN,
-                Event::Switched { .. } => kind::SWITCHED,
-                Event::Done { .. } => kind::DONE,
-            });
-            m.swap_id = p.swap_id;
-            m.from_id = p.from;
-            m.to_id = p.to;
-            m.index = p.index;
-            m.flags = if p.import { mflags::EXPORT } else { 0 }
-                | if p.expect_identical {
-                    mflags::EXPECT_IDENTICAL
-                } else {
-                    0
-                };
-            m.values[value::JUMP] = f.jump;
-            m.values[value::JUMP_REL] = f.jump_rel;
-            m.values[value::WARM_MAX_DIFF] = f.warm_max_diff;
-            m.counts[count::MISSES_DURING] = f.misses_during;
-            m.counts[count::CANDIDATE_MISSES] = f.candidate_misses;
-            m.counts[count::FALLBACKS] = f.fallbacks;
-            m.counts[count::BEGIN_SEQ] = f.begin_seq;
-            m.counts[count::END_SEQ] = f.end_seq;
-            m.counts[count::SWITCH_DEADLINE_NS] = f.switch_deadline_ns;
-            m.counts[count::BEGINS] = f.begins;
-            match e {
-                Event::Begin { seq } | Event::Switched { seq } => m.seq = seq,
-                Event::Done {
-                    outcome,
-                    reason,
-                    seq,
-                    value: v,
-                } => {
-                    m.seq = f.switch_seq.unwrap_or(u64::MAX);
-                    m.code = outcome;
-                    m.reason = reason;
-                    m.counts[count::SEQ] = seq;
-                    m.values[value::VALUE] = v;
-                }
+        let give_up = now_ns() + self.wait_timeout_ns;
+        while board.must_wait(k) {
+            if hysteron_base::signals::stop_requested() {
+                break;
             }
+            if now_ns() > give_up {
+                board.skip_scheduled();
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+            self.drain(board);
+        }
+    }
+
+    /// Publish the events the switchboard produced since the last call.
+    pub fn publish(&mut self, board: &mut Switchboard) {
+        for e in board.take_events().into_iter().flatten() {
+            let m = event_msg(&e, board.plan(), board.figures());
             channel::send(&self.msg_pub, &m);
         }
     }
+}
+
+/// The message that tells the launcher and the controllers about `e`.
+fn event_msg(e: &Event, p: &Plan, f: &Figures) -> SwapMsg {
+    let mut m = SwapMsg::new(match e {
+        Event::Begin { .. } => kind::BEGIN,
+        Event::Switched { .. } => kind::SWITCHED,
+        Event::Done { .. } => kind::DONE,
+    });
+    m.swap_id = p.swap_id;
+    m.from_id = p.from;
+    m.to_id = p.to;
+    m.index = p.index;
+    m.flags = if p.import { mflags::EXPORT } else { 0 }
+        | if p.expect_identical {
+            mflags::EXPECT_IDENTICAL
+        } else {
+            0
+        };
+    m.values[value::JUMP] = f.jump;
+    m.values[value::JUMP_REL] = f.jump_rel;
+    m.values[value::WARM_MAX_DIFF] = f.warm_max_diff;
+    m.counts[count::MISSES_DURING] = f.misses_during;
+    m.counts[count::CANDIDATE_MISSES] = f.candidate_misses;
+    m.counts[count::FALLBACKS] = f.fallbacks;
+    m.counts[count::BEGIN_SEQ] = f.begin_seq;
+    m.counts[count::END_SEQ] = f.end_seq;
+    m.counts[count::SWITCH_DEADLINE_NS] = f.switch_deadline_ns;
+    m.counts[count::BEGINS] = f.begins;
+    match *e {
+        Event::Begin { seq } | Event::Switched { seq } => m.seq = seq,
+        Event::Done {
+            outcome,
+            reason,
+            seq,
+            value: v,
+        } => {
+            m.seq = f.switch_seq.unwrap_or(u64::MAX);
+            m.code = outcome;
+            m.reason = reason;
+            m.counts[count::SEQ] = seq;
+            m.values[value::VALUE] = v;
+        }
+    }
+    m
 }
 
 #[cfg(test)]

@@ -1,12 +1,17 @@
-//! Runs a `configs/*.toml` scenario in-process and deterministically: the plant simulator
-//! and the control law in one loop, in lockstep order (sample k → command k → the plant
-//! integrates period k with it). Loading the scenario through the libraries' own serde
-//! structs also checks the file.
+//! Runs a `configs/*.toml` scenario in-process and deterministically: the plant and the
+//! controller periods the runtime's node processes run (`hysteron_nodes::inprocess`), in
+//! lockstep order (sample k → command k → the plant integrates period k with it). Loading the
+//! scenario through the libraries' own serde structs also checks the file.
 #![allow(dead_code, clippy::needless_range_loop)]
 
+use std::ops::DerefMut;
 use std::path::PathBuf;
 
-use controllers::{build, ControlLaw, ControllerConfig, Observation};
+use controllers::{build, ControlLaw, ControllerConfig};
+use hysteron_nodes::controller::ControllerPeriod;
+use hysteron_nodes::inprocess::Lockstep;
+use hysteron_nodes::plant::{CommandArbiter, PlantPeriod};
+use hysteron_nodes::swap::plant::Switchboard;
 use plant::signal::Signal;
 use plant::simulator::{PlantConfig, PlantSimulator};
 
@@ -215,39 +220,29 @@ pub fn run(s: &Scenario, duration: Option<f64>) -> Trace {
     run_with(s, &s.controller, duration)
 }
 
+/// The scenario's plant and a controller around `law`, for `duration` (default the file's).
+fn group<L>(s: &Scenario, law: L, duration: Option<f64>) -> Lockstep<L>
+where
+    L: DerefMut,
+    L::Target: ControlLaw,
+{
+    let dt = 1.0 / s.rate_hz;
+    let sim = PlantSimulator::new(&s.plant, dt).unwrap_or_else(|e| panic!("{}: {e}", s.name));
+    let n = (duration.unwrap_or(s.duration_s) * s.rate_hz).round() as u64;
+    let arbiter = CommandArbiter::new(Switchboard::new(true, &[]), true);
+    let plant = PlantPeriod::from_parts(
+        sim,
+        s.reference.clone(),
+        n,
+        (1e9 / s.rate_hz) as u64,
+        arbiter,
+    );
+    Lockstep::new(plant, ControllerPeriod::new(law, 1), None)
+}
+
 /// Runs a given law in the scenario's plant.
 pub fn run_law(s: &Scenario, law: &mut dyn ControlLaw, duration: Option<f64>) -> Trace {
-    let dt = 1.0 / s.rate_hz;
-    let mut sim = PlantSimulator::new(&s.plant, dt).unwrap_or_else(|e| panic!("{}: {e}", s.name));
-    let n = (duration.unwrap_or(s.duration_s) * s.rate_hz).round() as usize;
-    let mut tr = Trace {
-        dt,
-        ..Default::default()
-    };
-    let mut m = sim.measurement();
-    for seq in 0..n {
-        let r = s.reference.value(m.t);
-        let cmd = law.step(&Observation {
-            seq: seq as u64,
-            t: m.t,
-            r,
-            y: m.y,
-            ydot: m.ydot,
-            u_measured: m.u_measured,
-        });
-        tr.t.push(m.t);
-        tr.r.push(r);
-        tr.ym.push(cmd.ym);
-        tr.y.push(m.y);
-        tr.ydot.push(m.ydot);
-        tr.u_d.push(cmd.u_d);
-        tr.v.push(cmd.v);
-        tr.sigma.push(cmd.sigma);
-        m = sim.step(Some(cmd.v));
-        // u is the actuator output produced by this period's field
-        tr.u.push(m.u);
-    }
-    tr
+    run_group(s, group(s, law, duration), |_| {})
 }
 
 /// Runs a concrete law and calls `each(law)` after every step (to watch its estimates).
@@ -257,35 +252,32 @@ pub fn run_watch<L: ControlLaw>(
     duration: Option<f64>,
     mut each: impl FnMut(&L),
 ) -> Trace {
-    let dt = 1.0 / s.rate_hz;
-    let mut sim = PlantSimulator::new(&s.plant, dt).unwrap_or_else(|e| panic!("{}: {e}", s.name));
-    let n = (duration.unwrap_or(s.duration_s) * s.rate_hz).round() as usize;
+    run_group(s, group(s, law, duration), |l| each(l))
+}
+
+fn run_group<L>(s: &Scenario, mut g: Lockstep<L>, mut each: impl FnMut(&L::Target)) -> Trace
+where
+    L: DerefMut,
+    L::Target: ControlLaw,
+{
     let mut tr = Trace {
-        dt,
+        dt: 1.0 / s.rate_hz,
         ..Default::default()
     };
-    let mut m = sim.measurement();
-    for seq in 0..n {
-        let r = s.reference.value(m.t);
-        let cmd = law.step(&Observation {
-            seq: seq as u64,
-            t: m.t,
-            r,
-            y: m.y,
-            ydot: m.ydot,
-            u_measured: m.u_measured,
-        });
-        each(law);
-        tr.t.push(m.t);
-        tr.r.push(r);
+    while !g.done() {
+        let x = g.period().expect("an in-process period");
+        each(g.controller.law());
+        let (s, cmd) = (x.sample, x.command.expect("every sample is answered"));
+        tr.t.push(s.t);
+        tr.r.push(s.r);
         tr.ym.push(cmd.ym);
-        tr.y.push(m.y);
-        tr.ydot.push(m.ydot);
+        tr.y.push(s.y);
+        tr.ydot.push(s.ydot);
         tr.u_d.push(cmd.u_d);
         tr.v.push(cmd.v);
         tr.sigma.push(cmd.sigma);
-        m = sim.step(Some(cmd.v));
-        tr.u.push(m.u);
+        // u is the actuator output produced by this period's field
+        tr.u.push(x.row.u);
     }
     tr
 }

@@ -1,10 +1,16 @@
 //! Shared pieces of the estimator's integration tests: Galerkin models, a persistently
-//! exciting field, and an in-process closed loop (plant simulator + controller + estimator)
-//! that pairs samples the way the runtime's nodes do.
+//! exciting field, and an in-process closed loop: the plant, controller and estimator periods
+//! the runtime's node processes run (`hysteron_nodes::inprocess`), in lockstep order.
 #![allow(dead_code)]
 
-use controllers::{ControlLaw, ControllerConfig, Observation};
+use controllers::{ControlLaw, ControllerConfig};
 use estimator::{Estimator, EstimatorConfig, TenthsRms};
+use hysteron_base::samples::{ActuatorCommand, SensorSample};
+use hysteron_nodes::controller::ControllerPeriod;
+use hysteron_nodes::estimator::EstimatorPeriod;
+use hysteron_nodes::inprocess::{Lockstep, Wire};
+use hysteron_nodes::plant::{CommandArbiter, PlantPeriod};
+use hysteron_nodes::swap::plant::Switchboard;
 use plant::actuator::HysteresisActuator;
 use plant::hem::DensityParams;
 use plant::signal::Signal;
@@ -174,33 +180,89 @@ pub struct LoopOutcome {
     pub estimator_updates: u64,
 }
 
+/// Between the nodes when the test drives a drifting true actuator itself: the controller and
+/// the estimator see the truth's field and output, and the simulator (input path `Force`) gets
+/// the truth's force for the commanded field.
+struct Truth {
+    actuator: HysteresisActuator,
+    theta: Vec<f64>,
+    drift: Drift,
+    dt: f64,
+    /// The field applied over the last period and the output it produced.
+    field_applied: f64,
+    u: f64,
+}
+
+impl Wire for Truth {
+    fn sample(&mut self, s: &mut SensorSample) {
+        s.u_measured = self.u;
+        s.field_applied = self.field_applied;
+    }
+
+    fn command(&mut self, s: &SensorSample, c: &mut ActuatorCommand) {
+        // the truth's coefficients over the coming period
+        self.drift.at(s.t + self.dt, &mut self.theta);
+        self.actuator
+            .hem_mut()
+            .set_galerkin_coefficients(&self.theta)
+            .unwrap();
+        let e_max = self.actuator.field_max();
+        self.field_applied = c.v.clamp(-e_max, e_max);
+        self.u = self.actuator.forward(self.field_applied, self.dt).unwrap();
+        c.v = self.u;
+    }
+}
+
 /// The loop of the runtime in one thread, in its lockstep order: sample k → controller →
 /// command; the estimator reads sample k (field applied over period k−1 and the output it
-/// produced) and a published version becomes effective at sample k + apply_delay.
+/// produced) and a published version becomes effective at sample k + apply_delay, through the
+/// controller's queue of pending updates.
 pub fn run_loop(s: &Scenario, opts: &LoopOptions) -> LoopOutcome {
     let dt = s.period();
     let n = s.cycles();
     let mut plant_cfg = s.plant.clone();
-    let mut truth: Option<(HysteresisActuator, Vec<f64>)> = None;
+    let mut truth: Option<Truth> = None;
     if let Some(d) = &opts.drift {
         let mut p = plant_cfg
             .actuator
             .take()
             .expect("drift needs [plant.actuator]");
         set_coefficients(&mut p, &d.from);
-        truth = Some((HysteresisActuator::new(&p).unwrap(), d.from.clone()));
+        let actuator = HysteresisActuator::new(&p).unwrap();
+        truth = Some(Truth {
+            u: actuator.output(),
+            actuator,
+            theta: d.from.clone(),
+            drift: d.clone(),
+            dt,
+            field_applied: 0.0,
+        });
         plant_cfg.input = InputPath::Force;
         // This loop drives the drift itself (through its own truth actuator), so the
         // scenario's [plant.drift] must not move a second one.
         plant_cfg.drift = None;
     }
-    let mut plant = PlantSimulator::new(&plant_cfg, dt).unwrap();
-    let mut law: Box<dyn ControlLaw> = controllers::build(&s.controller, dt, &s.reference).unwrap();
+    let arbiter = CommandArbiter::new(Switchboard::new(true, &[]), true);
+    let plant = PlantPeriod::from_parts(
+        PlantSimulator::new(&plant_cfg, dt).unwrap(),
+        s.reference.clone(),
+        n,
+        (dt * 1e9) as u64,
+        arbiter,
+    );
+    let law: Box<dyn ControlLaw> = controllers::build(&s.controller, dt, &s.reference).unwrap();
     let fallback = s.controller.inverse.as_ref().map(|i| &i.model);
-    let mut est = match (&s.estimator, opts.estimator) {
-        (Some(cfg), true) => Some(Estimator::new(cfg, fallback).unwrap()),
+    let est = match (&s.estimator, opts.estimator) {
+        (Some(cfg), true) => Some(EstimatorPeriod::from_parts(
+            Estimator::new(cfg, fallback).unwrap(),
+            cfg.warmup_samples,
+            dt,
+            true,
+            1,
+        )),
         _ => None,
     };
+    let mut g = Lockstep::new(plant, ControllerPeriod::new(law, 1), est);
     let ncoef = fallback.map_or(0, |m| m.galerkin_len());
     let mut applied = match fallback.map(|m| &m.density) {
         Some(DensityParams::Galerkin {
@@ -209,7 +271,9 @@ pub fn run_loop(s: &Scenario, opts: &LoopOptions) -> LoopOutcome {
         }) => c.clone(),
         _ => vec![0.0; ncoef],
     };
-    let mut pending: Option<(u64, Vec<f64>)> = None;
+    // the versions published, to know which coefficients the controller applied
+    let mut published: Vec<(u64, Vec<f64>)> = vec![];
+    let mut killed: Option<EstimatorPeriod> = None;
     let mut out = LoopOutcome {
         inversion: TenthsRms::new(n),
         prediction: TenthsRms::new(n.saturating_sub(1)),
@@ -221,65 +285,32 @@ pub fn run_loop(s: &Scenario, opts: &LoopOptions) -> LoopOutcome {
         history: vec![],
         estimator_updates: 0,
     };
-    let mut meas = plant.measurement();
-    // the field and output of the truth when we drive it ourselves (drift)
-    let mut field_applied = 0.0;
-    let mut u_true = truth.as_ref().map_or(meas.u, |(a, _)| a.output());
     for seq in 0..n {
-        if let Some((at, c)) = &pending {
-            if *at == seq {
-                law.apply_parameters(c).unwrap();
-                applied.copy_from_slice(c);
-                out.versions_applied += 1;
-                pending = None;
-            }
+        let version = g.controller.parameter_version();
+        let x = match &mut truth {
+            Some(t) => g.period_via(t),
+            None => g.period(),
         }
-        let u_seen = if truth.is_some() {
-            u_true
-        } else {
-            meas.u_measured
-        };
-        let obs = Observation {
-            seq,
-            t: meas.t,
-            r: s.reference.value(meas.t),
-            y: meas.y,
-            ydot: meas.ydot,
-            u_measured: u_seen,
-        };
-        let cmd = law.step(&obs);
+        .unwrap();
+        if g.controller.parameter_version() != version {
+            let v = g.controller.parameter_version();
+            applied.clone_from(&published.iter().find(|(p, _)| *p == v).unwrap().1);
+        }
+        let cmd = x.command.expect("every sample is answered");
         out.commands += 1;
-        let e = meas.y - cmd.ym;
+        let e = x.sample.y - cmd.ym;
         out.tracking.push(e);
         out.max_abs_tracking = out.max_abs_tracking.max(e.abs());
-        let alive = opts.kill_estimator_at.is_none_or(|k| seq <= k);
-        if let (Some(est), true) = (est.as_mut(), alive) {
-            let field = if truth.is_some() {
-                field_applied
-            } else {
-                meas.field_applied
-            };
-            if seq > 0 {
-                let published = est.update(field, u_seen, dt).map(|c| c.to_vec());
-                out.prediction.push(est.last_prediction_error());
-                if let Some(c) = published {
-                    pending = Some((seq + est.apply_delay(), c));
-                }
-            }
+        if let (Some(est), true) = (&g.estimator, seq > 0) {
+            out.prediction.push(est.estimator().last_prediction_error());
         }
-        meas = match &mut truth {
-            None => plant.step(Some(cmd.v)),
-            Some((actuator, theta)) => {
-                let d = opts.drift.as_ref().unwrap();
-                // the truth's coefficients over the coming period
-                d.at(meas.t + dt, theta);
-                actuator.hem_mut().set_galerkin_coefficients(theta).unwrap();
-                field_applied = cmd.v.clamp(-actuator.field_max(), actuator.field_max());
-                u_true = actuator.forward(field_applied, dt).unwrap();
-                plant.step(Some(u_true))
-            }
-        };
-        let u_now = if truth.is_some() { u_true } else { meas.u };
+        if let Some(u) = x.update.filter(|u| u.len > 0) {
+            published.push((u.version, u.coefficients().unwrap().to_vec()));
+        }
+        if opts.kill_estimator_at == Some(seq) {
+            killed = g.estimator.take();
+        }
+        let u_now = truth.as_ref().map_or(x.row.u, |t| t.u);
         out.inversion.push(u_now - cmd.u_d);
         if seq % 100 == 0 {
             let th = truth.as_ref().map_or_else(
@@ -290,12 +321,18 @@ pub fn run_loop(s: &Scenario, opts: &LoopOptions) -> LoopOutcome {
                     }) => c.clone(),
                     _ => vec![],
                 },
-                |(_, t)| t.clone(),
+                |t| t.theta.clone(),
             );
-            out.history.push((meas.t, applied.clone(), th));
+            out.history
+                .push((g.plant.simulator().time(), applied.clone(), th));
         }
     }
+    out.versions_applied = g.controller.pending().applied;
     out.final_coefficients = applied;
-    out.estimator_updates = est.map_or(0, |e| e.counters().updates);
+    out.estimator_updates = g
+        .estimator
+        .as_ref()
+        .or(killed.as_ref())
+        .map_or(0, |e| e.estimator().counters().updates);
     out
 }

@@ -1,0 +1,70 @@
+//! The periods do not allocate: a counting global allocator around the plant's, the
+//! controller's and the estimator's periods, run by the in-process loop (the state machines
+//! the node processes run), after a warm-up.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use hysteron_config::Input;
+use hysteron_nodes::inprocess::Lockstep;
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn no_period_allocates() {
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    for name in [
+        "default",
+        "l1_estimator",
+        "pi_estimator",
+        "mrac_sine",
+        "fem_rod",
+    ] {
+        let sets = ["group.mode=lockstep".to_string()];
+        let cfg = hysteron_config::load(&Input::File(dir.join(format!("{name}.toml"))), &sets)
+            .unwrap()
+            .config;
+        let mut g = Lockstep::from_config(&cfg).unwrap();
+        for _ in 0..200 {
+            g.period().unwrap();
+        }
+        ALLOCS.store(0, Ordering::Relaxed);
+        COUNTING.store(true, Ordering::Relaxed);
+        let mut n = 0;
+        while !g.done() && n < 500 {
+            g.period().unwrap();
+            n += 1;
+        }
+        COUNTING.store(false, Ordering::Relaxed);
+        assert_eq!(n, 500, "{name}: run too short");
+        assert_eq!(
+            ALLOCS.load(Ordering::Relaxed),
+            0,
+            "{name}: a period allocated"
+        );
+    }
+}

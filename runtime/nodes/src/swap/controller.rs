@@ -307,31 +307,44 @@ impl ControllerSide {
         if s.seq <= begin {
             return Gate::Skip;
         }
+        self.import(law, s, c.swap_id, begin, pending)
+    }
+
+    /// A same-kind candidate at the sample after `begin`: import the state exported after
+    /// `begin` and the exporter's pending estimator updates, or fail, or ask for a new BEGIN
+    /// when the state did not come whole in time.
+    fn import<L: ControlLaw + ?Sized>(
+        &mut self,
+        law: &mut L,
+        s: &SensorSample,
+        swap_id: u32,
+        begin: u64,
+        pending: &mut PendingUpdates,
+    ) -> Gate {
         if self.state_len + MAX_HANDOVER_VALUES > MAX_STATE_VALUES {
-            self.fail(c.swap_id, s.seq, &format!(
+            self.fail(swap_id, s.seq, &format!(
                 "this controller's state has {} values, a handover carries at most {}; swap with handover = \"shadow\"",
                 self.state_len, MAX_STATE_VALUES - MAX_HANDOVER_VALUES
             ));
             return Gate::Skip;
         }
-        let whole = match self.take_chunks(c.swap_id, begin) {
+        let whole = match self.take_chunks(swap_id, begin) {
             Ok(w) => w,
             Err(why) => {
-                self.fail(c.swap_id, s.seq, &why);
+                self.fail(swap_id, s.seq, &why);
                 return Gate::Skip;
             }
         };
         if !whole || s.seq != begin + 1 {
             // The state did not come whole before the next sample, or this process missed
             // that sample: the states would not line up. Ask for a new BEGIN.
-            self.tell(kind::NEED_STATE, c.swap_id, s.seq, "");
+            self.tell(kind::NEED_STATE, swap_id, s.seq, "");
             if let Some(c) = &mut self.candidate {
                 c.begin = None;
             }
             return Gate::Skip;
         }
-        // `c` is the copy from before the chunks came: the version and the pending values
-        // were set by `take_chunks`.
+        // The version and the pending values were set by `take_chunks`.
         let Some(Candidate {
             parameter_version: v,
             pending_values: m,
@@ -343,7 +356,7 @@ impl ControllerSide {
         let n = self.state_len;
         if !pending.seed_from(&self.state[n..n + m], v) {
             self.fail(
-                c.swap_id,
+                swap_id,
                 s.seq,
                 "the estimator updates handed over with the state were malformed",
             );
@@ -360,7 +373,7 @@ impl ControllerSide {
             }
             Err(e) => {
                 self.fail(
-                    c.swap_id,
+                    swap_id,
                     s.seq,
                     &format!("the exported state was rejected: {e}"),
                 );

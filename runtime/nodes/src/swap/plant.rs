@@ -518,159 +518,197 @@ impl Switchboard {
     /// End of the wait: judge, switch, fall back; returns trace flag bits
     /// ([`trace_bits`]) for this period's row.
     pub fn resolve(&mut self, chosen: &mut Option<ActuatorCommand>, taken_ns: &mut u64) -> u32 {
-        let k = self.k;
-        let mut bits = 0;
         match self.phase {
-            Phase::Idle | Phase::Prepared { .. } => return 0,
+            Phase::Idle | Phase::Prepared { .. } => 0,
             Phase::Warm {
                 answer_from,
-                mut good,
-                mut in_row,
+                good,
+                in_row,
                 again,
             } => {
-                bits |= trace_bits::HANDOVER;
-                if chosen.is_none() {
-                    self.figures.misses_during += 1;
-                }
-                if k < answer_from {
-                    return bits;
-                }
-                match self.to_slot.state {
-                    SlotState::Valid => {
-                        good += 1;
-                        in_row = 0;
-                        if self.from_slot.state == SlotState::Valid {
-                            let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
-                            self.figures.warm_max_diff = self.figures.warm_max_diff.max(d);
-                            if self.plan.expect_identical && rel > BUMPLESS_REL_TOL {
-                                self.abandon(reason::NOT_REPRODUCED, k, rel);
-                                return bits;
-                            }
-                        }
-                    }
-                    SlotState::Invalid => {
-                        self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
-                        return bits;
-                    }
-                    // When the old controller missed too, the loop as a whole did (the
-                    // plant woke late): the timer's miss, not the candidate's.
-                    SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
-                    SlotState::Empty => {
-                        self.figures.candidate_misses += 1;
-                        in_row += 1;
-                        if in_row >= self.plan.max_misses {
-                            self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
-                            return bits;
-                        }
-                    }
-                }
-                self.phase = if good >= self.plan.warm {
-                    // The switch is named by sequence: the next sample boundary.
-                    Phase::Confirm {
-                        good: 0,
-                        in_row: 0,
-                        drove: false,
-                    }
-                } else {
-                    Phase::Warm {
-                        answer_from,
-                        good,
-                        in_row,
-                        again,
-                    }
-                };
+                self.resolve_warm(chosen.is_none(), answer_from, good, in_row, again);
+                trace_bits::HANDOVER
             }
             Phase::Confirm {
-                mut good,
-                mut in_row,
-                mut drove,
-            } => {
-                bits |= trace_bits::HANDOVER;
-                let fallback =
-                    |me: &mut Self, chosen: &mut Option<ActuatorCommand>, taken: &mut u64| -> u32 {
-                        if me.from_slot.state == SlotState::Valid {
-                            *chosen = Some(me.from_slot.cmd);
-                            *taken = me.from_slot.taken_ns;
-                            me.figures.fallbacks += 1;
-                            trace_bits::FALLBACK
-                        } else {
-                            0
-                        }
-                    };
-                match self.to_slot.state {
-                    SlotState::Valid => {
-                        good += 1;
-                        in_row = 0;
-                        if !drove {
-                            drove = true;
-                            bits |= trace_bits::SWITCH;
-                            self.figures.switch_seq = Some(k);
-                            self.figures.switch_deadline_ns = self.deadline_ns;
-                            if self.from_slot.state == SlotState::Valid {
-                                let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
-                                self.figures.jump = d;
-                                self.figures.jump_rel = rel;
-                            }
-                            self.push(Event::Switched { seq: k });
-                        }
-                    }
-                    SlotState::Invalid => {
-                        bits |= fallback(self, chosen, taken_ns);
-                        if chosen.is_none() {
-                            self.figures.misses_during += 1;
-                        }
-                        self.phase = Phase::Confirm {
-                            good,
-                            in_row,
-                            drove,
-                        };
-                        self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
-                        return bits;
-                    }
-                    SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
-                    SlotState::Empty => {
-                        self.figures.candidate_misses += 1;
-                        in_row += 1;
-                        bits |= fallback(self, chosen, taken_ns);
-                        if in_row >= self.plan.max_misses {
-                            if chosen.is_none() {
-                                self.figures.misses_during += 1;
-                            }
-                            self.phase = Phase::Confirm {
-                                good,
-                                in_row,
-                                drove,
-                            };
-                            self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
-                            return bits;
-                        }
+                good,
+                in_row,
+                drove,
+            } => trace_bits::HANDOVER | self.resolve_confirm(chosen, taken_ns, good, in_row, drove),
+        }
+    }
+
+    /// Warm-up: the old controller drives; the candidate's command (from `answer_from` on) is
+    /// judged against it. `plan.warm` good periods switch at the next sample boundary.
+    fn resolve_warm(
+        &mut self,
+        missed: bool,
+        answer_from: u64,
+        mut good: u32,
+        mut in_row: u32,
+        again: bool,
+    ) {
+        let k = self.k;
+        if missed {
+            self.figures.misses_during += 1;
+        }
+        if k < answer_from {
+            return;
+        }
+        match self.to_slot.state {
+            SlotState::Valid => {
+                good += 1;
+                in_row = 0;
+                if self.from_slot.state == SlotState::Valid {
+                    let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
+                    self.figures.warm_max_diff = self.figures.warm_max_diff.max(d);
+                    if self.plan.expect_identical && rel > BUMPLESS_REL_TOL {
+                        self.abandon(reason::NOT_REPRODUCED, k, rel);
+                        return;
                     }
                 }
+            }
+            SlotState::Invalid => {
+                self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                return;
+            }
+            // When the old controller missed too, the loop as a whole did (the
+            // plant woke late): the timer's miss, not the candidate's.
+            SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
+            SlotState::Empty => {
+                self.figures.candidate_misses += 1;
+                in_row += 1;
+                if in_row >= self.plan.max_misses {
+                    self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                    return;
+                }
+            }
+        }
+        self.phase = if good >= self.plan.warm {
+            // The switch is named by sequence: the next sample boundary.
+            Phase::Confirm {
+                good: 0,
+                in_row: 0,
+                drove: false,
+            }
+        } else {
+            Phase::Warm {
+                answer_from,
+                good,
+                in_row,
+                again,
+            }
+        };
+    }
+
+    /// After the switch: the candidate drives; when its command is invalid or missing, the
+    /// old controller's command of the same period is applied instead. `plan.confirm` good
+    /// periods end the handover. Returns the period's trace bits beyond `HANDOVER`.
+    fn resolve_confirm(
+        &mut self,
+        chosen: &mut Option<ActuatorCommand>,
+        taken_ns: &mut u64,
+        mut good: u32,
+        mut in_row: u32,
+        mut drove: bool,
+    ) -> u32 {
+        let k = self.k;
+        let mut bits = 0;
+        match self.to_slot.state {
+            SlotState::Valid => {
+                good += 1;
+                in_row = 0;
+                if !drove {
+                    drove = true;
+                    bits |= trace_bits::SWITCH;
+                    self.switched();
+                }
+            }
+            SlotState::Invalid => {
+                bits |= self.fall_back(chosen, taken_ns);
                 if chosen.is_none() {
                     self.figures.misses_during += 1;
                 }
-                if good >= self.plan.confirm {
-                    self.figures.end_seq = k;
-                    let from = self.plan.from;
-                    self.retire(from);
-                    self.active = Some(self.plan.to);
-                    self.phase = Phase::Idle;
-                    self.push(Event::Done {
-                        outcome: outcome::CONFIRMED,
-                        reason: reason::NONE,
-                        seq: k,
-                        value: f64::NAN,
-                    });
-                } else {
+                self.phase = Phase::Confirm {
+                    good,
+                    in_row,
+                    drove,
+                };
+                self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                return bits;
+            }
+            SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
+            SlotState::Empty => {
+                self.figures.candidate_misses += 1;
+                in_row += 1;
+                bits |= self.fall_back(chosen, taken_ns);
+                if in_row >= self.plan.max_misses {
+                    if chosen.is_none() {
+                        self.figures.misses_during += 1;
+                    }
                     self.phase = Phase::Confirm {
                         good,
                         in_row,
                         drove,
                     };
+                    self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                    return bits;
                 }
             }
         }
+        if chosen.is_none() {
+            self.figures.misses_during += 1;
+        }
+        if good >= self.plan.confirm {
+            self.confirmed();
+        } else {
+            self.phase = Phase::Confirm {
+                good,
+                in_row,
+                drove,
+            };
+        }
         bits
+    }
+
+    /// The new controller drove for the first time (this period).
+    fn switched(&mut self) {
+        let k = self.k;
+        self.figures.switch_seq = Some(k);
+        self.figures.switch_deadline_ns = self.deadline_ns;
+        if self.from_slot.state == SlotState::Valid {
+            let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
+            self.figures.jump = d;
+            self.figures.jump_rel = rel;
+        }
+        self.push(Event::Switched { seq: k });
+    }
+
+    /// Apply the old controller's command of this period, if it has a valid one.
+    fn fall_back(&mut self, chosen: &mut Option<ActuatorCommand>, taken_ns: &mut u64) -> u32 {
+        if self.from_slot.state == SlotState::Valid {
+            *chosen = Some(self.from_slot.cmd);
+            *taken_ns = self.from_slot.taken_ns;
+            self.figures.fallbacks += 1;
+            trace_bits::FALLBACK
+        } else {
+            0
+        }
+    }
+
+    /// The handover is confirmed: the old controller is retired, the new one is in charge.
+    fn confirmed(&mut self) {
+        let k = self.k;
+        self.figures.end_seq = k;
+        let from = self.plan.from;
+        self.retire(from);
+        self.active = Some(self.plan.to);
+        self.phase = Phase::Idle;
+        self.push(Event::Done {
+            outcome: outcome::CONFIRMED,
+            reason: reason::NONE,
+            seq: k,
+            value: f64::NAN,
+        });
     }
 
     fn abandon(&mut self, why: u32, seq: u64, value: f64) {

@@ -1,6 +1,7 @@
-//! The scenarios of issue 6 in one process: the plant simulator, the controller built from the
-//! scenario's `[controller]` (controllers::build) and this estimator, in the runtime's lockstep
-//! order (see common::run_loop). Figures are printed with `--nocapture`.
+//! The online-estimation scenarios (`l1_estimator`, `pi_estimator`, `drift`) in one process: the
+//! plant, the controller built from the scenario's `[controller]` (controllers::build) and this
+//! estimator, run by the runtime's own period state machines in its lockstep order (see
+//! common::run_loop). Figures are printed with `--nocapture`.
 mod common;
 use common::*;
 use estimator::gradient::parameter_error_sq;

@@ -8,6 +8,7 @@
 //! until the estimator has acknowledged k) — integrate one period with it and publish the
 //! period's trace row for the recorder. Nothing in the loop allocates, locks or logs.
 
+mod launcher;
 mod period;
 
 pub use period::{CommandArbiter, PlantNodeCounters, PlantPeriod};
@@ -17,7 +18,7 @@ use crate::swap::plant::Handover;
 use crate::{NodeArgs, NodeError, PortResult, Shell};
 use hysteron_base::clock::{now_ns, PeriodicClock};
 use hysteron_base::rt::RtRequest;
-use hysteron_base::samples::{control_kind, ActuatorCommand, Control, ParameterUpdate, Sample};
+use hysteron_base::samples::{ActuatorCommand, ParameterUpdate, Sample};
 use hysteron_base::samples::{SensorSample, TraceRow};
 use hysteron_base::signals;
 use hysteron_base::transport::{events, Endpoint, Role, Svc};
@@ -26,11 +27,7 @@ use hysteron_config::group::Mode;
 use hysteron_config::RunConfig;
 use iceoryx2::port::{listener::Listener, notifier::Notifier};
 use iceoryx2::port::{publisher::Publisher, subscriber::Subscriber};
-use std::time::Duration;
-
-/// How long the plant waits for the recorder (a lossless trace that is too far behind), and,
-/// after the last period, for the launcher's STOP.
-const RECORDER_WAIT_NS: u64 = 10_000_000_000;
+use launcher::LauncherLink;
 
 /// The plant process: its ports around its period.
 pub(crate) struct PlantShell {
@@ -40,22 +37,16 @@ pub(crate) struct PlantShell {
     trace_pub: Publisher<Svc, TraceRow, ()>,
     command_sub: Subscriber<Svc, ActuatorCommand, ()>,
     params_sub: Subscriber<Svc, ParameterUpdate, ()>,
-    control_sub: Subscriber<Svc, Control, ()>,
     sensor_ev: Notifier<Svc>,
     command_ev: Listener<Svc>,
     params_ev: Listener<Svc>,
-    control_ev: Listener<Svc>,
-    launcher_pid: u32,
+    launcher: LauncherLink,
     period_ns: u64,
     lockstep: bool,
     with_estimator: bool,
     window_ns: u64,
     lockstep_timeout_ns: u64,
     strategy: WakeStrategy,
-    /// Lockstep flow control: rows the recorder may be behind (None: lossy trace).
-    ahead_max: Option<u64>,
-    /// Rows the recorder has acknowledged.
-    recorded: u64,
 }
 
 impl Shell for PlantShell {
@@ -70,13 +61,17 @@ impl Shell for PlantShell {
             trace_pub: publisher(ep, &qos, "trace publisher")?,
             command_sub: subscriber(ep, &qos, Some(8), "command subscriber")?,
             params_sub: subscriber(ep, &qos, Some(64), "parameter subscriber")?,
-            control_sub: subscriber(ep, &qos, None, "control subscriber")?,
             sensor_ev: notifier(ep, events::SENSOR, "sensor notifier")?,
             command_ev: listener(ep, events::COMMAND, "command listener")?,
             params_ev: listener(ep, events::PARAMETERS, "parameter listener")?,
-            control_ev: listener(ep, events::CONTROL, "control listener")?,
+            launcher: LauncherLink {
+                sub: subscriber(ep, &qos, None, "control subscriber")?,
+                ev: listener(ep, events::CONTROL, "control listener")?,
+                pid: std::os::unix::process::parent_id(),
+                ahead_max: qos.lossless_trace.then_some((qos.trace_buffer / 2) as u64),
+                recorded: 0,
+            },
             handover: Handover::new(ep, cfg)?,
-            launcher_pid: std::os::unix::process::parent_id(),
             period_ns: g.period_ns(),
             lockstep: g.mode == Mode::Lockstep,
             with_estimator: cfg.estimator_enabled(),
@@ -91,8 +86,6 @@ impl Shell for PlantShell {
                 },
                 s => s,
             },
-            ahead_max: qos.lossless_trace.then_some((qos.trace_buffer / 2) as u64),
-            recorded: 0,
         })
     }
 
@@ -105,14 +98,16 @@ impl Shell for PlantShell {
     }
 
     fn run(&mut self) -> Result<Option<PlantNodeCounters>, NodeError> {
-        if !self.wait_for_start()? {
+        if !self.launcher.wait_for_start()? {
             return Ok(None);
         }
         // First deadline two periods (at least 1 ms) out, so every node is waiting already.
         let start_ns = now_ns() + (2 * self.period_ns).max(1_000_000);
         let mut clock = PeriodicClock::new(self.period_ns, start_ns);
         for k in 0..self.period.cycles() {
-            self.pace_recorder(k);
+            if self.launcher.pace(k) {
+                self.period.count_recorder_stall();
+            }
             let (deadline_ns, late_ns) = if self.lockstep {
                 (now_ns(), 0)
             } else {
@@ -150,79 +145,12 @@ impl Shell for PlantShell {
         Ok(Some(self.period.report()))
     }
 
-    /// Rows still in the recorder's queue live in this process's shared memory: stay until
-    /// the launcher has them all and says STOP (or 10 s pass, or it is gone).
     fn after_report(&mut self) {
-        let until = now_ns() + RECORDER_WAIT_NS;
-        'wait: while now_ns() < until {
-            while let Ok(Some(c)) = self.control_sub.receive() {
-                if c.layout_ok() && c.kind == control_kind::STOP {
-                    break 'wait;
-                }
-            }
-            if std::os::unix::process::parent_id() != self.launcher_pid {
-                break; // the launcher died (we were re-parented)
-            }
-            let _ = self
-                .control_ev
-                .timed_wait(|_| {}, Duration::from_millis(20));
-        }
+        self.launcher.wait_for_stop();
     }
 }
 
 impl PlantShell {
-    /// Wait for START from the launcher (every node connected); false: STOP or a signal came
-    /// first.
-    fn wait_for_start(&mut self) -> Result<bool, NodeError> {
-        loop {
-            while let Some(c) = self.control_sub.receive().port("control receive")? {
-                if !c.layout_ok() {
-                    return Err(NodeError::ForeignLayout {
-                        what: "control message",
-                        found: c.layout,
-                        expected: Control::LAYOUT_HASH,
-                    });
-                }
-                match c.kind {
-                    control_kind::START => return Ok(true),
-                    control_kind::STOP => return Ok(false),
-                    _ => {}
-                }
-            }
-            if signals::stop_requested() {
-                return Ok(false);
-            }
-            let _ = self
-                .control_ev
-                .timed_wait(|_| {}, Duration::from_millis(50));
-        }
-    }
-
-    /// Lockstep with a lossless trace: before period k, wait (up to 10 s) until the recorder
-    /// is less than half its buffer behind; a wait that gives up is a counted stall.
-    fn pace_recorder(&mut self, k: u64) {
-        let Some(ahead_max) = self.ahead_max else {
-            return;
-        };
-        if k < self.recorded + ahead_max {
-            return;
-        }
-        let until = now_ns() + RECORDER_WAIT_NS;
-        while k >= self.recorded + ahead_max && now_ns() < until && !signals::stop_requested() {
-            while let Ok(Some(c)) = self.control_sub.receive() {
-                if c.layout_ok() && c.kind == control_kind::RECORDED {
-                    self.recorded = self.recorded.max(c.at_seq);
-                }
-            }
-            if k >= self.recorded + ahead_max {
-                let _ = self.control_ev.timed_wait(|_| {}, Duration::from_millis(5));
-            }
-        }
-        if k >= self.recorded + ahead_max {
-            self.period.count_recorder_stall();
-        }
-    }
-
     /// Offer every command that arrives to the arbiter until it is settled, the window
     /// (realtime: from the sample's stamp) or the lockstep timeout passes, or a stop comes.
     fn wait_command(&mut self, stamp_ns: u64) -> Result<Waited, NodeError> {

@@ -3,8 +3,9 @@
 //! pending queue, and (run with `--ignored`, needs `target/release/hysteron`) equal, for every
 //! `configs/*.toml`, to the trace of the real lockstep processes.
 
-use hysteron_base::samples::{trace_flags, TraceRow};
+use hysteron_base::samples::{parameter_flags, sensor_flags, trace_flags, TraceRow};
 use hysteron_config::{Input, RunConfig};
+use hysteron_nodes::estimator::{EstimatorPeriod, RESTART_WARMUP_S};
 use hysteron_nodes::inprocess::Lockstep;
 use std::path::PathBuf;
 
@@ -78,6 +79,54 @@ fn estimator_versions_take_effect_at_their_sample_boundary() {
         0
     );
     assert_eq!(c.parameter_version, published.last().unwrap().0);
+}
+
+#[test]
+fn a_restarted_estimator_warms_up_and_continues_the_versions_in_use() {
+    let cfg = config(
+        "l1_estimator",
+        &["group.mode=lockstep", "group.duration_s=1"],
+    );
+    let mut g = Lockstep::from_config(&cfg).unwrap();
+    let mut samples = vec![];
+    while !g.done() {
+        samples.push(g.period().unwrap().sample);
+    }
+    // A second instance, in realtime, taking over at sample 500.
+    let rt = config(
+        "l1_estimator",
+        &["group.mode=realtime", "group.duration_s=1"],
+    );
+    let mut e = EstimatorPeriod::new(&rt, 2).unwrap();
+    let in_use = samples[500].parameter_version;
+    assert!(in_use > 0);
+    for s in &samples[500..samples.len() - 1] {
+        assert_eq!(s.flags & sensor_flags::LAST, 0);
+        // warming up: nothing is published, and realtime sends no acknowledgements
+        assert!(e.on_sample(s).unwrap().is_none(), "sample {}", s.seq);
+    }
+    let last = e
+        .on_sample(samples.last().unwrap())
+        .unwrap()
+        .copied()
+        .unwrap();
+    assert_eq!(
+        last.flags,
+        parameter_flags::ACK_ONLY,
+        "the last sample is answered"
+    );
+    assert!(e.done());
+    let r = e.report();
+    assert_eq!(
+        r.resumed_after_version,
+        samples.last().unwrap().parameter_version
+    );
+    assert!(r.resumed_after_version >= in_use);
+    assert_eq!(r.warmup_samples, (RESTART_WARMUP_S * 1000.0).ceil() as u64);
+    assert_eq!(
+        (r.samples, r.samples_missed, r.updates_published),
+        (500, 0, 0)
+    );
 }
 
 /// `cargo test --release -p hysteron-nodes --test inprocess -- --ignored` after building the

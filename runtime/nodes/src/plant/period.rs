@@ -398,3 +398,65 @@ impl PlantPeriod {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(id: u32, seq: u64, v: f64) -> ActuatorCommand {
+        ActuatorCommand {
+            seq,
+            v,
+            controller_id: id,
+            ..ActuatorCommand::new()
+        }
+    }
+
+    fn arbiter(lockstep: bool) -> CommandArbiter {
+        CommandArbiter::new(Switchboard::new(lockstep, &[]), lockstep)
+    }
+
+    #[test]
+    fn the_command_answering_k_is_chosen_and_earlier_ones_are_late() {
+        let mut a = arbiter(false);
+        a.begin(5, 0);
+        assert!(!a.settled());
+        a.offer(&cmd(1, 3, 9.0), 10);
+        a.offer(&cmd(1, 4, 9.0), 11);
+        assert!(!a.settled());
+        a.offer(&cmd(1, 5, 1.5), 12);
+        assert!(a.settled());
+        assert_eq!(a.resolve(), 0);
+        assert_eq!(
+            (a.chosen().map(|c| c.v), a.taken_ns, a.late),
+            (Some(1.5), 12, 2)
+        );
+        // the next period starts clean
+        a.begin(6, 0);
+        assert_eq!(
+            (a.chosen().is_none(), a.late, a.answered_invalid),
+            (true, 0, false)
+        );
+    }
+
+    #[test]
+    fn invalid_answers_settle_only_in_lockstep_and_shadow_commands_are_not_applied() {
+        for lockstep in [false, true] {
+            let mut a = arbiter(lockstep);
+            a.begin(2, 0);
+            let mut foreign = cmd(1, 2, 1.0);
+            foreign.layout = 0;
+            a.offer(&foreign, 1);
+            assert!(a.answered_invalid && a.chosen().is_none());
+            assert_eq!(a.settled(), lockstep);
+            a.begin(3, 0);
+            a.offer(&cmd(1, 3, f64::NAN), 1);
+            assert!(a.answered_invalid);
+            let mut shadow = cmd(2, 3, 1.0);
+            shadow.flags = command_flags::SHADOW;
+            a.offer(&shadow, 2);
+            assert!(a.chosen().is_none());
+            assert_eq!(a.settled(), lockstep);
+        }
+    }
+}

@@ -176,7 +176,7 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Cmd::Node(args) => match node::run(&args) {
+        Cmd::Node(args) => match node::run(&args).map_err(anyhow::Error::from) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("hysteron node {:?}: {e:#}", args.kind);

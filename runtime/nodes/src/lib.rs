@@ -70,10 +70,11 @@ pub enum NodeError {
     #[error(transparent)]
     Params(#[from] ::plant::ParamError),
     /// The group's services could not be opened (not running, layout mismatch, …).
-    #[error("{0}")]
-    Transport(#[source] Source),
-    /// An iceoryx2 port could not be created or used.
-    #[error("{what}: {source}")]
+    #[error(transparent)]
+    Transport(Source),
+    /// An iceoryx2 port could not be created or used (what iceoryx2 said is the source: print
+    /// the chain, e.g. with anyhow's `{:#}`).
+    #[error("{what}")]
     Port {
         /// Which port and operation (`"sensor publisher"`, `"command receive"`, …).
         what: &'static str,
@@ -110,7 +111,7 @@ pub enum NodeError {
         max: usize,
     },
     /// The node report could not be written.
-    #[error("cannot write {}: {source}", path.display())]
+    #[error("cannot write {}", path.display())]
     Report {
         /// The report's path.
         path: PathBuf,

@@ -5,7 +5,7 @@
 //! returning what to publish and what to count, with no I/O, clock read or allocation:
 //! [`plant::PlantPeriod`] (with its [`plant::CommandArbiter`]), [`controller::ControllerPeriod`]
 //! and [`estimator::EstimatorPeriod`]. The processes are thin shells around them that share one
-//! lifecycle ([`Shell`]): open the ports → tell the launcher they are ready → run the period
+//! lifecycle (`Shell`): open the ports → tell the launcher they are ready → run the period
 //! loop (receive → state machine → publish) → write the report. [`inprocess`] runs the same
 //! state machines in one thread, in lockstep order, for tests.
 //!

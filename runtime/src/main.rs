@@ -126,7 +126,7 @@ fn main() -> ExitCode {
             format!("hysteron node {:?}", args.kind),
             node::run(&args)
                 .map(|()| ExitCode::SUCCESS)
-                .map_err(CliError::from),
+                .map_err(|e| CliError::from(anyhow::Error::from(e))),
         ),
     };
     match result {

@@ -123,11 +123,41 @@ impl PeriodicClock {
         self.seq += 1;
         w
     }
+
+    /// Periods (whole ones) already over at `now_ns` after the wake-up `w`: the grid points
+    /// after `w.deadline_ns` that have passed. A plant that skips them moves on with
+    /// [`PeriodicClock::skip`].
+    pub fn passed_since(&self, w: &Wake, now_ns: u64) -> u64 {
+        now_ns.saturating_sub(w.deadline_ns) / self.period_ns
+    }
+
+    /// Skip `n` periods: the next wait is for the deadline `n` periods later.
+    pub fn skip(&mut self, n: u64) {
+        self.seq += n;
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn skipping_moves_the_next_wait_along_the_grid() {
+        let mut c = PeriodicClock::new(1_000, 10_000);
+        let w = Wake {
+            seq: 0,
+            deadline_ns: 10_000,
+            late_ns: 3_500,
+        };
+        c.seq = 1;
+        assert_eq!(c.passed_since(&w, 13_500), 3);
+        c.skip(3);
+        assert_eq!(
+            c.deadline(c.seq),
+            14_000,
+            "the next wait is the grid point after now"
+        );
+    }
 
     #[test]
     fn deadlines_are_on_a_grid() {

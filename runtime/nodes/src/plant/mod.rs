@@ -23,7 +23,7 @@ use hysteron_base::samples::{SensorSample, TraceRow};
 use hysteron_base::signals;
 use hysteron_base::transport::{events, Endpoint, Role, Svc};
 use hysteron_base::wake::{wait_for, Waited, WakeStrategy};
-use hysteron_config::group::Mode;
+use hysteron_config::group::{Mode, Overrun};
 use hysteron_config::RunConfig;
 use iceoryx2::port::{listener::Listener, notifier::Notifier};
 use iceoryx2::port::{publisher::Publisher, subscriber::Subscriber};
@@ -47,6 +47,8 @@ pub(crate) struct PlantShell {
     window_ns: u64,
     lockstep_timeout_ns: u64,
     strategy: WakeStrategy,
+    /// Realtime, `group.overrun = "skip"`: after a stall, go on at the next grid point.
+    skip_overruns: bool,
 }
 
 impl Shell for PlantShell {
@@ -77,6 +79,7 @@ impl Shell for PlantShell {
             with_estimator: cfg.estimator_enabled(),
             window_ns: (g.period_ns() as f64 * g.command_window) as u64,
             lockstep_timeout_ns: (g.lockstep_timeout_s * 1e9) as u64,
+            skip_overruns: g.mode == Mode::Realtime && g.overrun == Overrun::Skip,
             // The plant knows when the command is due (right after its own publish), so the
             // hybrid wait spins at once and blocks after the spin window.
             strategy: match g.wake.strategy() {
@@ -104,7 +107,9 @@ impl Shell for PlantShell {
         // First deadline two periods (at least 1 ms) out, so every node is waiting already.
         let start_ns = now_ns() + (2 * self.period_ns).max(1_000_000);
         let mut clock = PeriodicClock::new(self.period_ns, start_ns);
-        for k in 0..self.period.cycles() {
+        let cycles = self.period.cycles();
+        let mut k = 0;
+        while k < cycles {
             if self.launcher.pace(k) {
                 self.period.count_recorder_stall();
             }
@@ -112,7 +117,18 @@ impl Shell for PlantShell {
                 (now_ns(), 0)
             } else {
                 let w = clock.wait_next_or_stop(&signals::STOP);
-                (w.deadline_ns, w.late_ns)
+                let passed = clock.passed_since(&w, now_ns());
+                if self.skip_overruns && passed > 0 {
+                    // The last period always runs, so the record ends as usual.
+                    let n = passed.min(cycles - 1 - k);
+                    self.skip(&clock, k, n)?;
+                    clock.skip(n);
+                    k += n;
+                    let deadline = clock.deadline(k);
+                    (deadline, now_ns().saturating_sub(deadline))
+                } else {
+                    (w.deadline_ns, w.late_ns)
+                }
             };
             self.handover
                 .before_period(self.period.arbiter().board_mut(), k);
@@ -141,6 +157,7 @@ impl Shell for PlantShell {
             if self.period.interrupted() {
                 break;
             }
+            k += 1;
         }
         Ok(Some(self.period.report()))
     }
@@ -151,6 +168,27 @@ impl Shell for PlantShell {
 }
 
 impl PlantShell {
+    /// Periods `k..k + n` are over (the plant itself stalled): record them as skipped, with
+    /// their own deadlines, so the record has a row for every period of wall time.
+    fn skip(&mut self, clock: &PeriodicClock, k: u64, n: u64) -> Result<(), NodeError> {
+        for j in k..k + n {
+            let deadline = clock.deadline(j);
+            self.handover
+                .before_period(self.period.arbiter().board_mut(), j);
+            let row = self
+                .period
+                .skip(j, deadline, now_ns().saturating_sub(deadline));
+            self.handover.publish(self.period.arbiter().board_mut());
+            self.trace_pub
+                .loan_uninit()
+                .port("trace loan")?
+                .write_payload(row)
+                .send()
+                .port("trace send")?;
+        }
+        Ok(())
+    }
+
     /// Offer every command that arrives to the arbiter until it is settled, the window
     /// (realtime: from the sample's stamp) or the lockstep timeout passes, or a stop comes.
     fn wait_command(&mut self, stamp_ns: u64) -> Result<Waited, NodeError> {

@@ -43,6 +43,10 @@ pub struct PlantNodeCounters {
     pub late_commands: u64,
     /// Wake-ups more than a period late.
     pub overruns: u64,
+    /// Realtime, `group.overrun = "skip"`: periods the plant skipped after a stall of its own
+    /// (integrated without a sample or a command; also counted as misses).
+    #[serde(default)]
+    pub skipped: u64,
     /// Lockstep: estimator acknowledgements that did not come in time.
     pub estimator_timeouts: u64,
     /// Lockstep: times the recorder did not catch up within 10 s (rows may be lost).
@@ -262,14 +266,18 @@ impl PlantPeriod {
     /// Start of period `k`, whose deadline is `deadline_ns` (the plant woke `late_ns` after
     /// it). Publish the switchboard's events before the sample.
     pub fn begin(&mut self, k: u64, deadline_ns: u64, late_ns: u64) {
-        self.k = k;
-        self.deadline_ns = deadline_ns;
-        self.late_ns = late_ns;
-        self.flags = 0;
+        self.open(k, deadline_ns, late_ns);
         if late_ns > self.period_ns {
             self.flags |= trace_flags::OVERRUN;
             self.counters.overruns += 1;
         }
+    }
+
+    fn open(&mut self, k: u64, deadline_ns: u64, late_ns: u64) {
+        self.k = k;
+        self.deadline_ns = deadline_ns;
+        self.late_ns = late_ns;
+        self.flags = 0;
         self.arbiter.begin(k, deadline_ns);
     }
 
@@ -385,6 +393,21 @@ impl PlantPeriod {
         row
     }
 
+    /// Period `k` (deadline `deadline_ns`) was over before the plant could run it: a stall of
+    /// the plant itself. No sample goes out and no command is awaited: the simulator
+    /// integrates it as a period without a command (held field, then the safe state, as the
+    /// amplifier would), so plant time stays wall time. Publish the switchboard's events and
+    /// the returned trace row, flagged SKIPPED and MISSED.
+    /// A skipped period is not counted as a timer overrun: the stall is counted in `skipped`.
+    pub fn skip(&mut self, k: u64, deadline_ns: u64, late_ns: u64) -> TraceRow {
+        self.open(k, deadline_ns, late_ns);
+        self.r = self.reference.value(self.meas.t);
+        self.resolve();
+        self.flags |= trace_flags::SKIPPED;
+        self.counters.skipped += 1;
+        self.finish(false)
+    }
+
     /// True once a period ended by a stop.
     pub fn interrupted(&self) -> bool {
         self.counters.interrupted
@@ -458,5 +481,42 @@ mod tests {
             assert!(a.chosen().is_none());
             assert_eq!(a.settled(), lockstep);
         }
+    }
+
+    /// A skipped period (the plant stalled past it) is a period of plant time without a
+    /// sample or a command: it advances t by one period, is flagged SKIPPED and MISSED, counts
+    /// as skipped and missed, not as an overrun, and the run goes on from it as usual.
+    #[test]
+    fn a_skipped_period_advances_plant_time_without_a_sample() {
+        let cfg = hysteron_config::load(&hysteron_config::Input::Embedded, &[])
+            .unwrap()
+            .config;
+        let mut p = PlantPeriod::new(&cfg).unwrap();
+        let period_s = cfg.group.period_s();
+        p.begin(0, 1_000_000, 0);
+        let _ = p.sample(1_000_000);
+        p.arbiter().offer(&cmd(1, 0, 1e5), 1_000_010);
+        p.resolve();
+        let first = p.finish(false);
+        assert_eq!(first.flags & trace_flags::MISSED, 0);
+        let row = p.skip(1, 2_000_000, 3_500_000);
+        assert_eq!(row.seq, 1);
+        assert_ne!(row.flags & trace_flags::SKIPPED, 0);
+        assert_ne!(row.flags & trace_flags::MISSED, 0);
+        assert_eq!(row.flags & trace_flags::OVERRUN, 0);
+        assert!(
+            (row.t - period_s).abs() < 1e-12,
+            "row 1 starts one period in"
+        );
+        let c = p.counters();
+        assert_eq!(
+            (c.skipped, c.misses, c.overruns, c.sensor_published),
+            (1, 1, 0, 1)
+        );
+        // The next period samples the plant one more period on.
+        p.begin(2, 3_000_000, 0);
+        let s = p.sample(3_000_000);
+        assert_eq!(s.seq, 2);
+        assert!((s.t - 2.0 * period_s).abs() < 1e-12);
     }
 }

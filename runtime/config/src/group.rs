@@ -256,6 +256,32 @@ impl RestartPolicy {
         }
     }
 
+    /// Range checks; `key` is `group.restart.<node>`.
+    pub fn validate(&self, key: &str) -> Result<(), ParamError> {
+        if self.max > 1000 {
+            return Err(err(
+                &format!("{key}.max"),
+                self.max,
+                "give at most 1000 restarts",
+            ));
+        }
+        if !(self.window_s.is_finite() && self.window_s > 0.0 && self.window_s <= 86_400.0) {
+            return Err(err(
+                &format!("{key}.window_s"),
+                self.window_s,
+                "give the window the restart budget counts in, (0, 86400] s, e.g. 10",
+            ));
+        }
+        if !(self.backoff_ms.is_finite() && (0.0..=MAX_BACKOFF_MS).contains(&self.backoff_ms)) {
+            return Err(err(
+                &format!("{key}.backoff_ms"),
+                self.backoff_ms,
+                "give a delay before a restart in [0, 1000] ms, e.g. 10",
+            ));
+        }
+        Ok(())
+    }
+
     /// Delay before a restart when `in_window` restarts already happened within `window_s`.
     pub fn backoff_ms_after(&self, in_window: u32) -> f64 {
         (self.backoff_ms * 2f64.powi(in_window.min(30) as i32)).min(MAX_BACKOFF_MS)
@@ -494,27 +520,7 @@ impl GroupConfig {
             ("group.restart.controller", self.restart.controller),
             ("group.restart.estimator", self.restart.estimator),
         ] {
-            if r.max > 1000 {
-                return Err(err(
-                    &format!("{key}.max"),
-                    r.max,
-                    "give at most 1000 restarts",
-                ));
-            }
-            if !(r.window_s.is_finite() && r.window_s > 0.0 && r.window_s <= 86_400.0) {
-                return Err(err(
-                    &format!("{key}.window_s"),
-                    r.window_s,
-                    "give the window the restart budget counts in, (0, 86400] s, e.g. 10",
-                ));
-            }
-            if !(r.backoff_ms.is_finite() && (0.0..=MAX_BACKOFF_MS).contains(&r.backoff_ms)) {
-                return Err(err(
-                    &format!("{key}.backoff_ms"),
-                    r.backoff_ms,
-                    "give a delay before a restart in [0, 1000] ms, e.g. 10",
-                ));
-            }
+            r.validate(key)?;
         }
         Ok(())
     }

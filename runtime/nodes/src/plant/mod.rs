@@ -148,12 +148,7 @@ impl Shell for PlantShell {
             self.handover.publish(self.period.arbiter().board_mut());
             self.wait_estimator(k, stopped);
             let row = self.period.finish(stopped || signals::stop_requested());
-            self.trace_pub
-                .loan_uninit()
-                .port("trace loan")?
-                .write_payload(row)
-                .send()
-                .port("trace send")?;
+            self.publish_row(row)?;
             if self.period.interrupted() {
                 break;
             }
@@ -168,6 +163,16 @@ impl Shell for PlantShell {
 }
 
 impl PlantShell {
+    fn publish_row(&self, row: TraceRow) -> Result<(), NodeError> {
+        self.trace_pub
+            .loan_uninit()
+            .port("trace loan")?
+            .write_payload(row)
+            .send()
+            .port("trace send")?;
+        Ok(())
+    }
+
     /// Periods `k..k + n` are over (the plant itself stalled): record them as skipped, with
     /// their own deadlines, so the record has a row for every period of wall time.
     fn skip(&mut self, clock: &PeriodicClock, k: u64, n: u64) -> Result<(), NodeError> {
@@ -179,12 +184,7 @@ impl PlantShell {
                 .period
                 .skip(j, deadline, now_ns().saturating_sub(deadline));
             self.handover.publish(self.period.arbiter().board_mut());
-            self.trace_pub
-                .loan_uninit()
-                .port("trace loan")?
-                .write_payload(row)
-                .send()
-                .port("trace send")?;
+            self.publish_row(row)?;
         }
         Ok(())
     }

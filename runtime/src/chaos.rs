@@ -23,6 +23,7 @@
 
 use crate::config::{self, Input};
 use crate::error::CliError;
+use crate::rowtime::{self, RowClock, TimedRow};
 use crate::samples::trace_flags;
 use crate::transport;
 use anyhow::{bail, Context, Result};
@@ -87,11 +88,17 @@ pub enum Fault {
     StallController,
     /// SIGKILL of the new controller in the middle of a live swap.
     KillDuringSwap,
+    /// SIGKILL of `hysteron up` itself, in a short run of its own: no node may outlive it,
+    /// and the next `up` of the group must start (cleaning what the dead one left).
+    KillLauncher,
+    /// The run folder on a 256 KiB tmpfs the suite mounts, in a run of its own: `up` must end
+    /// with an error naming the file, non-zero, with the rows before it readable.
+    RecordDirFull,
 }
 
 impl Fault {
     /// Every fault, in the suite's order.
-    pub const ALL: [Fault; 9] = [
+    pub const ALL: [Fault; 11] = [
         Fault::KillController,
         Fault::StopController,
         Fault::KillEstimator,
@@ -101,6 +108,8 @@ impl Fault {
         Fault::NanController,
         Fault::StallController,
         Fault::KillDuringSwap,
+        Fault::RecordDirFull,
+        Fault::KillLauncher,
     ];
 
     /// The name used on the command line and in the report.
@@ -115,11 +124,18 @@ impl Fault {
             Fault::NanController => "nan-controller",
             Fault::StallController => "stall-controller",
             Fault::KillDuringSwap => "kill-during-swap",
+            Fault::KillLauncher => "kill-launcher",
+            Fault::RecordDirFull => "record-dir-full",
         }
     }
 
     fn parse(s: &str) -> Option<Fault> {
         Fault::ALL.into_iter().find(|f| f.name() == s)
+    }
+
+    /// Run in a group of its own after the main run (it ends the launcher).
+    fn own_run(self) -> bool {
+        matches!(self, Fault::KillLauncher | Fault::RecordDirFull)
     }
 
     fn needs_estimator(self) -> bool {
@@ -211,7 +227,8 @@ pub fn run(args: &ChaosArgs) -> Result<i32, CliError> {
         None => Input::Embedded,
     };
     let group = format!("chaos-{}", std::process::id());
-    let duration = LEAD_S + faults.len() as f64 * args.gap_s + TAIL_S;
+    let in_run = faults.iter().filter(|f| !f.own_run()).count();
+    let duration = LEAD_S + in_run as f64 * args.gap_s + TAIL_S;
     let mut sets = args.sets.clone();
     sets.extend([
         "group.mode=realtime".to_string(),
@@ -229,7 +246,6 @@ fn run_suite(
     sets: &[String],
 ) -> Result<i32> {
     let group = &loaded.config.group.name;
-    let duration = loaded.config.group.duration_s;
     let cfg = &loaded.config;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(&cfg.record.dir).join(format!(
@@ -239,14 +255,73 @@ fn run_suite(
     });
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let run_dir = out.join("run");
-
     let exe = std::env::current_exe().context("cannot find the hysteron binary")?;
-    let mut up = Command::new(&exe);
+    let (own, faults): (Vec<Fault>, Vec<Fault>) = faults.iter().partition(|f| f.own_run());
+    let mut report = if faults.is_empty() {
+        ChaosReport {
+            config: loaded_name(args),
+            rate_hz: cfg.group.rate_hz,
+            silent_periods: cfg.plant.silent_periods as u64,
+            run_dir: String::new(),
+            up_exit_code: None,
+            rows_lost_total: 0,
+            faults: Vec::new(),
+        }
+    } else {
+        main_run(args, &faults, loaded, sets, &out, &run_dir, &exe)?
+    };
+    // Last, each in a short run of its own: kill-launcher after record-dir-full, so a
+    // launcher that is gone is the suite's very last act.
+    for f in [Fault::RecordDirFull, Fault::KillLauncher] {
+        if own.contains(&f) {
+            let dir = out.join(f.name());
+            std::fs::create_dir_all(&dir)?;
+            eprintln!(
+                "chaos: {} (a run of its own in {})",
+                f.name(),
+                dir.display()
+            );
+            report
+                .faults
+                .push(own_run_fault(f, args, sets, group, &dir, &exe));
+        }
+    }
+    std::fs::write(
+        out.join("chaos.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    std::fs::write(out.join("chaos.md"), markdown(&report))?;
+    print!("{}", table(&report));
+    println!("report: {}", out.join("chaos.md").display());
+    let bad = report
+        .faults
+        .iter()
+        .any(|f| f.outcome.starts_with("not recovered") || f.outcome.starts_with("not handled"));
+    Ok(i32::from(
+        bad || report.up_exit_code.is_some_and(|c| c != 0),
+    ))
+}
+
+/// The suite's main run: one `hysteron up` with `faults` injected one after another.
+#[allow(clippy::too_many_arguments)]
+fn main_run(
+    args: &ChaosArgs,
+    faults: &[Fault],
+    loaded: &config::Loaded,
+    sets: &[String],
+    out: &Path,
+    run_dir: &Path,
+    exe: &Path,
+) -> Result<ChaosReport> {
+    let cfg = &loaded.config;
+    let group = &cfg.group.name;
+    let duration = cfg.group.duration_s;
+    let mut up = Command::new(exe);
     up.arg("up");
     if let Some(p) = &args.config {
         up.arg(p);
     }
-    up.arg("--out").arg(&run_dir);
+    up.arg("--out").arg(run_dir);
     for s in sets {
         up.arg("--set").arg(s);
     }
@@ -271,7 +346,7 @@ fn run_suite(
         let skipped = if fault.needs_estimator() && !cfg.estimator_enabled() {
             Some("the config runs no estimator".to_string())
         } else {
-            inject(fault, group, cfg, &exe)
+            inject(fault, group, cfg, exe)
                 .err()
                 .map(|e| format!("{e:#}"))
         };
@@ -287,23 +362,225 @@ fn run_suite(
         injected.push((fault, t, skipped));
     }
     let status = child.wait().context("waiting for hysteron up")?;
-    let report = analyze(
-        &run_dir,
+    analyze(
+        run_dir,
         cfg,
         &loaded_name(args),
         status.code(),
         &injected,
         args.gap_s,
-    )?;
-    std::fs::write(
-        out.join("chaos.json"),
-        serde_json::to_string_pretty(&report)?,
-    )?;
-    std::fs::write(out.join("chaos.md"), markdown(&report))?;
-    print!("{}", table(&report));
-    println!("report: {}", out.join("chaos.md").display());
-    let bad = report.faults.iter().any(|f| f.outcome == "not recovered");
-    Ok(i32::from(bad || status.code() != Some(0)))
+    )
+}
+
+/// A record with only an outcome: the figures of a fault that ran in a run of its own.
+fn bare_record(fault: Fault, outcome: String) -> FaultRecord {
+    FaultRecord {
+        fault: fault.name(),
+        injected_at_s: f64::NAN,
+        lateness_p50_before_us: f64::NAN,
+        lateness_max_us: f64::NAN,
+        overruns: 0,
+        misses: 0,
+        skipped: 0,
+        invalid_commands: 0,
+        safe_state_after_us: None,
+        safe_state_after_periods: None,
+        valid_again_after_us: None,
+        restarts: Vec::new(),
+        rows_lost: 0,
+        outcome,
+    }
+}
+
+/// `hysteron up` of `group` into `run`, with the suite's overrides plus `extra`.
+fn up_command(
+    exe: &Path,
+    args: &ChaosArgs,
+    sets: &[String],
+    run: &Path,
+    extra: &[String],
+) -> Command {
+    let mut up = Command::new(exe);
+    up.arg("up");
+    if let Some(p) = &args.config {
+        up.arg(p);
+    }
+    up.arg("--out").arg(run);
+    for s in sets.iter().chain(extra) {
+        up.arg("--set").arg(s);
+    }
+    up
+}
+
+/// A process is alive (a zombie is not: it only waits to be reaped).
+fn pid_alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state != "Z" && state != "X"),
+        Err(_) => false,
+    }
+}
+
+fn own_run_fault(
+    fault: Fault,
+    args: &ChaosArgs,
+    sets: &[String],
+    group: &str,
+    dir: &Path,
+    exe: &Path,
+) -> FaultRecord {
+    let r = match fault {
+        Fault::KillLauncher => kill_launcher(args, sets, &format!("{group}-kl"), dir, exe),
+        _ => record_dir_full(args, sets, &format!("{group}-full"), dir, exe),
+    };
+    bare_record(fault, r.unwrap_or_else(|e| format!("not handled ({e:#})")))
+}
+
+/// SIGKILL of `hysteron up`: every node gone within 2 s, then a 1 s run of the same group.
+fn kill_launcher(
+    args: &ChaosArgs,
+    sets: &[String],
+    group: &str,
+    dir: &Path,
+    exe: &Path,
+) -> Result<String> {
+    let first = [format!("group.name={group}"), "group.duration_s=30".into()];
+    let log = std::fs::File::create(dir.join("up-killed.log"))?;
+    let mut child = up_command(exe, args, sets, &dir.join("killed"), &first)
+        .stdout(Stdio::from(log.try_clone()?))
+        .stderr(Stdio::from(log))
+        .spawn()
+        .context("cannot start hysteron up")?;
+    let estimator = config::load(
+        &match &args.config {
+            Some(p) => Input::File(p.clone()),
+            None => Input::Embedded,
+        },
+        &[sets, &first[..]].concat(),
+    )?
+    .config
+    .estimator_enabled();
+    wait_running(group, estimator, &mut child)?;
+    std::thread::sleep(Duration::from_millis(500));
+    let pids: Vec<i32> = nodes(group)
+        .iter()
+        .filter(|n| n.role != "launcher")
+        .map(|n| n.pid)
+        .collect();
+    let killed = Instant::now();
+    child.kill().context("SIGKILL of hysteron up")?;
+    let _ = child.wait();
+    let gone_after = loop {
+        let alive: Vec<i32> = pids.iter().copied().filter(|p| pid_alive(*p)).collect();
+        if alive.is_empty() {
+            break killed.elapsed();
+        }
+        if killed.elapsed() > Duration::from_secs(2) {
+            for p in &alive {
+                let _ = signal(*p, libc::SIGKILL);
+            }
+            return Ok(format!(
+                "not recovered: nodes {alive:?} still alive 2 s after the launcher was killed"
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let next = dir.join("next");
+    let o = up_command(
+        exe,
+        args,
+        sets,
+        &next,
+        &[format!("group.name={group}"), "group.duration_s=1".into()],
+    )
+    .output()
+    .context("cannot run the next hysteron up")?;
+    if !o.status.success() {
+        return Ok(format!(
+            "not recovered: {} nodes gone {} ms after the kill, but the next up failed ({}): {}",
+            pids.len(),
+            gone_after.as_millis(),
+            o.status,
+            String::from_utf8_lossy(&o.stderr).trim()
+        ));
+    }
+    let cleaned = std::fs::read_to_string(next.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .map(|v| {
+            format!(
+                "{} dead nodes and {} services",
+                v["stale_cleanup"]["dead_nodes_removed"], v["stale_cleanup"]["services_removed"]
+            )
+        })
+        .unwrap_or_else(|| "? (no summary)".into());
+    Ok(format!(
+        "recovered: all {} nodes gone {} ms after the kill; the next 1 s up of the group succeeded and cleaned {cleaned}",
+        pids.len(),
+        gone_after.as_millis()
+    ))
+}
+
+/// The run folder on a 256 KiB tmpfs: `up` must fail naming the file, rows before readable.
+fn record_dir_full(
+    args: &ChaosArgs,
+    sets: &[String],
+    group: &str,
+    dir: &Path,
+    exe: &Path,
+) -> Result<String> {
+    let mnt = dir.join("tmpfs");
+    std::fs::create_dir_all(&mnt)?;
+    let m = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"])
+        .arg(&mnt)
+        .output();
+    match m {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => {
+            return Ok(format!(
+                "skipped (cannot mount a tmpfs here: {})",
+                String::from_utf8_lossy(&o.stderr).trim()
+            ))
+        }
+        Err(e) => return Ok(format!("skipped (cannot run mount: {e})")),
+    }
+    let run = mnt.join("run");
+    let o = up_command(
+        exe,
+        args,
+        sets,
+        &run,
+        &[format!("group.name={group}"), "group.duration_s=20".into()],
+    )
+    .output();
+    let verdict = (|| -> Result<String> {
+        let o = o.context("cannot run hysteron up")?;
+        let err = String::from_utf8_lossy(&o.stderr);
+        let line = err
+            .lines()
+            .find(|l| l.contains("trace.csv"))
+            .unwrap_or("")
+            .trim()
+            .to_string();
+        let rows = read_trace(&run.join("trace.csv")).map(|r| r.len());
+        let orphans = nodes(group).len();
+        Ok(match (o.status.code(), rows) {
+            (Some(c), Ok(n)) if c != 0 && !line.is_empty() && orphans == 0 => format!(
+                "handled: exit {c}, {n} rows readable, error: {}",
+                line.chars().take(160).collect::<String>()
+            ),
+            (c, rows) => format!(
+                "not handled: exit {c:?}, rows {:?}, {orphans} nodes left, stderr: {}",
+                rows.map_err(|e| e.to_string()),
+                err.trim()
+            ),
+        })
+    })();
+    let _ = Command::new("umount").arg(&mnt).status();
+    verdict
 }
 
 fn loaded_name(args: &ChaosArgs) -> String {
@@ -376,6 +653,9 @@ fn stop_for(pid: i32, seconds: f64) -> Result<()> {
 
 fn inject(fault: Fault, group: &str, cfg: &config::RunConfig, exe: &Path) -> Result<()> {
     match fault {
+        Fault::KillLauncher | Fault::RecordDirFull => {
+            bail!("{} runs in a group of its own", fault.name())
+        }
         Fault::KillController => signal(pid_of(group, "controller")?, libc::SIGKILL),
         Fault::StopController => stop_for(pid_of(group, "controller")?, STOP_S),
         Fault::KillEstimator => signal(pid_of(group, "estimator")?, libc::SIGKILL),
@@ -462,18 +742,7 @@ fn swap(exe: &Path, group: &str, cfg: &config::RunConfig, fault: &str) -> Result
     Ok(())
 }
 
-/// One trace row, the columns the suite needs.
-#[derive(Debug, Clone, Copy)]
-struct Row {
-    seq: u64,
-    latency_us: f64,
-    missed: bool,
-    safe: bool,
-    wake_late_us: f64,
-    flags: u32,
-}
-
-fn read_trace(path: &Path) -> Result<Vec<Row>> {
+fn read_trace(path: &Path) -> Result<Vec<TimedRow>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines = text.lines();
@@ -484,13 +753,14 @@ fn read_trace(path: &Path) -> Result<Vec<Row>> {
             .position(|h| *h == name)
             .with_context(|| format!("trace.csv has no {name} column"))
     };
-    let (seq, lat, missed, safe, late, flags) = (
+    let (seq, lat, missed, safe, late, flags, cid) = (
         col("seq")?,
         col("latency_us")?,
         col("missed")?,
         col("safe_state")?,
         col("wake_late_us")?,
         col("flags")?,
+        col("controller_id")?,
     );
     let mut rows = Vec::new();
     for l in lines {
@@ -498,13 +768,17 @@ fn read_trace(path: &Path) -> Result<Vec<Row>> {
         if c.len() < header.len() {
             continue; // a row cut off by the end of the file
         }
-        rows.push(Row {
-            seq: c[seq].parse()?,
+        let (Ok(seq), Ok(flags)) = (c[seq].parse(), c[flags].parse()) else {
+            continue; // a row cut off by the end of the file (a full disk)
+        };
+        rows.push(TimedRow {
+            seq,
             latency_us: c[lat].parse().unwrap_or(f64::NAN),
             missed: c[missed] == "1",
             safe: c[safe] == "1",
             wake_late_us: c[late].parse().unwrap_or(f64::NAN),
-            flags: c[flags].parse()?,
+            flags,
+            controller_id: c[cid].parse().unwrap_or(0),
         });
     }
     Ok(rows)
@@ -544,9 +818,7 @@ fn analyze(
     )
     .context("summary.json")?;
     let rate = cfg.group.rate_hz;
-    let period_us = 1e6 / rate;
-    let window_us = cfg.group.command_window * period_us;
-    let start_us = |r: &Row| r.seq as f64 * period_us + r.wake_late_us;
+    let clock = RowClock::new(rate, cfg.group.command_window);
     let mut faults = Vec::with_capacity(injected.len());
     for (i, (fault, at_s, skipped)) in injected.iter().enumerate() {
         let seq_at = |t: f64| ((t - WINDOW_MARGIN_S).max(0.0) * rate) as u64;
@@ -560,10 +832,9 @@ fn analyze(
             .filter(|r| r.seq + rate as u64 >= from && r.seq < from)
             .map(|r| r.wake_late_us)
             .collect();
-        let w: Vec<&Row> = rows
-            .iter()
-            .filter(|r| r.seq >= from && r.seq < to)
-            .collect();
+        let lo = rows.partition_point(|r| r.seq < from);
+        let hi = rows.partition_point(|r| r.seq < to);
+        let w = &rows[lo..hi];
         let mut rec = FaultRecord {
             fault: fault.name(),
             injected_at_s: *at_s,
@@ -604,20 +875,16 @@ fn analyze(
         }
         // The outage: the run of missed periods that put the plant in its safe state (or, when
         // it never got there, the longest run of misses), and the valid command before it.
-        let outage = outage(&w);
+        let outage = outage(w);
         if let Some((first_miss, end)) = outage {
-            let last_valid = rows
-                .iter()
-                .rev()
-                .find(|r| r.seq < w[first_miss].seq && !r.missed);
-            if let Some(lv) = last_valid {
-                let lv_us = start_us(lv) + lv.latency_us;
+            if let Some(lv) = rowtime::last_valid_before(rows.as_slice(), lo + first_miss) {
                 if let Some(s) = w[first_miss..end].iter().find(|r| r.safe) {
-                    rec.safe_state_after_us = Some(start_us(s) + window_us - lv_us);
-                    rec.safe_state_after_periods = Some(s.seq - lv.seq);
+                    let span = clock.to_safe_state(lv, s);
+                    rec.safe_state_after_us = span.us;
+                    rec.safe_state_after_periods = Some(span.periods);
                 }
                 if let Some(v) = w.get(end) {
-                    rec.valid_again_after_us = Some(start_us(v) + v.latency_us - lv_us);
+                    rec.valid_again_after_us = clock.between_commands(lv, v).us;
                 }
             }
             rec.outcome = if rec.valid_again_after_us.is_some() {
@@ -643,7 +910,7 @@ fn analyze(
 
 /// The outage of a window, as `[first, end)` indices of its missed rows: the first run of
 /// misses that reaches the safe state, else the longest run; `None` without a miss.
-fn outage(w: &[&Row]) -> Option<(usize, usize)> {
+fn outage(w: &[TimedRow]) -> Option<(usize, usize)> {
     let mut longest: Option<(usize, usize)> = None;
     let mut i = 0;
     while i < w.len() {
@@ -743,9 +1010,10 @@ mod tests {
         );
     }
 
-    fn row(seq: u64, missed: bool, safe: bool) -> Row {
-        Row {
+    fn row(seq: u64, missed: bool, safe: bool) -> TimedRow {
+        TimedRow {
             seq,
+            controller_id: 1,
             latency_us: 10.0,
             missed,
             safe,
@@ -765,22 +1033,20 @@ mod tests {
             row(5, true, true),
             row(6, false, false),
         ];
-        let w: Vec<&Row> = rows.iter().collect();
-        assert_eq!(outage(&w), Some((3, 6)));
+        assert_eq!(outage(&rows), Some((3, 6)));
         let rows = [
             row(0, true, false),
             row(1, false, false),
             row(2, true, false),
             row(3, true, false),
         ];
-        let w: Vec<&Row> = rows.iter().collect();
         assert_eq!(
-            outage(&w),
+            outage(&rows),
             Some((2, 4)),
             "the longest run when none is safe"
         );
         let rows = [row(0, false, false)];
-        assert_eq!(outage(&rows.iter().collect::<Vec<_>>()), None);
+        assert_eq!(outage(&rows), None);
     }
 
     #[test]

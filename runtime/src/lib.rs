@@ -22,6 +22,7 @@ pub mod model_cmd;
 pub mod process;
 pub mod record;
 pub mod report;
+pub mod rowtime;
 pub mod summary;
 pub mod swap;
 pub mod util;

@@ -24,7 +24,7 @@ use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The columns of `trace.csv`, in order (never renamed; new ones go at the end).
 pub const COLUMNS: &str = "seq,t,r,ym,y,ydot,u_d,v,u,sigma,controller_id,latency_us,missed,safe_state,compute_us,wake_late_us,parameter_version,flags";
@@ -63,6 +63,7 @@ pub struct RecordStats {
 /// Writes `trace.csv` as rows arrive.
 pub struct Recorder {
     out: BufWriter<File>,
+    path: PathBuf,
     timing_columns: bool,
     stats: RecordStats,
     next_seq: u64,
@@ -84,6 +85,7 @@ impl Recorder {
         writeln!(out, "{COLUMNS}")?;
         Ok(Recorder {
             out,
+            path: path.to_path_buf(),
             timing_columns,
             stats: RecordStats {
                 rows: 0,
@@ -102,6 +104,11 @@ impl Recorder {
             },
             next_seq: 0,
         })
+    }
+
+    /// The file written.
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     /// Rows written so far.
@@ -262,6 +269,25 @@ pub struct CsvRow {
     pub safe_state: bool,
     /// Controller id.
     pub controller_id: u32,
+    /// The plant's wake-up lateness, µs (NaN when empty: lockstep).
+    pub wake_late_us: f64,
+    /// `trace_flags` bits (0 when the column is missing).
+    pub flags: u32,
+}
+
+impl CsvRow {
+    /// The columns wall-clock figures need.
+    pub fn timed(&self) -> crate::rowtime::TimedRow {
+        crate::rowtime::TimedRow {
+            seq: self.seq,
+            latency_us: self.latency_us,
+            wake_late_us: self.wake_late_us,
+            missed: self.missed,
+            safe: self.safe_state,
+            controller_id: self.controller_id,
+            flags: self.flags,
+        }
+    }
 }
 
 fn num(s: &str) -> f64 {
@@ -304,6 +330,8 @@ pub fn read_trace(path: &Path, mut f: impl FnMut(&CsvRow)) -> io::Result<u64> {
             latency_us: num(c[11]),
             missed: c[12] == "1",
             safe_state: c.get(13).is_some_and(|s| *s == "1"),
+            wake_late_us: c.get(15).map_or(f64::NAN, |s| num(s)),
+            flags: c.get(17).and_then(|s| s.parse().ok()).unwrap_or(0),
         };
         f(&row);
         n += 1;

@@ -16,6 +16,7 @@ use crate::node::plant::PlantNodeCounters;
 use crate::node::{report_path, NodeReport};
 use crate::record::{read_trace, ErrorStats, Percentiles, RecordStats};
 use crate::report::{plot_histogram, plot_lines_marked};
+use crate::rowtime::{self, RowClock, TimedRow};
 use crate::rt::RtOutcome;
 use crate::swap::record::SwapRecord;
 use crate::transport::Role;
@@ -93,8 +94,28 @@ pub struct RestartRecord {
     pub at_seq: u64,
     /// `at_seq` in plant time.
     pub at_s: f64,
-    /// Exit status of the ended instance.
+    /// What was seen: the exit status of a crashed instance, or what made the watchdog kill
+    /// a hung one (e.g. `no valid command for 100 periods (100.0 ms)`).
     pub reason: String,
+    /// `crashed` (the process ended by itself) | `hung` (alive but silent: the watchdog
+    /// killed it).
+    #[serde(default)]
+    pub cause: String,
+    /// Controller: wall time from the last valid command before the outage to the first
+    /// valid command of the new instance, µs (`null`: lockstep, an estimator, or the new
+    /// instance never drove).
+    #[serde(default)]
+    pub down_us: Option<f64>,
+    /// The same span in periods.
+    #[serde(default)]
+    pub down_periods: Option<u64>,
+}
+
+impl RestartRecord {
+    /// `cause` of an instance that ended by itself.
+    pub const CRASHED: &'static str = "crashed";
+    /// `cause` of an instance the watchdog killed.
+    pub const HUNG: &'static str = "hung";
 }
 
 /// `summary.json`.
@@ -226,6 +247,27 @@ pub struct Samples {
 pub struct SafeState {
     /// Rows in safe state.
     pub periods: u64,
+    /// Each entry into the safe state, timed from the last valid command before it.
+    #[serde(default)]
+    pub entries: Vec<SafeStateEntry>,
+    /// Largest `after_last_valid_us` of the run (`null`: no entry, or lockstep).
+    #[serde(default)]
+    pub max_after_last_valid_us: Option<f64>,
+    /// Largest `after_last_valid_periods` of the run.
+    #[serde(default)]
+    pub max_after_last_valid_periods: Option<u64>,
+}
+
+/// One entry into the safe state.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SafeStateEntry {
+    /// Sequence of the first safe row.
+    pub at_seq: u64,
+    /// Wall time from the last valid command to the safe-state decision (the first safe row's
+    /// start plus the command window), µs (`null`: lockstep, or no valid command before).
+    pub after_last_valid_us: Option<f64>,
+    /// The same span in periods (`null`: no valid command before).
+    pub after_last_valid_periods: Option<u64>,
 }
 
 /// `parameters`.
@@ -295,6 +337,7 @@ struct TraceStats {
     inversion: ErrorStats,
     inversion_first_tenth: ErrorStats,
     inversion_last_tenth: ErrorStats,
+    timed: Vec<TimedRow>,
 }
 
 fn analyze(path: &Path, rows: u64) -> Result<TraceStats> {
@@ -316,6 +359,7 @@ fn analyze(path: &Path, rows: u64) -> Result<TraceStats> {
         if r.seq + tenth >= rows {
             s.inversion_last_tenth.push(r.u - r.u_d);
         }
+        s.timed.push(r.timed());
         i += 1;
     })?;
     s.rows = i;
@@ -414,6 +458,27 @@ impl Summary {
             stats.misses as f64 / recorded as f64
         };
         let estimator = estimator_block(cfg, &info.out, recorded, &nodes)?;
+        let clock = RowClock::new(g.rate_hz, g.command_window);
+        let restarts = restarts
+            .iter()
+            .map(|r| {
+                let mut r = r.clone();
+                if r.node == Role::Controller.as_str() {
+                    let down = rowtime::outage_until_instance(&clock, &trace.timed, r.new_instance);
+                    r.down_us = down.and_then(|d| d.us);
+                    r.down_periods = down.map(|d| d.periods);
+                }
+                r
+            })
+            .collect();
+        let entries: Vec<SafeStateEntry> = rowtime::safe_state_entries(&clock, &trace.timed)
+            .into_iter()
+            .map(|(at_seq, span)| SafeStateEntry {
+                at_seq,
+                after_last_valid_us: span.and_then(|s| s.us),
+                after_last_valid_periods: span.map(|s| s.periods),
+            })
+            .collect();
         Ok(Summary {
             group: g.name.clone(),
             controller: cfg.controller.kind.name().into(),
@@ -448,12 +513,21 @@ impl Summary {
             },
             safe_state: SafeState {
                 periods: stats.safe_state_rows,
+                max_after_last_valid_us: entries
+                    .iter()
+                    .filter_map(|e| e.after_last_valid_us)
+                    .reduce(f64::max),
+                max_after_last_valid_periods: entries
+                    .iter()
+                    .filter_map(|e| e.after_last_valid_periods)
+                    .max(),
+                entries,
             },
             parameters: Parameters {
                 versions_applied: stats.parameter_updates,
             },
             estimator,
-            restarts: restarts.to_vec(),
+            restarts,
             swaps,
             stale_cleanup: StaleCleanup {
                 dead_nodes_removed: info.stale_nodes_removed,
@@ -645,11 +719,19 @@ pub fn write_report(
         md.push_str("\nLockstep: the timing figures are wall-clock and not part of the deterministic trace.\n");
     }
     if !summary.restarts.is_empty() {
-        md.push_str("\n## Restarts\n\n| node | at seq | at s | reason | pid → pid |\n|---|---|---|---|---|\n");
+        md.push_str("\n## Restarts\n\n| node | at seq | at s | cause | reason | down µs (periods) | pid → pid |\n|---|---|---|---|---|---|---|\n");
         for r in &summary.restarts {
             md.push_str(&format!(
-                "| {} | {} | {:.3} | {} | {} → {} |\n",
-                r.node, r.at_seq, r.at_s, r.reason, r.old_pid, r.new_pid
+                "| {} | {} | {:.3} | {} | {} | {} ({}) | {} → {} |\n",
+                r.node,
+                r.at_seq,
+                r.at_s,
+                r.cause,
+                r.reason,
+                r.down_us.map(|x| x.round()).cell(),
+                r.down_periods.cell(),
+                r.old_pid,
+                r.new_pid
             ));
         }
         md.push_str("\nRestarts are marked by vertical lines in the plots.\n");

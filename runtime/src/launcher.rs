@@ -11,7 +11,8 @@ use crate::estimation::ParameterRecorder;
 use crate::process::{describe, log_block, signal, spawn_node, NodeSpawn};
 use crate::record::{RecordStats, Recorder};
 use crate::samples::{
-    control_kind, ActuatorCommand, Control, ParameterUpdate, Sample, SensorSample, TraceRow,
+    control_kind, trace_flags, ActuatorCommand, Control, ParameterUpdate, Sample, SensorSample,
+    TraceRow,
 };
 use crate::signals;
 use crate::summary::{self, NodeReports, NodeSummary, RestartRecord, RunInfo, Summary};
@@ -23,6 +24,7 @@ use iceoryx2::port::{
     listener::Listener, notifier::Notifier, publisher::Publisher, subscriber::Subscriber,
 };
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus};
 use std::time::{Duration, Instant};
@@ -72,6 +74,18 @@ struct NodeProc {
     restarts: u32,
     policy: RestartPolicy,
     exited: Option<ExitStatus>,
+    /// When each restart happened, oldest first; pruned to the policy's window.
+    restarted_at: VecDeque<Instant>,
+    /// A restart waiting for its backoff to pass.
+    pending: Option<PendingRestart>,
+}
+
+/// A failed node's restart, scheduled after its backoff (the recorder keeps running meanwhile).
+struct PendingRestart {
+    due: Instant,
+    cause: &'static str,
+    reason: String,
+    at_seq: u64,
 }
 
 impl NodeProc {
@@ -189,27 +203,56 @@ impl Ports {
         self.send(Control::new(control_kind::STOP));
     }
 
-    /// Every trace row waiting → the recorder; returns how many.
-    fn drain_trace(&self, rec: &mut Recorder) -> Result<usize> {
+    /// Every trace row waiting → the recorder (each also shown to `watch`); returns how many.
+    /// A row the recorder cannot write is an error naming the file.
+    fn drain_trace_watched(
+        &self,
+        rec: &mut Recorder,
+        mut watch: impl FnMut(&TraceRow),
+    ) -> Result<usize> {
         let mut n = 0;
         while let Some(row) = self.trace.receive().context("trace receive")? {
             if !row.layout_ok() {
                 bail!("trace row with a foreign layout: rebuild every node from one binary");
             }
-            rec.push(&row)?;
+            rec.push(&row).with_context(|| {
+                format!(
+                    "cannot write {} after {} rows (what was written before stays readable)",
+                    rec.path().display(),
+                    rec.rows()
+                )
+            })?;
+            watch(&row);
             n += 1;
         }
         Ok(n)
     }
 
+    /// Every trace row waiting → the recorder; returns how many.
+    fn drain_trace(&self, rec: &mut Recorder) -> Result<usize> {
+        self.drain_trace_watched(rec, |_| {})
+    }
+
     /// Every estimator update waiting → parameters.csv (none: keep the queue empty).
     fn drain_parameters(&self, rec: Option<&mut ParameterRecorder>) -> Result<()> {
+        self.drain_parameters_watched(rec, |_| {})
+    }
+
+    /// [`Self::drain_parameters`], each update also shown to `watch`.
+    fn drain_parameters_watched(
+        &self,
+        rec: Option<&mut ParameterRecorder>,
+        mut watch: impl FnMut(&ParameterUpdate),
+    ) -> Result<()> {
         let Some(rec) = rec else {
-            while let Ok(Some(_)) = self.params.receive() {}
+            while let Ok(Some(p)) = self.params.receive() {
+                watch(&p);
+            }
             return Ok(());
         };
         while let Some(p) = self.params.receive().context("parameter receive")? {
             rec.push(&p)?;
+            watch(&p);
         }
         Ok(())
     }
@@ -356,8 +399,19 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         swaps: &mut swaps,
         sinks: &mut sinks,
         restarts: Vec::new(),
+        watchdog: Watchdog::new(cfg),
     };
-    let outcome = sup.record_loop(&mut progress)?;
+    let outcome = match sup.record_loop(&mut progress) {
+        Ok(o) => o,
+        Err(e) => {
+            // The record cannot go on (e.g. its disk is full): stop the group in order, so
+            // no node outlives the launcher, and say why.
+            progress.finish();
+            stop_all(&mut nodes, &ports, None);
+            swaps.shutdown();
+            return Err(e);
+        }
+    };
     let restarts = std::mem::take(&mut sup.restarts);
     let stats = stop(&mut nodes, &ports, sinks, &mut swaps, &mut progress)?;
 
@@ -395,6 +449,8 @@ fn start_nodes(cfg: &RunConfig, run: &RunFolder) -> Result<Vec<NodeProc>> {
             restarts: 0,
             policy,
             exited: None,
+            restarted_at: VecDeque::new(),
+            pending: None,
         });
     }
     Ok(nodes)
@@ -484,6 +540,129 @@ struct Supervision<'a> {
     swaps: &'a mut Supervisor,
     sinks: &'a mut Sinks,
     restarts: Vec<RestartRecord>,
+    watchdog: Watchdog,
+}
+
+/// The launcher's watch on live nodes that have gone silent, judged from what it records:
+/// the controller by the MISSED/INVALID flags and `controller_id` of the trace rows, the
+/// estimator by its parameter updates against the plant's sequence. Realtime only: in
+/// lockstep the plant itself waits for its peers, and a silent peer is its timeout's matter.
+struct Watchdog {
+    /// `group.watchdog_periods`; 0: off.
+    periods: u64,
+    period_ms: f64,
+    /// The estimator's publishing interval, periods (`publish_every·every_n`).
+    estimator_interval: u64,
+    /// The controller instance the counts below are about.
+    controller: u32,
+    /// That instance has driven (a valid command of its own in a row): only then does a
+    /// silence count; a starting instance is the connect timeout's matter.
+    controller_drove: bool,
+    /// Consecutive rows without a valid command since then.
+    silent: u64,
+    /// The estimator instance the figures below are about.
+    estimator: u32,
+    /// That instance has published (a starting or warming-up instance is not judged).
+    estimator_published: bool,
+    /// Driven rows (a valid command, not in safe state) since its last update: the estimator
+    /// learns only from periods a controller drove, so a safe state or an outage of the
+    /// controller is no silence of its own.
+    estimator_silent: u64,
+}
+
+impl Watchdog {
+    fn new(cfg: &RunConfig) -> Watchdog {
+        let g = &cfg.group;
+        let periods = if g.mode == Mode::Realtime {
+            g.watchdog_periods
+        } else {
+            0
+        };
+        let estimator_interval = cfg
+            .estimator
+            .as_ref()
+            .map_or(1, |e| e.publish_every as u64 * e.every_n as u64);
+        Watchdog {
+            periods,
+            period_ms: 1e3 / g.rate_hz,
+            estimator_interval,
+            controller: 1,
+            controller_drove: false,
+            silent: 0,
+            estimator: 1,
+            estimator_published: false,
+            estimator_silent: 0,
+        }
+    }
+
+    /// A row was recorded. A valid command by any controller (also a swap candidate that
+    /// drives) ends a silence; only rows after the current instance drove count.
+    fn row(&mut self, row: &TraceRow) {
+        if self.periods == 0 {
+            return;
+        }
+        let valid = !row.has(trace_flags::MISSED) && !row.has(trace_flags::INVALID_COMMAND);
+        if valid {
+            self.silent = 0;
+            self.controller_drove |= row.controller_id == self.controller;
+            if self.estimator_published && !row.has(trace_flags::SAFE_STATE) {
+                self.estimator_silent += 1;
+            }
+        } else if self.controller_drove {
+            self.silent += 1;
+        }
+    }
+
+    /// An estimator update arrived.
+    fn update(&mut self, p: &ParameterUpdate) {
+        if p.estimator_instance == self.estimator {
+            self.estimator_published = true;
+            self.estimator_silent = 0;
+        }
+    }
+
+    /// The node of `role` is now `instance` (a restart, or a confirmed swap): start over.
+    fn follow(&mut self, role: Role, instance: u32) {
+        match role {
+            Role::Controller if self.controller != instance => {
+                self.controller = instance;
+                self.controller_drove = false;
+                self.silent = 0;
+            }
+            Role::Estimator if self.estimator != instance => {
+                self.estimator = instance;
+                self.estimator_published = false;
+                self.estimator_silent = 0;
+            }
+            _ => {}
+        }
+    }
+
+    /// What shows the live node of `role` hung, as the restart's reason; `None`: it is not.
+    fn hung(&self, role: Role) -> Option<String> {
+        if self.periods == 0 {
+            return None;
+        }
+        match role {
+            Role::Controller if self.silent >= self.periods => Some(format!(
+                "no valid command for {} periods ({:.1} ms)",
+                self.silent,
+                self.silent as f64 * self.period_ms
+            )),
+            Role::Estimator => {
+                let silent = self.estimator_silent;
+                let limit = self.periods + self.estimator_interval;
+                (silent >= limit).then(|| {
+                    format!(
+                        "no parameter update for {silent} driven periods ({:.1} ms; it publishes every {} periods)",
+                        silent as f64 * self.period_ms,
+                        self.estimator_interval
+                    )
+                })
+            }
+            _ => None,
+        }
+    }
 }
 
 impl Supervision<'_> {
@@ -496,12 +675,14 @@ impl Supervision<'_> {
         let mut stop_sent = false;
         loop {
             let rec = &mut self.sinks.trace;
-            if self.ports.drain_trace(rec)? > 0 && lockstep {
+            let watchdog = &mut self.watchdog;
+            if self.ports.drain_trace_watched(rec, |r| watchdog.row(r))? > 0 && lockstep {
                 let mut c = Control::new(control_kind::RECORDED);
                 c.at_seq = rec.seq_end();
                 self.ports.send(c);
             }
-            self.ports.drain_parameters(self.sinks.params.as_mut())?;
+            self.ports
+                .drain_parameters_watched(self.sinks.params.as_mut(), |p| watchdog.update(p))?;
             if rec.saw_last() && !stop_sent {
                 // Every row is here: the plant may release its shared memory and exit.
                 self.ports.send_stop();
@@ -530,56 +711,103 @@ impl Supervision<'_> {
             // Confirmed: the swapped-in process is the controller now; stop the old one.
             let old = ctrl.replace(p.child, p.instance, p.log);
             self.swaps.retire(old);
+            self.watchdog.follow(Role::Controller, ctrl.instance);
         }
     }
 
-    /// Look at every node that ended: the plant's end is the run's; a controller or estimator
-    /// that failed is restarted per its policy, or the run fails.
+    /// Look at every node: the plant's end is the run's; a controller or estimator that
+    /// failed (ended, or hung by the watchdog's account and killed) gets a restart scheduled
+    /// after its backoff when its budget within the window allows one, else the run fails; a
+    /// scheduled restart whose time has come is started.
     fn supervise(&mut self) -> Result<Option<Outcome>> {
         let at_seq = self.sinks.trace.seq_end();
+        let now = Instant::now();
         for i in 0..self.nodes.len() {
             let n = &mut self.nodes[i];
-            if n.alive() {
+            if let Some(p) = &n.pending {
+                if now >= p.due {
+                    self.restart(i)?;
+                }
                 continue;
             }
-            let st = n.exited.expect("exited");
-            if n.role == Role::Plant {
-                return Ok(Some(if st.success() {
-                    Outcome::Complete
-                } else {
-                    Outcome::Failed(format!(
-                        "the plant node ended with {} (log {}:{})",
-                        describe(&st),
-                        n.log.display(),
-                        log_block(&n.log, 8)
-                    ))
-                }));
-            }
-            // A controller or estimator ends by itself (exit 0) only after the last sample;
-            // any other end before the plant's is a failure.
-            if st.success() {
-                continue;
-            }
-            if n.policy.policy == Policy::OnFailure && n.restarts < n.policy.max {
-                self.restart(i, st, at_seq)?;
+            let (cause, why) = if n.alive() {
+                let Some(why) = self.watchdog.hung(n.role) else {
+                    continue;
+                };
+                // Alive but silent: kill it (SIGKILL: a hung process may not handle SIGTERM)
+                // and reap it, then restart it like one that crashed.
+                n.signal(libc::SIGKILL);
+                n.exited = n.child.wait().ok();
+                (RestartRecord::HUNG, why)
             } else {
-                return Ok(Some(Outcome::Failed(format!(
-                    "the {} node ended with {} at seq {at_seq} and its restart policy ({:?}, max {}) allows no restart (log {}:{})",
-                    n.role.as_str(),
-                    describe(&st),
-                    n.policy.policy,
-                    n.policy.max,
-                    n.log.display(),
-                    log_block(&n.log, 8)
-                ))));
+                let st = n.exited.expect("exited");
+                if n.role == Role::Plant {
+                    return Ok(Some(if st.success() {
+                        Outcome::Complete
+                    } else {
+                        Outcome::Failed(format!(
+                            "the plant node ended with {} (log {}:{})",
+                            describe(&st),
+                            n.log.display(),
+                            log_block(&n.log, 8)
+                        ))
+                    }));
+                }
+                // A controller or estimator ends by itself (exit 0) only after the last
+                // sample; any other end before the plant's is a failure.
+                if st.success() {
+                    continue;
+                }
+                (RestartRecord::CRASHED, describe(&st))
+            };
+            let window = Duration::from_secs_f64(n.policy.window_s);
+            while n
+                .restarted_at
+                .front()
+                .is_some_and(|t| now.duration_since(*t) >= window)
+            {
+                n.restarted_at.pop_front();
             }
+            let in_window = n.restarted_at.len() as u32;
+            if n.policy.policy == Policy::OnFailure && in_window < n.policy.max {
+                let backoff = n.policy.backoff_ms_after(in_window);
+                n.pending = Some(PendingRestart {
+                    due: now + Duration::from_secs_f64(backoff / 1e3),
+                    cause,
+                    reason: why,
+                    at_seq,
+                });
+                continue;
+            }
+            let budget = match n.policy.policy {
+                Policy::Never => "its restart policy is never".to_string(),
+                Policy::OnFailure => format!(
+                    "its restart budget is spent: {in_window} restarts within the last {} s (group.restart.{}: max {} in window_s {})",
+                    n.policy.window_s,
+                    n.role.as_str(),
+                    n.policy.max,
+                    n.policy.window_s
+                ),
+            };
+            let what = if cause == RestartRecord::HUNG {
+                format!("hung ({why}) and was killed")
+            } else {
+                format!("ended with {why}")
+            };
+            return Ok(Some(Outcome::Failed(format!(
+                "the {} node {what} at seq {at_seq} and {budget} (log {}:{})",
+                n.role.as_str(),
+                n.log.display(),
+                log_block(&n.log, 8)
+            ))));
         }
         Ok(None)
     }
 
-    /// Start a new instance of node `i`, which ended with `st`, and record the restart.
-    fn restart(&mut self, i: usize, st: ExitStatus, at_seq: u64) -> Result<()> {
-        let n = &self.nodes[i];
+    /// Start the new instance of node `i`, whose restart is due, and record the restart.
+    fn restart(&mut self, i: usize) -> Result<()> {
+        let n = &mut self.nodes[i];
+        let p = n.pending.take().expect("a restart is pending");
         let (instance, node_cfg) = if n.role == Role::Controller {
             // Never an instance a swap candidate has; a swapped-in controller restarts as itself.
             (
@@ -590,20 +818,24 @@ impl Supervision<'_> {
             (n.instance + 1, self.run.config.as_path())
         };
         let (child, log) = spawn(n.role, instance, node_cfg, &self.run.out)?;
-        let n = &mut self.nodes[i];
         self.restarts.push(RestartRecord {
             node: n.role.as_str().to_string(),
             old_instance: n.instance,
             new_instance: instance,
             old_pid: n.child.id(),
             new_pid: child.id(),
-            at_seq,
-            at_s: at_seq as f64 / self.g.rate_hz,
-            reason: describe(&st),
+            at_seq: p.at_seq,
+            at_s: p.at_seq as f64 / self.g.rate_hz,
+            reason: p.reason,
+            cause: p.cause.to_string(),
+            down_us: None,
+            down_periods: None,
         });
-        // The ended instance: already reaped by `alive`, so this returns at once.
+        // The ended instance: already reaped, so this returns at once.
         let _ = n.replace(child, instance, log).wait();
         n.restarts += 1;
+        n.restarted_at.push_back(Instant::now());
+        self.watchdog.follow(n.role, instance);
         Ok(())
     }
 }

@@ -49,10 +49,19 @@ pub fn spawn_node(s: &NodeSpawn) -> Result<(Child, PathBuf)> {
         .stdout(file.try_clone()?)
         .stderr(file)
         .process_group(0);
-    // SAFETY: prctl is async-signal-safe; it makes the node get SIGTERM if the launcher dies.
+    // The node gets SIGTERM when the thread that started it ends, which is the launcher's
+    // main thread: a SIGKILLed launcher leaves no node behind. If the launcher died between
+    // fork and prctl the signal will never come: then the child must not start at all.
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: prctl and getppid are async-signal-safe; the closure allocates nothing.
     unsafe {
-        cmd.pre_exec(|| {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != parent {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
             Ok(())
         });
     }

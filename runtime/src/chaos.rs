@@ -941,6 +941,10 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
 fn opt(v: Option<f64>) -> String {
     v.map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into())
 }
@@ -950,10 +954,10 @@ fn table(r: &ChaosReport) -> String {
         .to_string();
     for f in &r.faults {
         s.push_str(&format!(
-            "| {} | {:.0} | {:.0} | {} | {} | {} ({}) | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} ({}) | {} | {} | {} | {} |\n",
             f.fault,
-            f.lateness_p50_before_us,
-            f.lateness_max_us,
+            opt(finite(f.lateness_p50_before_us)),
+            opt(finite(f.lateness_max_us)),
             f.misses,
             f.skipped,
             opt(f.safe_state_after_us),

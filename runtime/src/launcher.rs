@@ -217,7 +217,7 @@ impl Ports {
             }
             rec.push(&row).with_context(|| {
                 format!(
-                    "cannot write {} after {} rows (what was written before stays readable)",
+                    "cannot write {} at row {} (the rows written before stay readable)",
                     rec.path().display(),
                     rec.rows()
                 )
@@ -560,6 +560,10 @@ struct Watchdog {
     controller_drove: bool,
     /// Consecutive rows without a valid command since then.
     silent: u64,
+    /// When the launcher last saw a valid command (or the instance changed): a silence must
+    /// last in wall time as well, since rows replayed back to back after a stall of the plant
+    /// are many periods in a few ms.
+    controller_ok_at: Instant,
     /// The estimator instance the figures below are about.
     estimator: u32,
     /// That instance has published (a starting or warming-up instance is not judged).
@@ -568,6 +572,8 @@ struct Watchdog {
     /// learns only from periods a controller drove, so a safe state or an outage of the
     /// controller is no silence of its own.
     estimator_silent: u64,
+    /// When the launcher last saw an update of that instance (or the instance changed).
+    estimator_ok_at: Instant,
 }
 
 impl Watchdog {
@@ -589,9 +595,11 @@ impl Watchdog {
             controller: 1,
             controller_drove: false,
             silent: 0,
+            controller_ok_at: Instant::now(),
             estimator: 1,
             estimator_published: false,
             estimator_silent: 0,
+            estimator_ok_at: Instant::now(),
         }
     }
 
@@ -604,6 +612,7 @@ impl Watchdog {
         let valid = !row.has(trace_flags::MISSED) && !row.has(trace_flags::INVALID_COMMAND);
         if valid {
             self.silent = 0;
+            self.controller_ok_at = Instant::now();
             self.controller_drove |= row.controller_id == self.controller;
             if self.estimator_published && !row.has(trace_flags::SAFE_STATE) {
                 self.estimator_silent += 1;
@@ -618,6 +627,7 @@ impl Watchdog {
         if p.estimator_instance == self.estimator {
             self.estimator_published = true;
             self.estimator_silent = 0;
+            self.estimator_ok_at = Instant::now();
         }
     }
 
@@ -628,40 +638,46 @@ impl Watchdog {
                 self.controller = instance;
                 self.controller_drove = false;
                 self.silent = 0;
+                self.controller_ok_at = Instant::now();
             }
             Role::Estimator if self.estimator != instance => {
                 self.estimator = instance;
                 self.estimator_published = false;
                 self.estimator_silent = 0;
+                self.estimator_ok_at = Instant::now();
             }
             _ => {}
         }
     }
 
     /// What shows the live node of `role` hung, as the restart's reason; `None`: it is not.
+    /// Silent for the limit in periods of the record and in periods of wall time both.
     fn hung(&self, role: Role) -> Option<String> {
         if self.periods == 0 {
             return None;
         }
-        match role {
-            Role::Controller if self.silent >= self.periods => Some(format!(
-                "no valid command for {} periods ({:.1} ms)",
-                self.silent,
-                self.silent as f64 * self.period_ms
-            )),
-            Role::Estimator => {
-                let silent = self.estimator_silent;
-                let limit = self.periods + self.estimator_interval;
-                (silent >= limit).then(|| {
-                    format!(
-                        "no parameter update for {silent} driven periods ({:.1} ms; it publishes every {} periods)",
-                        silent as f64 * self.period_ms,
-                        self.estimator_interval
-                    )
-                })
-            }
-            _ => None,
+        let (silent, limit, since) = match role {
+            Role::Controller => (self.silent, self.periods, self.controller_ok_at),
+            Role::Estimator => (
+                self.estimator_silent,
+                self.periods + self.estimator_interval,
+                self.estimator_ok_at,
+            ),
+            _ => return None,
+        };
+        let wall_ms = since.elapsed().as_secs_f64() * 1e3;
+        if silent < limit || wall_ms < limit as f64 * self.period_ms {
+            return None;
         }
+        Some(match role {
+            Role::Controller => {
+                format!("no valid command for {silent} periods ({wall_ms:.1} ms)")
+            }
+            _ => format!(
+                "no parameter update for {silent} driven periods ({wall_ms:.1} ms; it publishes every {} periods)",
+                self.estimator_interval
+            ),
+        })
     }
 }
 

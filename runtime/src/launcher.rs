@@ -1,6 +1,13 @@
 //! `hysteron up`: validate, clean stale resources, create the group's services, start the
 //! node processes, wait until all are connected, start the clock, record every trace row,
-//! supervise (restart per policy), stop in order, write summary and report.
+//! supervise, stop in order, write summary and report.
+//!
+//! Supervision: a controller or estimator that ends, or that the watchdog finds alive but
+//! silent (realtime: `group.watchdog_periods` without a valid command, or without a parameter
+//! update beyond its publishing interval, in the record and in wall time alike) is killed if
+//! need be and restarted after its backoff, while fewer than `max` restarts happened within
+//! its `window_s`; otherwise the run fails naming the spent budget. The backoff is a
+//! scheduled time, never a sleep: the recorder keeps draining meanwhile.
 //!
 //! The launcher never sits in the loop: the plant publishes one trace row per period and the
 //! launcher drains them into `trace.csv` at normal priority, with a two-second buffer.
@@ -986,4 +993,55 @@ pub fn status() -> Result<String> {
         }
     }
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(seq: u64, flags: u32, controller_id: u32) -> TraceRow {
+        TraceRow {
+            seq,
+            flags,
+            controller_id,
+            ..TraceRow::new()
+        }
+    }
+
+    #[test]
+    fn the_watchdog_judges_only_an_instance_that_drove_and_in_wall_time_too() {
+        let cfg = config::load(
+            &config::Input::Embedded,
+            &["group.watchdog_periods=5".into()],
+        )
+        .unwrap()
+        .config;
+        let mut w = Watchdog::new(&cfg);
+        // A starting instance that never drove is not judged.
+        for k in 0..10 {
+            w.row(&row(k, trace_flags::MISSED, 0));
+        }
+        assert!(w.hung(Role::Controller).is_none());
+        w.row(&row(10, 0, 1));
+        for k in 11..20 {
+            w.row(&row(
+                k,
+                trace_flags::MISSED | trace_flags::INVALID_COMMAND,
+                0,
+            ));
+        }
+        // Nine silent rows in a moment: not yet (replayed rows are not wall time).
+        assert!(w.hung(Role::Controller).is_none());
+        std::thread::sleep(Duration::from_millis(10));
+        let why = w.hung(Role::Controller).expect("hung");
+        assert!(why.starts_with("no valid command for 9 periods"), "{why}");
+        // A valid command ends the silence; a new instance starts over.
+        w.row(&row(20, 0, 1));
+        assert!(w.hung(Role::Controller).is_none());
+        w.follow(Role::Controller, 2);
+        for k in 21..40 {
+            w.row(&row(k, trace_flags::MISSED, 0));
+        }
+        assert!(w.hung(Role::Controller).is_none());
+    }
 }

@@ -67,8 +67,8 @@ fn main() -> anyhow::Result<()> {
     );
 
     set_log_level(LogLevel::Error);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
+    let node = hysteron_base::transport::node_builder()
+        .map_err(|e| anyhow::anyhow!("{e}"))?
         .create::<Svc>()
         .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
     let name = format!("hysteron-bench/wake-overshoot/{}", std::process::id());

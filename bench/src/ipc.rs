@@ -142,8 +142,7 @@ impl Ports {
     fn open(tag: &str, out_leg: &str, in_leg: &str, mode: WakeMode) -> Result<Ports> {
         set_log_level(LogLevel::Error);
         // Signal handling off: SIGTERM/SIGINT keep their default meaning for both processes.
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
+        let node = hysteron_base::transport::node_builder()?
             .create::<ipc::Service>()
             .map_err(|e| anyhow!("creating the iceoryx2 node: {e:?}"))?;
         // Residue of a killed earlier run would otherwise hold shared memory forever.

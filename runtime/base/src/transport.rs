@@ -2,7 +2,9 @@
 //! every service of a group (the swap's included) with its shape, sized for two controllers at
 //! once (the live swap), layout attributes checked at connect, stale resource clean-up over
 //! the whole catalogue, the list of running groups, and [`TransportError`], whose variants tell
-//! the failures apart.
+//! the failures apart. Every iceoryx2 node of hysteron is built by [`node_builder`] on
+//! [`ipc_config`]: each user's groups live under a per-user root and shared-memory prefix
+//! ([`root`]), so `status` lists the caller's groups and users never share a file.
 //!
 //! ```no_run
 //! use hysteron_base::transport::{Endpoint, Qos, Role};
@@ -24,7 +26,10 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::collections::BTreeMap;
+use std::sync::OnceLock;
 use std::time::Duration;
+
+pub mod root;
 
 /// The iceoryx2 service flavour used everywhere (inter-process, single-threaded ports).
 pub type Svc = ipc::Service;
@@ -80,7 +85,8 @@ pub enum TransportError {
     /// Resources of dead nodes could not be removed.
     #[error(
         "could not remove stale iceoryx2 resources of dead nodes of group {group:?}: {detail} \
-         (another user's files in /dev/shm? remove them or run as that user)"
+         (files of another user under this user's IPC root or in /dev/shm? remove them or run \
+         as that user)"
     )]
     StaleResources {
         /// The group.
@@ -96,6 +102,14 @@ pub enum TransportError {
         /// The name.
         name: String,
         /// iceoryx2's error.
+        detail: String,
+    },
+    /// The per-user IPC root cannot be used (another user's directory, a file in its place).
+    #[error("cannot use the hysteron IPC directory {path}: {detail}")]
+    IpcRoot {
+        /// The directory concerned.
+        path: String,
+        /// What is wrong and the fix.
         detail: String,
     },
     /// Any other iceoryx2 failure, with the operation that failed.
@@ -417,6 +431,51 @@ fn attr_val(v: &str) -> Result<AttributeValue> {
     v.try_into().map_err(|e| invalid_attribute(v, e))
 }
 
+/// The iceoryx2 config of every node of this process: iceoryx2's defaults (config files
+/// iceoryx2 would look up are not read, so every process of a user agrees) with the root path
+/// and file prefix of [`root::location`], whose directories are created 0700 on first use.
+/// Built once per process; a failure names the directory and the fix.
+pub fn ipc_config() -> Result<&'static Config> {
+    static CONFIG: OnceLock<std::result::Result<Config, root::RootProblem>> = OnceLock::new();
+    CONFIG
+        .get_or_init(|| {
+            let loc = root::location();
+            loc.prepare()?;
+            let bad = |what: &str, v: &str| root::RootProblem {
+                path: loc.root.display().to_string(),
+                detail: format!(
+                    "iceoryx2 refuses {v:?} as its {what}; set {} to a shorter plain path",
+                    root::ROOT_ENV
+                ),
+            };
+            // iceoryx2 joins file names to the root path as text: it must end in '/'.
+            let root_str = format!("{}/", loc.root.display());
+            let root_path =
+                Path::new(root_str.as_bytes()).map_err(|_| bad("root path", &root_str))?;
+            let prefix = FileName::new(loc.prefix.as_bytes())
+                .map_err(|_| bad("file prefix", &loc.prefix))?;
+            let mut config = Config::default();
+            config.global.set_root_path(&root_path);
+            config.global.prefix = prefix;
+            Ok(config)
+        })
+        .as_ref()
+        .map_err(|p| TransportError::IpcRoot {
+            path: p.path.clone(),
+            detail: p.detail.clone(),
+        })
+}
+
+/// A node builder on [`ipc_config`] with iceoryx2's signal handling off (it stays ours,
+/// [`crate::signals`]): the one way any hysteron process (nodes, launcher, status, swap,
+/// bench, tests) makes an iceoryx2 node.
+pub fn node_builder() -> Result<NodeBuilder> {
+    quiet_iceoryx();
+    Ok(NodeBuilder::new()
+        .config(ipc_config()?)
+        .signal_handling_mode(SignalHandlingMode::Disabled))
+}
+
 /// One process's iceoryx2 node in a group.
 pub struct Endpoint {
     /// The group name.
@@ -441,9 +500,8 @@ impl Endpoint {
             name: name.clone(),
             detail: format!("{e:?}"),
         })?;
-        let node = NodeBuilder::new()
+        let node = node_builder()?
             .name(&node_name)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(|e| TransportError::iceoryx(format!("create iceoryx2 node {name}"), e))?;
         Ok(Endpoint {
@@ -607,11 +665,20 @@ fn parse_node_name(name: &str) -> Option<(String, String, u32)> {
     Some((group, role, instance))
 }
 
-/// Every hysteron node on this machine, alive or dead.
+/// The operation named when listing nodes fails: it names the directory listed.
+fn list_op() -> String {
+    format!(
+        "list iceoryx2 nodes under {}",
+        root::location().root.display()
+    )
+}
+
+/// Every hysteron node of the calling user (under its [`ipc_config`] root), alive or dead.
 pub fn list_nodes() -> Result<Vec<NodeEntry>> {
     quiet_iceoryx();
+    let config = ipc_config()?;
     let mut out = Vec::new();
-    Node::<Svc>::list(Config::global_config(), |state| {
+    Node::<Svc>::list(config, |state| {
         let (view_details, alive) = match &state {
             NodeState::Alive(v) => (v.details().clone(), true),
             NodeState::Dead(v) => (v.details().clone(), false),
@@ -630,11 +697,11 @@ pub fn list_nodes() -> Result<Vec<NodeEntry>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| TransportError::iceoryx("list iceoryx2 nodes", e))?;
+    .map_err(|e| TransportError::iceoryx(list_op(), e))?;
     Ok(out)
 }
 
-/// Running groups and their nodes, for `hysteron status`.
+/// The calling user's running groups and their nodes, for `hysteron status`.
 pub fn running_groups() -> Result<BTreeMap<String, Vec<NodeEntry>>> {
     let mut map: BTreeMap<String, Vec<NodeEntry>> = BTreeMap::new();
     for n in list_nodes()?.into_iter().filter(|n| n.alive) {
@@ -675,7 +742,8 @@ fn sweep_group(group: &str, timeout: Duration) -> Result<GroupNodes> {
         dead_removed: 0,
         failures: Vec::new(),
     };
-    Node::<Svc>::list(Config::global_config(), |state| {
+    let config = ipc_config()?;
+    Node::<Svc>::list(config, |state| {
         match state {
             NodeState::Alive(v) => {
                 if let Some(d) = v.details() {
@@ -705,7 +773,7 @@ fn sweep_group(group: &str, timeout: Duration) -> Result<GroupNodes> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| TransportError::iceoryx("list iceoryx2 nodes", e))?;
+    .map_err(|e| TransportError::iceoryx(list_op(), e))?;
     Ok(found)
 }
 

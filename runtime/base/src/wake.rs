@@ -210,8 +210,8 @@ mod tests {
 
     /// A notifier on `name` with its own node (ports are not `Send`: one per thread).
     fn notifier_on(name: &str) -> (Node<Svc>, Notifier<Svc>) {
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
+        let node = crate::transport::node_builder()
+            .unwrap()
             .create::<Svc>()
             .unwrap();
         let event = node
@@ -227,8 +227,8 @@ mod tests {
     fn pair() -> Pair {
         static N: AtomicU32 = AtomicU32::new(0);
         set_log_level(LogLevel::Error);
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
+        let node = crate::transport::node_builder()
+            .unwrap()
             .create::<Svc>()
             .unwrap();
         let name = format!(

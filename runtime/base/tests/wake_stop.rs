@@ -11,8 +11,8 @@ use std::time::Duration;
 #[test]
 fn a_stop_request_ends_a_blocked_wait() {
     set_log_level(LogLevel::Error);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
+    let node = hysteron_base::transport::node_builder()
+        .unwrap()
         .create::<Svc>()
         .unwrap();
     let name = format!("hysteron-test/wake-stop/{}", std::process::id());
@@ -25,8 +25,8 @@ fn a_stop_request_ends_a_blocked_wait() {
     std::thread::scope(|s| {
         s.spawn(|| {
             // Ports are not `Send`: the notifier gets its own node in this thread.
-            let node = NodeBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
+            let node = hysteron_base::transport::node_builder()
+                .unwrap()
                 .create::<Svc>()
                 .unwrap();
             let notifier = node

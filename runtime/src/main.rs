@@ -38,7 +38,8 @@ enum Cmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
-    /// Validate a config without starting anything (exit 2 when invalid).
+    /// Validate a config without starting anything (exit 2 when invalid); report the real-time
+    /// rights of the current user and where its groups live.
     Check {
         /// Config file.
         config: PathBuf,
@@ -49,7 +50,7 @@ enum Cmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
-    /// List running groups and their nodes.
+    /// List your running groups and their nodes (each user sees only its own).
     Status,
     /// Swap the controller process of a running group live (bumpless, with rollback).
     Swap(runtime::swap::cli::SwapArgs),
@@ -148,7 +149,8 @@ fn up(opts: UpOptions) -> Result<ExitCode, CliError> {
     }
 }
 
-/// `hysteron check`: validate a config, print what would run (exit 2 when invalid).
+/// `hysteron check`: validate a config, print what would run, what real time the caller gets
+/// (with the fix for each refused right) and where its groups live (exit 2 when invalid).
 fn check(config: &Path, design: bool, sets: &[String]) -> Result<ExitCode, CliError> {
     let l = config::load(&Input::File(config.to_path_buf()), sets)?;
     let c = &l.config;
@@ -166,6 +168,29 @@ fn check(config: &Path, design: bool, sets: &[String]) -> Result<ExitCode, CliEr
         c.group.duration_s,
         c.group.cycles(),
         nodes.join(", ")
+    );
+    // What this user gets for real time, and where its groups live: not errors (the run
+    // starts without them, with warnings), so the exit code stays 0.
+    let g = &c.group;
+    let mut cores = vec![("plant", g.cores.plant), ("controller", g.cores.controller)];
+    if c.estimator_enabled() {
+        cores.push(("estimator", g.cores.estimator));
+    }
+    let rights = hysteron_base::rights::probe(&hysteron_base::rights::Wanted {
+        fifo_priority: g.scheduling.fifo_priority,
+        mlockall: g.scheduling.mlockall,
+        cores: cores
+            .into_iter()
+            .filter_map(|(n, p)| p.core().map(|k| (n.to_string(), k)))
+            .collect(),
+    });
+    print!("{}", rights.report());
+    let ipc = runtime::transport::root::location();
+    println!(
+        "ipc: your groups live under {} (shared-memory prefix {} in /dev/shm); move them with {}=DIR",
+        ipc.root.display(),
+        ipc.prefix,
+        runtime::transport::root::ROOT_ENV
     );
     if design {
         match controllers::design_check(&c.controller) {

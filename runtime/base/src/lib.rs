@@ -9,6 +9,7 @@
 //! the other way round.
 
 pub mod clock;
+pub mod rights;
 pub mod rt;
 pub mod samples;
 pub mod signals;

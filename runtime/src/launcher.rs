@@ -719,13 +719,19 @@ fn stop_all(nodes: &mut [NodeProc], ports: &Ports, mut rec: Option<&mut Recorder
     }
 }
 
-/// `hysteron status`: running groups and their nodes.
+/// `hysteron status`: the calling user's running groups and their nodes.
 pub fn status() -> Result<String> {
     transport::quiet_iceoryx();
     let groups = transport::running_groups()?;
     let mut s = String::new();
     if groups.is_empty() {
-        s.push_str("no hysteron group is running\n");
+        // Each user has its own IPC root: another user's groups are not listed.
+        let ipc = transport::root::location();
+        s.push_str(&format!(
+            "no hysteron group of yours is running (uid {}, {})\n",
+            ipc.uid,
+            ipc.root.display()
+        ));
         return Ok(s);
     }
     for (group, nodes) in groups {

@@ -62,8 +62,9 @@ pub struct Rights {
 }
 
 /// mlockall of a node needs room for its pages and every shared-memory segment it maps; less
-/// than this is reported as too little (a node maps a few MB of segments, see the transport's
-/// catalogue).
+/// than this is reported as too little. Measured: the plant of the default scenario (1 kHz)
+/// locks 37 MB (`VmLck`), the controller 36 MB; the trace buffer grows with the rate (ten
+/// times at 10 kHz) and a live swap maps the candidate's segments too, hence the margin.
 pub const MEMLOCK_NEEDED: u64 = 256 << 20;
 
 impl Rights {

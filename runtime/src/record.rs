@@ -46,6 +46,8 @@ pub struct RecordStats {
     pub invalid_commands: u64,
     /// Rows where the plant woke more than a period late.
     pub overruns: u64,
+    /// Rows of periods the plant skipped after a stall of its own (`group.overrun = "skip"`).
+    pub skipped: u64,
     /// Commands that arrived after their period.
     pub late_commands: u64,
     /// Rows where new estimator coefficients took effect.
@@ -95,6 +97,7 @@ impl Recorder {
                 safe_state_rows: 0,
                 invalid_commands: 0,
                 overruns: 0,
+                skipped: 0,
                 late_commands: 0,
                 parameter_updates: 0,
                 saw_last: false,
@@ -146,6 +149,7 @@ impl Recorder {
         s.safe_state_rows += safe as u64;
         s.invalid_commands += row.has(trace_flags::INVALID_COMMAND) as u64;
         s.overruns += row.has(trace_flags::OVERRUN) as u64;
+        s.skipped += row.has(trace_flags::SKIPPED) as u64;
         s.parameter_updates += row.has(trace_flags::PARAMETERS_APPLIED) as u64;
         s.late_commands += row.late_commands as u64;
         s.saw_last |= row.has(trace_flags::LAST);

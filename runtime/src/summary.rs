@@ -210,6 +210,9 @@ pub struct Deadline {
     pub miss_rate: f64,
     /// Plant wake-ups more than a period late.
     pub overruns: u64,
+    /// Periods the plant skipped after a stall of its own (each also a miss).
+    #[serde(default)]
+    pub skipped: u64,
     /// Commands after their period.
     pub late_commands: u64,
     /// Commands rejected.
@@ -496,6 +499,7 @@ impl Summary {
                 misses: stats.misses,
                 miss_rate,
                 overruns: stats.overruns,
+                skipped: stats.skipped,
                 late_commands: stats.late_commands,
                 invalid_commands: stats.invalid_commands,
             },
@@ -660,6 +664,10 @@ fn figures(s: &Summary) -> Vec<(&'static str, String)> {
             "timer overruns (plant woke > 1 period late)",
             d.overruns.cell(),
         ),
+        (
+            "periods skipped after a stall of the plant",
+            d.skipped.cell(),
+        ),
         ("miss rate", d.miss_rate.cell()),
         ("latency p50 (µs)", lat.p50.cell()),
         ("latency p99 (µs)", lat.p99.cell()),
@@ -754,8 +762,8 @@ fn json<T: Serialize>(x: &T) -> String {
 pub fn print(s: &Summary) {
     let lat = &s.latency_us.sensor_to_command;
     println!(
-        "hysteron: group {} ({} controller, {} mode): {} cycles, {} misses, {} timer overruns, outcome {}",
-        s.group, s.controller, s.mode, s.cycles, s.deadline.misses, s.deadline.overruns, s.outcome
+        "hysteron: group {} ({} controller, {} mode): {} cycles, {} misses, {} timer overruns, {} skipped, outcome {}",
+        s.group, s.controller, s.mode, s.cycles, s.deadline.misses, s.deadline.overruns, s.deadline.skipped, s.outcome
     );
     println!(
         "  latency µs: p50 {} p99 {} p99.9 {} p99.99 {} max {}",

@@ -205,7 +205,8 @@ pub enum Policy {
     /// A node that exits ends the run.
     #[serde(rename = "never")]
     Never,
-    /// A node that exits unexpectedly is started again, up to `max` times.
+    /// A node that exits unexpectedly (or hangs, see `group.watchdog_periods`) is started
+    /// again, at most `max` times within any `window_s`.
     #[serde(rename = "on-failure")]
     OnFailure,
 }

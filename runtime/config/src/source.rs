@@ -148,12 +148,27 @@ pub fn apply_overrides(text: &str, overrides: &[Override]) -> Result<String, Con
         let (leaf, parents) = segs.split_last().expect("non-empty key");
         let mut table: &mut Table = doc.as_table_mut();
         for seg in parents {
+            // A comment above an inline table's key would end up inside the `[a.b]` header
+            // once the table is converted: move it above the header instead.
+            let key_prefix = if table.get(seg).is_some_and(|i| i.is_inline_table()) {
+                table.key_mut(seg).and_then(|mut k| {
+                    let decor = k.leaf_decor_mut();
+                    let prefix = decor.prefix().cloned();
+                    decor.clear();
+                    prefix
+                })
+            } else {
+                None
+            };
             let entry = table
                 .entry(seg)
                 .or_insert_with(|| Item::Table(Table::new()));
             if let Some(v) = entry.as_inline_table_mut() {
                 // Convert an inline table in place so we can descend into it.
-                let t = std::mem::take(v).into_table();
+                let mut t = std::mem::take(v).into_table();
+                if let Some(prefix) = key_prefix {
+                    t.decor_mut().set_prefix(prefix);
+                }
                 *entry = Item::Table(t);
             }
             table = match entry {
@@ -445,5 +460,16 @@ mod tests {
         assert_eq!(e.key, "group.name.x");
         let o = [Override::parse("plant=1").unwrap()];
         assert!(apply_overrides(TEXT, &o).is_err());
+    }
+
+    #[test]
+    fn a_comment_above_an_overridden_inline_table_stays_a_comment() {
+        let text = "[r]\na = { x = 1 }\n# about b\nb = { x = 2, y = 3 }\n";
+        let o = [Override::parse("r.b.x=5").unwrap()];
+        let out = apply_overrides(text, &o).unwrap();
+        let v: toml::Table = toml::from_str(&out).unwrap_or_else(|e| panic!("{e}:\n{out}"));
+        assert_eq!(v["r"]["b"]["x"].as_integer(), Some(5));
+        assert_eq!(v["r"]["b"]["y"].as_integer(), Some(3));
+        assert!(out.contains("# about b"), "{out}");
     }
 }

@@ -7,7 +7,7 @@
 //! their `effective_seq`, never in the middle of a period; a slow or dead estimator only
 //! means the previous coefficients stay in use.
 
-mod period;
+pub mod period;
 
 pub use period::{ControllerPeriod, Gate, NoSwap, SwapGate};
 

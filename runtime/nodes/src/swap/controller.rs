@@ -27,8 +27,8 @@
 //! receives, in shadow one state export and (after a period another controller drove) one
 //! import per period, and, once per swap, the handover export or import.
 
-pub use crate::controller::Gate;
-use crate::controller::SwapGate;
+pub use crate::controller::period::Gate;
+use crate::controller::period::SwapGate;
 use crate::pending::{PendingUpdates, MAX_HANDOVER_VALUES};
 use crate::{NodeError, TransportResult};
 use controllers::{Applied, Command, ControlLaw, Observation};

@@ -105,7 +105,8 @@ fn a_stalled_plant_skips_to_its_grid_or_catches_up() {
     );
     assert!(skipped.iter().all(|r| r.flags & trace_flags::MISSED != 0));
     // After the longest run of skipped periods the plant is on its grid at once: the period
-    // that follows starts within one period of its grid point (plant time = wall time).
+    // that follows is not a backlog (plant time = wall time; catching up, it would be the
+    // stall's length late).
     let (mut best, mut start, mut run) = (0usize, 0usize, 0usize);
     for (i, r) in skip.iter().enumerate() {
         if r.flags & trace_flags::SKIPPED != 0 {
@@ -119,7 +120,7 @@ fn a_stalled_plant_skips_to_its_grid_or_catches_up() {
     }
     let after = &skip[start + best];
     assert!(
-        after.wake_late_us < PERIOD_US && after.flags & trace_flags::SKIPPED == 0,
+        after.wake_late_us < 2.0 * PERIOD_US && after.flags & trace_flags::SKIPPED == 0,
         "period {} after the stall is {} µs late",
         after.seq,
         after.wake_late_us

@@ -116,19 +116,22 @@ impl Shell for PlantShell {
             let (deadline_ns, late_ns) = if self.lockstep {
                 (now_ns(), 0)
             } else {
-                let w = clock.wait_next_or_stop(&signals::STOP);
-                let passed = clock.passed_since(&w, now_ns());
-                if self.skip_overruns && passed > 0 {
-                    // The last period always runs, so the record ends as usual.
-                    let n = passed.min(cycles - 1 - k);
+                let mut w = clock.wait_next_or_stop(&signals::STOP);
+                // Skipping takes time too (a row per period): skip again until the period
+                // the plant runs is the one it is in. The last period always runs, so the
+                // record ends as usual.
+                while self.skip_overruns {
+                    let n = clock.passed_since(&w, now_ns()).min(cycles - 1 - k);
+                    if n == 0 {
+                        break;
+                    }
                     self.skip(&clock, k, n)?;
                     clock.skip(n);
                     k += n;
-                    let deadline = clock.deadline(k);
-                    (deadline, now_ns().saturating_sub(deadline))
-                } else {
-                    (w.deadline_ns, w.late_ns)
+                    w.deadline_ns = clock.deadline(k);
+                    w.late_ns = now_ns().saturating_sub(w.deadline_ns);
                 }
+                (w.deadline_ns, w.late_ns)
             };
             self.handover
                 .before_period(self.period.arbiter().board_mut(), k);

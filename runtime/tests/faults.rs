@@ -94,6 +94,8 @@ struct Row {
     safe: bool,
     controller_id: u32,
     wake_late_us: f64,
+    /// A period the plant skipped after a stall of its own (`group.overrun = "skip"`).
+    skipped: bool,
 }
 
 fn rows(out: &Path) -> Vec<Row> {
@@ -101,12 +103,13 @@ fn rows(out: &Path) -> Vec<Row> {
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().expect("header").split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
-    let (seq, missed, safe, cid, late) = (
+    let (seq, missed, safe, cid, late, flags) = (
         col("seq"),
         col("missed"),
         col("safe_state"),
         col("controller_id"),
         col("wake_late_us"),
+        col("flags"),
     );
     lines
         .map(|l| {
@@ -117,6 +120,8 @@ fn rows(out: &Path) -> Vec<Row> {
                 safe: c[safe] == "1",
                 controller_id: c[cid].parse().unwrap(),
                 wake_late_us: c[late].parse().unwrap_or(f64::NAN),
+                skipped: c[flags].parse::<u32>().unwrap() & runtime::samples::trace_flags::SKIPPED
+                    != 0,
             }
         })
         .collect()
@@ -194,10 +199,12 @@ fn a_killed_controller_is_restarted_and_the_plant_clock_does_not_stall() {
         "safe state {after} µs after the last valid command (budget {silent} + 1 periods): {s}"
     );
     // During the outage the plant stays on its grid: no run of 3 periods in a row each more
-    // than a period late (a wait that rounds up to scheduler ticks makes every one late).
+    // than a period late (a wait that rounds up to scheduler ticks makes every one late). A
+    // stall of the plant itself is one block of skipped periods; the same wait would instead
+    // show as a ladder — a missed period, a block skipped, again and again.
     let outage = &rows[last_old..(first_new + 10).min(rows.len())];
     let mut run = 0;
-    for r in outage {
+    for r in outage.iter().filter(|r| !r.skipped) {
         run = if r.wake_late_us > PERIOD_US {
             run + 1
         } else {
@@ -209,6 +216,23 @@ fn a_killed_controller_is_restarted_and_the_plant_clock_does_not_stall() {
             r.seq
         );
     }
+    // Starting the new controller process costs a handful of short stalls on this 2-core VM
+    // (up to ~10 seen, allowed 25); the VM's own, in the second before the kill, are allowed too. The
+    // ladder is one block per missed period: the outage's hundred-odd.
+    let skip_blocks = |rows: &[Row]| {
+        rows.windows(2)
+            .filter(|p| p[1].skipped && !p[0].skipped)
+            .count()
+    };
+    let (during, baseline) = (
+        skip_blocks(outage),
+        skip_blocks(&rows[last_old.saturating_sub(1000)..last_old]),
+    );
+    assert!(
+        during <= baseline + 25,
+        "{during} separate stalls during the outage ({baseline} in the second before): the \
+         plant's waits are not on its grid"
+    );
 }
 
 #[test]
@@ -254,19 +278,31 @@ fn a_stopped_controller_is_restarted_by_the_watchdog_and_every_period_runs() {
     // than a couple of periods behind, but for a few isolated spikes of the shared VM (each
     // an episode of late rows while the plant catches up). A wait that rounds up to ticks, or
     // a plant that waits on the stopped controller, makes the whole second one long episode.
+    // The VM's own stalls are counted in the second before the stop, in the same run, and
+    // allowed again, plus the handful that starting the new controller process costs on this
+    // 2-core VM (up to 13 short extra stalls seen). The failures this guards against are of
+    // another order: a plant that waits on the stopped controller, or a wait rounded to
+    // ticks, is behind for the whole second or in every period of it.
     let at = hung["at_seq"].as_u64().unwrap().saturating_sub(110) as usize;
     let stop = &rows[at..(at + 1000).min(rows.len())];
-    let mut episodes = 0;
-    let mut behind = false;
-    for r in stop {
-        let late = r.wake_late_us > 2.0 * PERIOD_US;
-        episodes += (late && !behind) as u32;
-        behind = late;
-    }
+    let before = &rows[at.saturating_sub(1000)..at];
+    let episodes = |rows: &[Row]| {
+        let mut episodes = 0;
+        let mut behind = false;
+        for r in rows {
+            let late = r.wake_late_us > 2.0 * PERIOD_US;
+            episodes += (late && !behind) as u32;
+            behind = late;
+        }
+        episodes
+    };
+    let (during, baseline) = (episodes(stop), episodes(before));
     let worst = stop.iter().map(|r| r.wake_late_us).fold(0.0, f64::max);
+    let skipped = stop.iter().filter(|r| r.skipped).count();
     assert!(
-        episodes <= 3 && worst < 200_000.0,
-        "{episodes} episodes more than 2 periods behind the grid in the stop's second, worst {worst} µs"
+        during <= baseline + 25 && skipped <= stop.len() / 4 && worst < 200_000.0,
+        "{during} episodes more than 2 periods behind the grid in the stop's second \
+         ({baseline} in the second before), {skipped} periods skipped, worst {worst} µs"
     );
 }
 

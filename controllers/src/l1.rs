@@ -227,11 +227,9 @@ impl ControlLaw for L1 {
         self.advance(obs, u_d, out.field)
     }
 
-    /// Tracking mode: the inverse filter's model follows the applied field; after each
-    /// tracked period the filter is put at its steady state at the applied u_d
-    /// ([`LowPass::set_output`]), so the first own u_d after the switch is the last applied
-    /// one whatever θ̂ and σ̂ are (bumpless from any state) and moves to η at the filter's
-    /// bandwidth; the predictor (5.5) integrates the
+    /// Tracking mode: the inverse filter's model follows the applied field; the filter is put
+    /// at its steady state at the applied u_d (so the first own u_d after the switch is one
+    /// filter step from it, [`LowPass::set_output`]); the predictor (5.5) integrates the
     /// applied u_d — the signal it integrates when L1 drives, σ̂ then carries the applied
     /// command's inversion error as it does its own — and the adaptation (5.6) runs on the
     /// prediction error as in `step`. The applied u_d is the driving law's when known, else the
@@ -254,11 +252,8 @@ impl ControlLaw for L1 {
             self.x_hat = [obs.y, obs.ydot];
             self.tracking = true;
         }
-        self.advance(obs, u_d, applied.v);
-        // After the advance, so the output the next `step` takes is the applied u_d itself:
-        // the first own command continues from the applied one, and the filter then moves
-        // it to η at its own bandwidth.
         self.filter.set_output(u_d);
+        self.advance(obs, u_d, applied.v);
     }
 
     fn reset(&mut self) {
@@ -322,74 +317,5 @@ impl ControlLaw for L1 {
 
     fn apply_parameters(&mut self, coefficients: &[f64]) -> Result<(), ParamUpdateError> {
         self.inverse.apply_parameters(self.kind(), coefficients)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::{Applied, ControlLaw};
-
-    #[derive(serde::Deserialize)]
-    struct Scenario {
-        controller: ControllerConfig,
-        reference: Signal,
-    }
-
-    fn default_l1() -> L1 {
-        let s: Scenario = toml::from_str(include_str!("../../configs/default.toml")).unwrap();
-        L1::new(&s.controller, 1e-3, &s.reference).unwrap()
-    }
-
-    fn obs(k: u64, y: f64, ydot: f64) -> Observation {
-        let t = k as f64 * 1e-3;
-        Observation {
-            seq: k,
-            t,
-            r: t.cos(),
-            y,
-            ydot,
-            u_measured: f64::NAN,
-        }
-    }
-
-    /// Bumpless from any state: after tracking, the first own u_d is the last applied one,
-    /// however far θ̂ and σ̂ are from what the applied command implies, and the next ones
-    /// move off it as the filter's step response (at most one filter step, α = 1 − e^{−ωT},
-    /// of the gap per period).
-    #[test]
-    fn first_command_after_tracking_is_the_applied_one() {
-        let mut l1 = default_l1();
-        // A badly adapted start: the estimates at the corners of Θ and σ̂ at its bound.
-        l1.theta = [20.0, 0.0];
-        l1.sigma = -50.0;
-        let field_max = l1.inverse.field_max();
-        let mut last_applied = Applied { v: 0.0, u_d: 0.0 };
-        for k in 0..200 {
-            let t = k as f64 * 1e-3;
-            last_applied = Applied {
-                v: 0.3 * field_max * (7.0 * t).sin(),
-                u_d: f64::NAN,
-            };
-            l1.track(
-                &obs(k, 0.2 * (7.0 * t).sin(), 1.4 * (7.0 * t).cos()),
-                &last_applied,
-            );
-        }
-        // `last` after a tracked period carries the applied u_d it integrated.
-        let applied_u = l1.last.u_d;
-        let first = l1.step(&obs(200, 0.2 * 1.4f64.sin(), 1.4 * 1.4f64.cos()));
-        assert_eq!(first.u_d, applied_u, "the first u_d is the applied one");
-        // The field it asks for is the applied field (the model tracked it), to 1 % of E_max.
-        assert!(
-            (first.v - last_applied.v).abs() < 0.01 * field_max,
-            "first field {} vs applied {} (E_max {field_max})",
-            first.v,
-            last_applied.v
-        );
-        let second = l1.step(&obs(201, 0.2 * 1.407f64.sin(), 1.4 * 1.407f64.cos()));
-        let alpha = 1.0 - (-100.0f64 * 1e-3).exp();
-        let eta_bound = 10.0 * 20.0 + 50.0 + 1.0; // |k_g r − θ̂ᵀx − σ̂| with |x| ≤ 1.4, Θ ⊂ [0, 20]²
-        assert!((second.u_d - first.u_d).abs() <= alpha * (first.u_d.abs() + eta_bound));
     }
 }

@@ -9,7 +9,7 @@
 //! of wall time.
 
 mod common;
-use common::{group, hysteron, show, summary, tempdir};
+use common::{group, hysteron, show, summary, tempdir, wait_rows};
 use runtime::transport::list_nodes;
 use serde_json::Value;
 use std::path::Path;
@@ -65,20 +65,6 @@ fn controller_pid(group: &str, not: Option<i32>) -> i32 {
         std::thread::sleep(Duration::from_millis(2));
     }
     panic!("no live controller in {group}");
-}
-
-fn wait_rows(out: &Path, rows: usize) {
-    let until = Instant::now() + Duration::from_secs(30);
-    while Instant::now() < until {
-        let n = std::fs::read_to_string(out.join("trace.csv"))
-            .map(|t| t.lines().count())
-            .unwrap_or(0);
-        if n > rows {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    panic!("the run did not reach {rows} rows");
 }
 
 fn kill(pid: i32, sig: i32) {

@@ -5,12 +5,12 @@
 //! same run, never with a fixed time).
 
 mod common;
-use common::{group, hysteron, show, summary, tempdir};
+use common::{group, hysteron, show, summary, tempdir, wait_rows};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 static REALTIME: Mutex<()> = Mutex::new(());
 
@@ -57,20 +57,6 @@ fn finish(child: Child) -> Output {
 
 /// Wait until the run's recorder has written `rows` rows (it flushes in blocks, so this is a
 /// lower bound on where the plant is).
-fn wait_rows(out: &Path, rows: usize) {
-    let until = Instant::now() + Duration::from_secs(30);
-    while Instant::now() < until {
-        let n = std::fs::read_to_string(out.join("trace.csv"))
-            .map(|t| t.lines().count())
-            .unwrap_or(0);
-        if n > rows {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    panic!("the run did not reach {rows} rows");
-}
-
 fn swap(group: &str, args: &[&str]) -> (Output, Value) {
     let mut c = hysteron();
     c.arg("swap").arg("--group").arg(group).arg("--json");

@@ -86,3 +86,19 @@ pub fn show(o: &Output) -> String {
 pub fn run_dir(dir: &tempfile::TempDir, name: &str) -> PathBuf {
     dir.path().join(name)
 }
+
+/// Wait until the run's recorder has written more than `rows` rows (it flushes in blocks, so
+/// this is a lower bound on where the plant is); panics after 30 s.
+pub fn wait_rows(out: &Path, rows: usize) {
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while std::time::Instant::now() < until {
+        let n = std::fs::read_to_string(out.join("trace.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if n > rows {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    panic!("the run did not reach {rows} rows");
+}

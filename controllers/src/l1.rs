@@ -88,6 +88,8 @@ pub struct L1 {
     theta: [f64; 2],
     sigma: f64,
     filter: LowPass,
+    /// C(s)'s bandwidth k, rad/s.
+    filter_bandwidth: f64,
     last: Command,
     inverse: InverseFilter,
     /// The last period was a `track` (exported with the state, so a re-run from an exported
@@ -136,6 +138,7 @@ impl L1 {
             theta: [0.0; 2],
             sigma: 0.0,
             filter: LowPass::new(c.filter.kind, c.filter.bandwidth, dt),
+            filter_bandwidth: c.filter.bandwidth,
             last: Command {
                 v: 0.0,
                 u_d: 0.0,
@@ -214,6 +217,11 @@ impl L1 {
 impl ControlLaw for L1 {
     fn kind(&self) -> ControllerKind {
         ControllerKind::L1
+    }
+
+    /// C(s)'s bandwidth k: the rate L1 lets through to the actuator, eq. (5.7).
+    fn handover_bandwidth(&self) -> f64 {
+        self.filter_bandwidth
     }
 
     fn step(&mut self, obs: &Observation) -> Command {

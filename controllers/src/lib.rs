@@ -187,6 +187,10 @@ pub enum ParamUpdateError {
     Model(String),
 }
 
+/// Handover bandwidth (rad/s) of a law without a filter of its own: the seed's L1 filter,
+/// C(s) = 100/(s + 100) (§5.5.1), a 10 ms time constant.
+pub const DEFAULT_HANDOVER_BANDWIDTH: f64 = 100.0;
+
 /// One interface for every control law.
 pub trait ControlLaw: Send {
     fn kind(&self) -> ControllerKind;
@@ -204,6 +208,13 @@ pub trait ControlLaw: Send {
     fn track(&mut self, obs: &Observation, applied: &Applied) {
         let _ = applied;
         let _ = self.step(obs);
+    }
+    /// The bandwidth (rad/s) at which this law, taking over from another, moves from the
+    /// field that was applied to its own command (a bumpless switch blends the gap away at
+    /// this rate). A law with a low-pass filter on its command (L1) gives the filter's; the
+    /// default, for the others, is [`DEFAULT_HANDOVER_BANDWIDTH`].
+    fn handover_bandwidth(&self) -> f64 {
+        DEFAULT_HANDOVER_BANDWIDTH
     }
     /// Back to the state right after `build`.
     fn reset(&mut self);

@@ -93,6 +93,9 @@ pub mod sensor_flags {
     pub const SAFE_STATE: u32 = 1;
     /// The last sample of the run; nodes may exit after answering it.
     pub const LAST: u32 = 2;
+    /// A live swap's candidate drives this period: the plant applies its command (the running
+    /// controller's is the fallback), so a candidate conditions it for a bumpless switch.
+    pub const HANDOVER: u32 = 4;
 }
 
 /// Bits of [`ActuatorCommand::flags`].

@@ -1,6 +1,9 @@
 //! The controller node: wake on each sensor sample, run [`ControllerPeriod`] (the control law,
 //! inverse filter included), answer with a command.
 //!
+//! The swap side ([`ControllerSwap`]) gets the swap messages and chunks before the period and
+//! sends what it has to say after the step, before the command.
+//!
 //! Wake-up (realtime): the sample is due at the plant's next deadline, so the node sleeps
 //! until just before it, spins a bounded window, then blocks on the iceoryx2 listener (the
 //! hybrid of `wake`). Estimator coefficients are applied at the sample boundary named by
@@ -12,7 +15,7 @@ pub mod period;
 pub use period::{ControllerPeriod, Gate, NoSwap, SwapGate};
 
 use crate::ports::{listener, notifier, publisher, subscriber};
-use crate::swap::controller::ControllerSide;
+use crate::swap::controller::{ControllerSwap, SwapPorts};
 use crate::{NodeArgs, NodeError, PortResult, Shell};
 use controllers::ControlLaw;
 use hysteron_base::clock::now_ns;
@@ -46,7 +49,8 @@ pub struct ControllerNodeCounters {
 /// The controller process: its ports and swap side around its period.
 pub(crate) struct ControllerShell {
     period: ControllerPeriod<Box<dyn ControlLaw>>,
-    swap: ControllerSide,
+    swap: ControllerSwap,
+    swap_ports: SwapPorts,
     sensor_sub: Subscriber<Svc, SensorSample, ()>,
     command_pub: Publisher<Svc, ActuatorCommand, ()>,
     params_sub: Subscriber<Svc, ParameterUpdate, ()>,
@@ -70,10 +74,11 @@ impl Shell for ControllerShell {
         let sensor_ev = listener(ep, events::SENSOR, "sensor listener")?;
         let command_ev = notifier(ep, events::COMMAND, "command notifier")?;
         // State export/import and candidate gating; before the real-time set-up.
-        let swap = ControllerSide::new(ep, cfg, &*law, args.instance)?;
+        let (swap_ports, swap) = SwapPorts::open(ep, cfg, &*law, args.instance)?;
         Ok(ControllerShell {
             period: ControllerPeriod::new(law, args.instance),
             swap,
+            swap_ports,
             sensor_sub,
             command_pub,
             params_sub,
@@ -95,13 +100,19 @@ impl Shell for ControllerShell {
 
     fn run(&mut self) -> Result<Option<ControllerNodeCounters>, NodeError> {
         self.swap.announce();
+        self.swap_ports.send(&mut self.swap);
         let mut expected: Option<u64> = None;
         while let Some((s, drained)) = self.receive(expected)? {
-            self.period.begin(&s, drained, now_ns(), &mut self.swap)?;
+            let received_ns = now_ns();
+            self.swap_ports.receive(&mut self.swap);
+            self.period.begin(&s, drained, received_ns, &mut self.swap)?;
             while let Ok(Some(p)) = self.params_sub.receive() {
                 self.period.offer_update(&p);
             }
-            if let Some(mut cmd) = self.period.step(&mut self.swap) {
+            let command = self.period.step(&mut self.swap);
+            // An exported state goes out before the command it was exported with.
+            self.swap_ports.send(&mut self.swap);
+            if let Some(mut cmd) = command {
                 cmd.sent_ns = now_ns();
                 self.command_pub
                     .loan_uninit()

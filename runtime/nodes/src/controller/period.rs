@@ -33,7 +33,7 @@ pub enum Gate {
 }
 
 /// The controller's side of a live swap, as the period calls it
-/// ([`crate::swap::controller::ControllerSide`] in a process, [`NoSwap`] without one).
+/// ([`crate::swap::controller::ControllerSwap`] in a process, [`NoSwap`] without one).
 pub trait SwapGate {
     /// Before the law steps on `s` and before the estimator updates received for it are
     /// queued: decide whether to answer (a candidate may import a state and the exporter's

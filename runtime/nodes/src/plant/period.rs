@@ -307,7 +307,12 @@ impl PlantPeriod {
                 sensor_flags::SAFE_STATE
             } else {
                 0
-            } | if self.last() { sensor_flags::LAST } else { 0 },
+            } | if self.last() { sensor_flags::LAST } else { 0 }
+                | if self.arbiter.board().candidate_drives() {
+                    sensor_flags::HANDOVER
+                } else {
+                    0
+                },
             controller_id: self.last_controller,
             parameter_version: self.last_parameter_version,
             ..SensorSample::new()

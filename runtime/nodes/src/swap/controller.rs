@@ -1,38 +1,51 @@
-//! The controller's side of a swap, in every controller process.
+//! The controller's side of a swap, in every controller process: [`ControllerSwap`], an
+//! I/O-free state machine the period calls through [`SwapGate`], and [`SwapPorts`], the
+//! shell's iceoryx2 ports that feed it the swap messages and state chunks before each period
+//! and send what it has to say after the step.
 //!
 //! - As the **running** controller: when `BEGIN` names it as `from` with an export, it writes
 //!   its state (`ControlLaw::export_state`) and the estimator updates it has received but
-//!   not applied yet ([`PendingUpdates`]) right after the step that answers `BEGIN`'s sample
-//!   and *before* publishing that command, so the whole state is in the candidate's queue
-//!   before the plant can publish the next sample.
+//!   not applied yet ([`PendingUpdates`]) right after the step that answers `BEGIN`'s sample;
+//!   the shell sends them *before* publishing that command, so the whole state is in the
+//!   candidate's queue before the plant can publish the next sample.
 //! - As the **candidate** (started by the launcher with `HYSTERON_SWAP_ID` in its
 //!   environment): it announces itself once its ports and real-time set-up are done, answers
 //!   nothing until `BEGIN`, then either imports the state exported after sample `seq`, adds
-//!   the handed-over updates to its own queue and answers from `seq + 1` (same kind), or answers from `seq` on in shadow. It starts one
-//!   SCHED_FIFO priority below the running controller (which shares its core), so its
-//!   start-up never delays the command that drives the plant, and takes the configured
-//!   priority when the plant confirms the switch.
+//!   the handed-over updates to its own queue and answers from `seq + 1` (same kind), or
+//!   answers from `seq` on in shadow. It starts one SCHED_FIFO priority below the running
+//!   controller (which shares its core), so its start-up never delays the command that drives
+//!   the plant, and takes the configured priority when the plant confirms the switch.
 //!
-//! - **Tracking in shadow** (bumpless transfer): a shadow candidate's own commands never reach
-//!   the plant, so states that integrate them (L1's predictor and filter, the inverse filter's
-//!   hysteresis model, a PI integrator) would drift away from the plant's. Before each shadow
-//!   step it keeps its state ([`ControllerSide::before_step`]); when the next sample says
-//!   another controller's command was applied (`controller_id`), it goes back to that state and
-//!   re-runs the period with `ControlLaw::track` on the field the plant applied
-//!   (`field_applied`), so at the switch its state is the one it would have had if it had been
-//!   watching the applied command all along. The sample carries the applied field but not the
-//!   driving law's u_d, so the laws take their model's output at that field in its place.
+//! - **Tracking in shadow**: a shadow candidate's own commands never reach the plant, so
+//!   states that integrate them (L1's predictor and filter, the inverse filter's hysteresis
+//!   model, a PI integrator) would drift away from the plant's. Before each shadow step it
+//!   keeps its state ([`ControllerSwap::before_step`]); when the next sample says the field
+//!   applied was not its own command, it goes back to that state and re-runs the period with
+//!   `ControlLaw::track` on the field the plant applied (`field_applied`), so its state is
+//!   the one it would have had if it had been watching the applied command all along. The
+//!   sample carries the applied field but not the driving law's u_d, so the laws take their
+//!   model's output at that field in its place.
+//! - **Bumpless switch** (conditioning of the incoming controller, the transfer of industrial
+//!   PID stations): while the plant says the candidate drives ([`sensor_flags::HANDOVER`]) and
+//!   the field it applied last was not the candidate's, the candidate answers with that field
+//!   held, v_k = v_applied, and keeps the gap g = v_applied − v_law to its own law. From the
+//!   first period it drove on, it answers v_law + g·λⁿ, λ = exp(−ω·T) with ω the law's
+//!   [`ControlLaw::handover_bandwidth`] (L1: its filter's), tracking the applied field all
+//!   the while, so the first command it drives with equals the applied one and the field
+//!   moves to the law's own at that bandwidth. The warm-up before still judges the law's own
+//!   commands (the plant compares them with the running controller's).
 //!
-//! Nothing here allocates after [`ControllerSide::new`]; the periodic calls are iceoryx2
-//! receives, in shadow one state export and (after a period another controller drove) one
-//! import per period, and, once per swap, the handover export or import.
+//! Nothing here allocates after [`ControllerSwap::new`] but the text of a failure; the
+//! periodic work is, in shadow and while blending, one state export and (after a period the
+//! law did not drive as it asked) one import per period, and, once per swap, the handover
+//! export or import.
 
 pub use crate::controller::period::Gate;
 use crate::controller::period::SwapGate;
 use crate::pending::{PendingUpdates, MAX_HANDOVER_VALUES};
 use crate::{NodeError, TransportResult};
 use controllers::{Applied, Command, ControlLaw, Observation};
-use hysteron_base::samples::{Sample, SensorSample};
+use hysteron_base::samples::{sensor_flags, Sample, SensorSample};
 use hysteron_base::swap::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
 use hysteron_base::swap::messages::{
     flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
@@ -48,6 +61,12 @@ pub const ENV_FAULT: &str = "HYSTERON_SWAP_FAULT";
 /// Environment of a candidate: the SCHED_FIFO priority to take once confirmed (0: none).
 pub const ENV_LIVE_PRIORITY: &str = "HYSTERON_SWAP_PRIORITY";
 
+/// A blend below this many V/m is over: the law's own command is applied as it is.
+const BLEND_DONE_V: f64 = 1e-3;
+
+/// Messages one period may have to send (READY or NEED_STATE or FAILED, with room to spare).
+const OUTBOX: usize = 4;
+
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     swap_id: u32,
@@ -56,91 +75,93 @@ struct Candidate {
     imported: bool,
     failed: bool,
     chunk_mask: u32,
+    /// A chunk of this swap's state said the exporter's state has this many values, not ours.
+    foreign_total: Option<u32>,
     parameter_version: u64,
     /// Values of the exporter's pending estimator updates after the state.
     pending_values: usize,
 }
 
-/// Swap ports and buffers of one controller process.
-pub struct ControllerSide {
+/// The state chunks to send after this period's step: the first `values` of
+/// [`ControllerSwap::export_values`], `total` of them the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Export {
+    pub swap_id: u32,
+    pub seq: u64,
+    pub parameter_version: u64,
+    pub total: usize,
+    pub pending_values: usize,
+}
+
+/// The gap between the applied field and the law's own command, decaying by `lambda` per
+/// period the law drives.
+#[derive(Debug, Clone, Copy)]
+struct Blend {
+    gap: f64,
+    lambda: f64,
+}
+
+/// The controller's swap state machine (no I/O): fed the swap messages and state chunks that
+/// arrived, it gates and conditions the period and queues what to send.
+pub struct ControllerSwap {
     id: u32,
-    _services: Services,
-    msg_pub: MsgPub,
-    msg_sub: MsgSub,
-    chunk_pub: ChunkPub,
-    chunk_sub: Option<ChunkSub>,
     state: Vec<f64>,
     state_len: usize,
-    export: Option<(u32, u64)>,
+    export_request: Option<(u32, u64)>,
+    export: Option<Export>,
     candidate: Option<Candidate>,
     fault: Option<Fault>,
-    live_priority: i32,
+    take_priority: bool,
     answered: u64,
-    /// Shadow tracking: the law's state before its step on `prev_obs`.
+    /// Shadow tracking: the law's state before its step on `prev_obs`, and the field it asked
+    /// for there.
     snapshot: Vec<f64>,
     snapshot_seq: Option<u64>,
     prev_obs: Observation,
+    /// The field the law itself asked for in the period of `prev_obs` (before any blend).
+    prev_law_v: f64,
+    /// exp(−ω·T) for the law's handover bandwidth ω.
+    lambda: f64,
+    blend: Option<Blend>,
+    outbox: [SwapMsg; OUTBOX],
+    outbox_len: usize,
 }
 
 fn env_u32(name: &str) -> Option<u32> {
     std::env::var(name).ok()?.parse().ok()
 }
 
-impl ControllerSide {
-    /// Open the swap ports. Call after the node's own ports exist and before its real-time
-    /// set-up: a candidate locks its memory here at normal priority (the later `mlockall` of
-    /// the set-up then finds nothing left to fault in while it holds the shared core).
+impl ControllerSwap {
+    /// For controller `instance` around `law` sampled every `period_s`; a candidate of swap
+    /// `swap_id` (from the environment in a process) injecting `fault`.
     pub fn new(
-        ep: &Endpoint,
-        cfg: &RunConfig,
         law: &dyn ControlLaw,
         instance: u32,
-    ) -> Result<Self, NodeError> {
-        let services = Services::new(ep, false).transport()?;
-        let candidate = env_u32(ENV_SWAP_ID).map(|swap_id| Candidate {
+        period_s: f64,
+        swap_id: Option<u32>,
+        fault: Option<Fault>,
+    ) -> Self {
+        let candidate = swap_id.map(|swap_id| Candidate {
             swap_id,
             begin: None,
             imported: false,
             failed: false,
             chunk_mask: 0,
+            foreign_total: None,
             parameter_version: 0,
             pending_values: 0,
         });
-        let fault = candidate
-            .and_then(|_| std::env::var(ENV_FAULT).ok())
-            .and_then(|s| Fault::decode(&s));
-        if let Some(Fault {
-            kind: FaultKind::CrashAtStart,
-            ..
-        }) = fault
-        {
-            eprintln!("hysteron node controller: injected fault crash_at_start (swap test aid)");
-            std::process::abort();
-        }
-        if candidate.is_some() && cfg.group.scheduling.mlockall {
-            // A refusal is reported again by the real-time set-up.
-            hysteron_base::rt::try_mlockall();
-        }
         let state_len = law.state_len();
-        let chunk_sub = if candidate.is_some() {
-            Some(services.chunk_sub().transport()?)
-        } else {
-            None
-        };
-        Ok(ControllerSide {
+        ControllerSwap {
             id: instance,
-            msg_pub: services.msg_pub().transport()?,
-            msg_sub: services.msg_sub().transport()?,
-            chunk_pub: services.chunk_pub().transport()?,
-            chunk_sub,
-            _services: services,
             // the state, then the pending estimator updates
             state: vec![0.0; state_len.clamp(1, MAX_STATE_VALUES) + MAX_HANDOVER_VALUES],
             state_len,
+            export_request: None,
             export: None,
             candidate,
-            fault,
-            live_priority: env_u32(ENV_LIVE_PRIORITY).unwrap_or(0) as i32,
+            fault: candidate.and(fault),
+            take_priority: false,
             answered: 0,
             snapshot: vec![0.0; if candidate.is_some() { state_len } else { 0 }],
             snapshot_seq: None,
@@ -152,7 +173,12 @@ impl ControllerSide {
                 ydot: f64::NAN,
                 u_measured: f64::NAN,
             },
-        })
+            prev_law_v: f64::NAN,
+            lambda: (-law.handover_bandwidth() * period_s).exp(),
+            blend: None,
+            outbox: [SwapMsg::new(kind::READY); OUTBOX],
+            outbox_len: 0,
+        }
     }
 
     /// True for a process started as a swap candidate that has not been confirmed yet.
@@ -160,115 +186,161 @@ impl ControllerSide {
         self.candidate.is_some()
     }
 
-    /// A candidate tells the plant and the launcher it is ready (call after the real-time
-    /// set-up, before the loop).
+    /// The fault this candidate injects.
+    pub fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// A candidate tells the plant and the launcher it is ready (after the real-time set-up,
+    /// before the loop).
     pub fn announce(&mut self) {
         if let Some(c) = &self.candidate {
             let mut m = SwapMsg::new(kind::READY);
             m.swap_id = c.swap_id;
             m.to_id = self.id;
             m.state_len = self.state_len as u64;
-            channel::send(&self.msg_pub, &m);
+            self.send(m);
         }
     }
 
-    fn tell(&self, kind: u32, swap_id: u32, seq: u64, text: &str) {
+    fn send(&mut self, m: SwapMsg) {
+        // Full only if one period had more to say than the protocol ever does: the oldest
+        // message stays, the newest is dropped (the plant's timeouts cover a lost one).
+        if self.outbox_len < OUTBOX {
+            self.outbox[self.outbox_len] = m;
+            self.outbox_len += 1;
+        }
+    }
+
+    fn tell(&mut self, kind: u32, swap_id: u32, seq: u64, text: &str) {
         let mut m = SwapMsg::new(kind);
         m.swap_id = swap_id;
         m.to_id = self.id;
         m.seq = seq;
         m.set_text(text);
-        channel::send(&self.msg_pub, &m);
+        self.send(m);
     }
 
-    fn take_messages(&mut self) {
-        while let Ok(Some(m)) = self.msg_sub.receive() {
-            if !m.layout_ok() {
-                continue;
-            }
-            match m.kind {
-                kind::BEGIN => {
-                    if m.from_id == self.id && m.flags & mflags::EXPORT != 0 {
-                        self.export = Some((m.swap_id, m.seq));
+    /// The messages to send, oldest first; empties the outbox.
+    pub fn take_outbox(&mut self) -> &[SwapMsg] {
+        let n = std::mem::take(&mut self.outbox_len);
+        &self.outbox[..n]
+    }
+
+    /// The state to send after this period's step, if it exported one; see
+    /// [`ControllerSwap::export_values`].
+    pub fn take_export(&mut self) -> Option<Export> {
+        self.export.take()
+    }
+
+    /// The exported state, then the pending updates handed over with it.
+    pub fn export_values(&self, e: &Export) -> &[f64] {
+        &self.state[..e.total + e.pending_values]
+    }
+
+    /// True once, when this process has been confirmed as the running controller: the shell
+    /// raises it to its live priority.
+    pub fn take_priority(&mut self) -> bool {
+        std::mem::take(&mut self.take_priority)
+    }
+
+    /// A swap message that arrived (layout checked here).
+    pub fn offer_message(&mut self, m: &SwapMsg) {
+        if !m.layout_ok() {
+            return;
+        }
+        match m.kind {
+            kind::BEGIN => {
+                if m.from_id == self.id && m.flags & mflags::EXPORT != 0 {
+                    self.export_request = Some((m.swap_id, m.seq));
+                }
+                if let Some(c) = &mut self.candidate {
+                    if m.to_id == self.id && m.swap_id == c.swap_id {
+                        c.begin = Some((m.seq, m.flags & mflags::EXPORT != 0));
+                        c.chunk_mask = 0;
+                        c.foreign_total = None;
                     }
-                    if let Some(c) = &mut self.candidate {
-                        if m.to_id == self.id && m.swap_id == c.swap_id {
-                            c.begin = Some((m.seq, m.flags & mflags::EXPORT != 0));
-                            c.chunk_mask = 0;
+                }
+            }
+            kind::DONE => {
+                if let Some(c) = &mut self.candidate {
+                    if m.swap_id == c.swap_id {
+                        if m.code == outcome::CONFIRMED {
+                            self.candidate = None;
+                            self.take_priority = true;
+                        } else {
+                            c.failed = true;
                         }
                     }
                 }
-                kind::DONE => {
-                    if let Some(c) = &mut self.candidate {
-                        if m.swap_id == c.swap_id {
-                            if m.code == outcome::CONFIRMED {
-                                self.candidate = None;
-                                if self.live_priority > 0 {
-                                    // Once, when this process takes over.
-                                    hysteron_base::rt::try_sched_fifo(self.live_priority);
-                                }
-                            } else {
-                                c.failed = true;
-                            }
-                        }
-                    }
-                }
-                _ => {}
             }
+            _ => {}
         }
     }
 
-    /// Take chunks of the state exported after `seq`; true once it is whole.
-    fn take_chunks(&mut self, swap_id: u32, seq: u64) -> Result<bool, String> {
-        let Some(sub) = &self.chunk_sub else {
-            return Ok(false);
-        };
+    /// A chunk of an exported state that arrived; kept when it is one of the state this
+    /// candidate's BEGIN asked for (offer the messages that came with it first).
+    pub fn offer_chunk(&mut self, ch: &StateChunk) {
         let Some(c) = self.candidate.as_mut() else {
+            return;
+        };
+        let Some((seq, true)) = c.begin else {
+            return;
+        };
+        if !ch.layout_ok()
+            || ch.swap_id != c.swap_id
+            || ch.seq != seq
+            || ch.pending_values as usize > MAX_HANDOVER_VALUES
+        {
+            return;
+        }
+        let n = self.state_len;
+        if ch.total as usize != n {
+            c.foreign_total = Some(ch.total);
+            return;
+        }
+        let (off, len) = (ch.offset as usize, ch.len as usize);
+        let all = n + ch.pending_values as usize;
+        if off % CHUNK_VALUES != 0 || len > CHUNK_VALUES || off + len > all || all > self.state.len()
+        {
+            return;
+        }
+        if c.chunk_mask != 0 && c.pending_values != ch.pending_values as usize {
+            c.chunk_mask = 0; // chunks of another export of this sample: start over
+        }
+        self.state[off..off + len].copy_from_slice(&ch.data[..len]);
+        c.chunk_mask |= 1 << (off / CHUNK_VALUES);
+        c.parameter_version = ch.parameter_version;
+        c.pending_values = ch.pending_values as usize;
+    }
+
+    /// True once the state exported for this candidate's BEGIN is whole.
+    fn state_whole(&self) -> Result<bool, String> {
+        let Some(c) = &self.candidate else {
             return Ok(false);
         };
-        let n = self.state_len;
-        while let Ok(Some(ch)) = sub.receive() {
-            if !ch.layout_ok()
-                || ch.swap_id != swap_id
-                || ch.seq != seq
-                || ch.pending_values as usize > MAX_HANDOVER_VALUES
-            {
-                continue;
-            }
-            if ch.total as usize != n {
-                return Err(format!(
-                    "the running controller exported {} state values, this one has {n} (another \
-                     inverse model or filter order?); swap with handover = \"shadow\"",
-                    ch.total
-                ));
-            }
-            let (off, len) = (ch.offset as usize, ch.len as usize);
-            let all = n + ch.pending_values as usize;
-            if off % CHUNK_VALUES != 0 || len > CHUNK_VALUES || off + len > all {
-                continue;
-            }
-            if c.chunk_mask != 0 && c.pending_values != ch.pending_values as usize {
-                c.chunk_mask = 0; // chunks of another export of this sample: start over
-            }
-            self.state[off..off + len].copy_from_slice(&ch.data[..len]);
-            c.chunk_mask |= 1 << (off / CHUNK_VALUES);
-            c.parameter_version = ch.parameter_version;
-            c.pending_values = ch.pending_values as usize;
+        if let Some(total) = c.foreign_total {
+            return Err(format!(
+                "the running controller exported {total} state values, this one has {} (another \
+                 inverse model or filter order?); swap with handover = \"shadow\"",
+                self.state_len
+            ));
         }
-        let chunks = (n + c.pending_values).div_ceil(CHUNK_VALUES).max(1);
+        let chunks = (self.state_len + c.pending_values)
+            .div_ceil(CHUNK_VALUES)
+            .max(1);
         Ok(c.chunk_mask == (1u32 << chunks) - 1)
     }
 
-    /// Before the law steps on sample `s` (and before the estimator updates received for it
-    /// are queued): take messages, import a state and the exporter's pending updates into
-    /// `pending`, decide whether to answer.
+    /// Before the law steps on sample `s` (after the messages and chunks that came with it,
+    /// before the estimator updates received for it are queued): import a state and the
+    /// exporter's pending updates into `pending`, decide whether to answer.
     pub fn gate<L: ControlLaw + ?Sized>(
         &mut self,
         law: &mut L,
         s: &SensorSample,
         pending: &mut PendingUpdates,
     ) -> Gate {
-        self.take_messages();
         if let Some(Fault {
             kind: FaultKind::Stall,
             after_commands,
@@ -279,6 +351,10 @@ impl ControllerSide {
             }
         }
         let Some(c) = self.candidate else {
+            // A confirmed candidate blending its way to its own law keeps tracking.
+            if self.blend.is_some() {
+                self.track_previous(law, s);
+            }
             return Gate::Answer {
                 parameter_version: None,
             };
@@ -322,13 +398,16 @@ impl ControllerSide {
         pending: &mut PendingUpdates,
     ) -> Gate {
         if self.state_len + MAX_HANDOVER_VALUES > MAX_STATE_VALUES {
-            self.fail(swap_id, s.seq, &format!(
-                "this controller's state has {} values, a handover carries at most {}; swap with handover = \"shadow\"",
-                self.state_len, MAX_STATE_VALUES - MAX_HANDOVER_VALUES
-            ));
+            let why = format!(
+                "this controller's state has {} values, a handover carries at most {}; swap with \
+                 handover = \"shadow\"",
+                self.state_len,
+                MAX_STATE_VALUES - MAX_HANDOVER_VALUES
+            );
+            self.fail(swap_id, s.seq, &why);
             return Gate::Skip;
         }
-        let whole = match self.take_chunks(swap_id, begin) {
+        let whole = match self.state_whole() {
             Ok(w) => w,
             Err(why) => {
                 self.fail(swap_id, s.seq, &why);
@@ -344,7 +423,7 @@ impl ControllerSide {
             }
             return Gate::Skip;
         }
-        // The version and the pending values were set by `take_chunks`.
+        // The version and the pending values were set by `offer_chunk`.
         let Some(Candidate {
             parameter_version: v,
             pending_values: m,
@@ -395,15 +474,16 @@ impl ControllerSide {
         )
     }
 
-    /// Shadow: the previous period was driven by another controller (or by none: the plant
-    /// held its field), so re-run it in tracking mode on the field the plant applied. Only when
-    /// the state before that step was kept and the sample is the next one (a skipped sample
-    /// leaves the state as it is).
+    /// The previous period was not driven by the command this law asked for (another
+    /// controller drove, the plant held its field, or a blend changed it): re-run it in
+    /// tracking mode on the field the plant applied. Only when the state before that step was
+    /// kept and the sample is the next one (a skipped sample leaves the state as it is).
     fn track_previous<L: ControlLaw + ?Sized>(&mut self, law: &mut L, s: &SensorSample) {
         let Some(q) = self.snapshot_seq.take() else {
             return;
         };
-        if q + 1 != s.seq || s.controller_id == self.id || !s.field_applied.is_finite() {
+        let own = s.controller_id == self.id && s.field_applied == self.prev_law_v;
+        if q + 1 != s.seq || own || !s.field_applied.is_finite() {
             return;
         }
         if law.import_state(&self.snapshot).is_err() {
@@ -419,9 +499,11 @@ impl ControllerSide {
     }
 
     /// Right before the law steps on `obs` (after the estimator updates due at this sample):
-    /// in shadow, keep the state so the period can be re-run on the applied command.
+    /// in shadow and while blending, keep the state so the period can be re-run on the
+    /// applied command.
     pub fn before_step<L: ControlLaw + ?Sized>(&mut self, law: &L, obs: &Observation) {
-        if !self.shadowing() || self.snapshot.len() != law.state_len() {
+        let tracking = self.shadowing() || self.blend.is_some();
+        if !tracking || self.snapshot.len() != law.state_len() {
             self.snapshot_seq = None;
             return;
         }
@@ -437,9 +519,37 @@ impl ControllerSide {
         }
     }
 
-    /// After the law stepped on `s` and before its command is published: export the state
-    /// with the estimator updates still `pending` when asked to (the running controller),
-    /// inject a fault (a test candidate).
+    /// The command the plant gets for `s`, the law having asked for `cmd.v`: held at the
+    /// applied field until the candidate drives, then blended into the law's own (see the
+    /// module's "Bumpless switch").
+    fn condition(&mut self, s: &SensorSample, cmd: &mut Command) {
+        let drives = s.flags & sensor_flags::HANDOVER != 0;
+        if !cmd.v.is_finite() {
+            self.blend = None; // an invalid command is the plant's to judge, never hidden
+            return;
+        }
+        if s.controller_id == self.id {
+            // It drove the last period: the gap decays at the law's handover bandwidth.
+            if let Some(b) = &mut self.blend {
+                b.gap *= b.lambda;
+                if b.gap.abs() < BLEND_DONE_V {
+                    self.blend = None;
+                } else {
+                    cmd.v += b.gap;
+                }
+            }
+        } else if drives && self.shadowing() && s.field_applied.is_finite() {
+            self.blend = Some(Blend {
+                gap: s.field_applied - cmd.v,
+                lambda: self.lambda,
+            });
+            cmd.v = s.field_applied;
+        }
+    }
+
+    /// After the law stepped on `s` and before its command is published: condition the
+    /// command (bumpless switch), export the state with the estimator updates still `pending`
+    /// when asked to (the running controller), inject a fault (a test candidate).
     pub fn after_step<L: ControlLaw + ?Sized>(
         &mut self,
         law: &L,
@@ -448,12 +558,14 @@ impl ControllerSide {
         parameter_version: u64,
         pending: &PendingUpdates,
     ) {
-        if let Some((swap_id, seq)) = self.export {
+        self.prev_law_v = cmd.v;
+        self.condition(s, cmd);
+        if let Some((swap_id, seq)) = self.export_request {
             if seq == s.seq {
                 self.export_state(law, swap_id, seq, parameter_version, pending);
             }
             if seq <= s.seq {
-                self.export = None;
+                self.export_request = None;
             }
         }
         if let Some(Fault {
@@ -478,10 +590,12 @@ impl ControllerSide {
     ) {
         let n = law.state_len();
         if n + MAX_HANDOVER_VALUES > self.state.len().min(MAX_STATE_VALUES) {
-            self.tell(kind::FAILED, swap_id, seq, &format!(
-                "the running controller's state has {n} values, a handover carries at most {}; swap with handover = \"shadow\"",
+            let why = format!(
+                "the running controller's state has {n} values, a handover carries at most {}; \
+                 swap with handover = \"shadow\"",
                 MAX_STATE_VALUES - MAX_HANDOVER_VALUES
-            ));
+            );
+            self.tell(kind::FAILED, swap_id, seq, &why);
             return;
         }
         law.export_state(&mut self.state[..n]);
@@ -489,41 +603,27 @@ impl ControllerSide {
         // (a slow start, the service's history of one), and one missing is a command that
         // differs from the next boundary on.
         let m = pending.write_to(&mut self.state[n..]);
-        let all = n + m;
-        let mut off = 0;
-        while off < all.max(1) {
-            let len = (all - off).min(CHUNK_VALUES);
-            if let Ok(loan) = self.chunk_pub.loan_uninit() {
-                let mut ch = StateChunk {
-                    swap_id,
-                    from_id: self.id,
-                    seq,
-                    parameter_version,
-                    total: n as u32,
-                    offset: off as u32,
-                    len: len as u32,
-                    pending_values: m as u32,
-                    ..StateChunk::new()
-                };
-                ch.data[..len].copy_from_slice(&self.state[off..off + len]);
-                let _ = loan.write_payload(ch).send();
-            }
-            off += CHUNK_VALUES;
-        }
+        self.export = Some(Export {
+            swap_id,
+            seq,
+            parameter_version,
+            total: n,
+            pending_values: m,
+        });
     }
 }
 
-impl SwapGate for ControllerSide {
+impl SwapGate for ControllerSwap {
     fn gate<L: ControlLaw + ?Sized>(
         &mut self,
         law: &mut L,
         s: &SensorSample,
         pending: &mut PendingUpdates,
     ) -> Gate {
-        ControllerSide::gate(self, law, s, pending)
+        ControllerSwap::gate(self, law, s, pending)
     }
     fn before_step<L: ControlLaw + ?Sized>(&mut self, law: &L, obs: &Observation) {
-        ControllerSide::before_step(self, law, obs)
+        ControllerSwap::before_step(self, law, obs)
     }
     fn after_step<L: ControlLaw + ?Sized>(
         &mut self,
@@ -533,6 +633,112 @@ impl SwapGate for ControllerSide {
         parameter_version: u64,
         pending: &PendingUpdates,
     ) {
-        ControllerSide::after_step(self, law, s, cmd, parameter_version, pending)
+        ControllerSwap::after_step(self, law, s, cmd, parameter_version, pending)
+    }
+}
+
+/// The swap ports of one controller process, around its [`ControllerSwap`].
+pub struct SwapPorts {
+    _services: Services,
+    msg_pub: MsgPub,
+    msg_sub: MsgSub,
+    chunk_pub: ChunkPub,
+    chunk_sub: Option<ChunkSub>,
+    live_priority: i32,
+}
+
+impl SwapPorts {
+    /// Open the swap ports and build the swap side for `law` (a candidate when the launcher
+    /// put a swap id in the environment). Call after the node's own ports exist and before
+    /// its real-time set-up: a candidate locks its memory here at normal priority (the later
+    /// `mlockall` of the set-up then finds nothing left to fault in while it holds the shared
+    /// core).
+    pub fn open(
+        ep: &Endpoint,
+        cfg: &RunConfig,
+        law: &dyn ControlLaw,
+        instance: u32,
+    ) -> Result<(Self, ControllerSwap), NodeError> {
+        let services = Services::new(ep, false).transport()?;
+        let swap_id = env_u32(ENV_SWAP_ID);
+        let fault = swap_id
+            .and_then(|_| std::env::var(ENV_FAULT).ok())
+            .and_then(|s| Fault::decode(&s));
+        if let Some(Fault {
+            kind: FaultKind::CrashAtStart,
+            ..
+        }) = fault
+        {
+            eprintln!("hysteron node controller: injected fault crash_at_start (swap test aid)");
+            std::process::abort();
+        }
+        if swap_id.is_some() && cfg.group.scheduling.mlockall {
+            // A refusal is reported again by the real-time set-up.
+            hysteron_base::rt::try_mlockall();
+        }
+        let chunk_sub = match swap_id {
+            Some(_) => Some(services.chunk_sub().transport()?),
+            None => None,
+        };
+        let ports = SwapPorts {
+            msg_pub: services.msg_pub().transport()?,
+            msg_sub: services.msg_sub().transport()?,
+            chunk_pub: services.chunk_pub().transport()?,
+            chunk_sub,
+            _services: services,
+            live_priority: env_u32(ENV_LIVE_PRIORITY).unwrap_or(0) as i32,
+        };
+        let side = ControllerSwap::new(law, instance, cfg.group.period_s(), swap_id, fault);
+        Ok((ports, side))
+    }
+
+    /// Before a period: the messages, then the chunks, that arrived.
+    pub fn receive(&self, side: &mut ControllerSwap) {
+        while let Ok(Some(m)) = self.msg_sub.receive() {
+            side.offer_message(&m);
+        }
+        if let Some(sub) = &self.chunk_sub {
+            while let Ok(Some(ch)) = sub.receive() {
+                side.offer_chunk(&ch);
+            }
+        }
+    }
+
+    /// After the step, before the command goes out: the messages and the exported state.
+    pub fn send(&self, side: &mut ControllerSwap) {
+        if let Some(e) = side.take_export() {
+            self.send_state(side.id, &e, side.export_values(&e));
+        }
+        for m in side.take_outbox() {
+            channel::send(&self.msg_pub, m);
+        }
+        if side.take_priority() && self.live_priority > 0 {
+            // Once, when this process takes over.
+            hysteron_base::rt::try_sched_fifo(self.live_priority);
+        }
+    }
+
+    fn send_state(&self, from_id: u32, e: &Export, values: &[f64]) {
+        let all = values.len();
+        let mut off = 0;
+        while off < all.max(1) {
+            let len = (all - off).min(CHUNK_VALUES);
+            if let Ok(loan) = self.chunk_pub.loan_uninit() {
+                let mut ch = StateChunk {
+                    swap_id: e.swap_id,
+                    from_id,
+                    seq: e.seq,
+                    parameter_version: e.parameter_version,
+                    total: e.total as u32,
+                    offset: off as u32,
+                    len: len as u32,
+                    pending_values: e.pending_values as u32,
+                    ..StateChunk::new()
+                };
+                ch.data[..len].copy_from_slice(&values[off..off + len]);
+                let _ = loan.write_payload(ch).send();
+            }
+            off += CHUNK_VALUES;
+        }
     }
 }

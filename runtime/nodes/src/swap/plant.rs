@@ -279,6 +279,12 @@ impl Switchboard {
         matches!(self.phase, Phase::Warm { .. } | Phase::Confirm { .. })
     }
 
+    /// The switch is made: the candidate's command is the one applied this period (the
+    /// running controller's is the fallback).
+    pub fn candidate_drives(&self) -> bool {
+        matches!(self.phase, Phase::Confirm { .. })
+    }
+
     /// The controller instance whose commands are applied (None: any not retired).
     pub fn active(&self) -> Option<u32> {
         self.active

@@ -55,8 +55,6 @@ fn finish(child: Child) -> Output {
     o
 }
 
-/// Wait until the run's recorder has written `rows` rows (it flushes in blocks, so this is a
-/// lower bound on where the plant is).
 fn swap(group: &str, args: &[&str]) -> (Output, Value) {
     let mut c = hysteron();
     c.arg("swap").arg("--group").arg(group).arg("--json");
@@ -362,6 +360,75 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     assert!(
         rows[at as usize..].iter().all(|r| r.y.abs() < 10.0),
         "the stage stays bounded"
+    );
+}
+
+/// Cross-kind from a state the new law disagrees with: the default scenario, MRAC from 1 s, L1
+/// again from 5 s. Lockstep makes it the same run every time; without conditioning the field
+/// jumped 160 739 V/m (8.9 % of the ±1.8e6 V/m range) at the second switch.
+#[test]
+fn cross_kind_switch_is_bumpless_from_a_state_the_new_law_disagrees_with() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("bumpless");
+    let schedule = "[[swap]]\nat_s = 1.0\ncontroller = \"mrac\"\n\
+                    [[swap]]\nat_s = 5.0\ncontroller = \"l1\"\n";
+    let run = |name: &str, extra: &str| {
+        let cfg = config(dir.path(), name, None, extra);
+        let out = dir.path().join(name);
+        let o = up_cmd(
+            &cfg,
+            &out,
+            &[
+                format!("group.name={g}-{name}"),
+                "group.duration_s=7".into(),
+                "group.mode=lockstep".into(),
+                "record.plots=false".into(),
+            ],
+        )
+        .output()
+        .unwrap();
+        assert!(o.status.success(), "{}", show(&o));
+        out
+    };
+    let out = run("swaps", schedule);
+    let s = summary(&out);
+    let rows = trace(&out);
+    assert_contiguous(&rows, 7000);
+    let one_percent = 0.01 * 1.8e6;
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 2, "{s}");
+    for sw in swaps {
+        assert_eq!(sw["outcome"], "confirmed", "{sw}");
+        assert_eq!(sw["handover"], "shadow", "{sw}");
+        // The switch period: the new controller's command against the old one's.
+        let jump = sw["jump"].as_f64().unwrap();
+        assert!(jump <= one_percent, "jump {jump} V/m at the switch: {sw}");
+        // The first command it drives with against the field applied before it.
+        let at = sw["at_seq"].as_u64().unwrap() as usize;
+        let step = (rows[at].v - rows[at - 1].v).abs();
+        assert!(
+            step <= one_percent,
+            "the field stepped {step} V/m at the switch (seq {at}): {} -> {}",
+            rows[at - 1].v,
+            rows[at].v
+        );
+        assert!(rows[at..].iter().all(|r| r.v.is_finite() && !r.safe));
+    }
+    // It then moves to its own law: in the last second L1 tracks as well as an L1 that drove
+    // from the start.
+    let rms = |rows: &[Row]| {
+        let e = &rows[6000..7000];
+        (e.iter().map(|r| (r.y - r.ym).powi(2)).sum::<f64>() / e.len() as f64).sqrt()
+    };
+    let plain = trace(&run("plain", ""));
+    let (last, plain_last) = (rms(&rows), rms(&plain));
+    eprintln!(
+        "after MRAC -> L1: RMS(y - ym) in the last second {last:.5}, plain L1 {plain_last:.5}"
+    );
+    assert!(
+        last.is_finite() && last < 3.0 * plain_last.max(1e-3),
+        "last second {last}, plain L1 {plain_last}"
     );
 }
 

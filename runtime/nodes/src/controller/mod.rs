@@ -105,7 +105,8 @@ impl Shell for ControllerShell {
         while let Some((s, drained)) = self.receive(expected)? {
             let received_ns = now_ns();
             self.swap_ports.receive(&mut self.swap);
-            self.period.begin(&s, drained, received_ns, &mut self.swap)?;
+            self.period
+                .begin(&s, drained, received_ns, &mut self.swap)?;
             while let Ok(Some(p)) = self.params_sub.receive() {
                 self.period.offer_update(&p);
             }

@@ -278,6 +278,20 @@ impl ControllerSwap {
         }
     }
 
+    /// True while this candidate waits for the state its BEGIN asked for (only then are the
+    /// chunks worth receiving).
+    pub fn wants_state(&self) -> bool {
+        matches!(
+            self.candidate,
+            Some(Candidate {
+                begin: Some((_, true)),
+                imported: false,
+                failed: false,
+                ..
+            })
+        )
+    }
+
     /// A chunk of an exported state that arrived; kept when it is one of the state this
     /// candidate's BEGIN asked for (offer the messages that came with it first).
     pub fn offer_chunk(&mut self, ch: &StateChunk) {
@@ -301,7 +315,10 @@ impl ControllerSwap {
         }
         let (off, len) = (ch.offset as usize, ch.len as usize);
         let all = n + ch.pending_values as usize;
-        if off % CHUNK_VALUES != 0 || len > CHUNK_VALUES || off + len > all || all > self.state.len()
+        if off % CHUNK_VALUES != 0
+            || len > CHUNK_VALUES
+            || off + len > all
+            || all > self.state.len()
         {
             return;
         }
@@ -697,7 +714,7 @@ impl SwapPorts {
         while let Ok(Some(m)) = self.msg_sub.receive() {
             side.offer_message(&m);
         }
-        if let Some(sub) = &self.chunk_sub {
+        if let Some(sub) = self.chunk_sub.as_ref().filter(|_| side.wants_state()) {
             while let Ok(Some(ch)) = sub.receive() {
                 side.offer_chunk(&ch);
             }
@@ -739,6 +756,165 @@ impl SwapPorts {
                 let _ = loan.write_payload(ch).send();
             }
             off += CHUNK_VALUES;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::period::ControllerPeriod;
+    use controllers::{ControllerKind, ParamUpdateError, StateError};
+
+    /// A law whose state is the count of periods x and whose command is 100·x; tracking on an
+    /// applied field v sets x to v/100 (its command would have been the applied one).
+    struct Counter {
+        x: f64,
+        nan: bool,
+    }
+
+    impl ControlLaw for Counter {
+        fn kind(&self) -> ControllerKind {
+            ControllerKind::Pi
+        }
+        fn step(&mut self, _: &Observation) -> Command {
+            self.x += 1.0;
+            Command {
+                v: if self.nan { f64::NAN } else { 100.0 * self.x },
+                u_d: self.x,
+                ym: 0.0,
+                sigma: f64::NAN,
+            }
+        }
+        fn track(&mut self, _: &Observation, applied: &Applied) {
+            self.x = applied.v / 100.0;
+        }
+        fn reset(&mut self) {
+            self.x = 0.0;
+        }
+        fn state_len(&self) -> usize {
+            1
+        }
+        fn export_state(&self, out: &mut [f64]) {
+            out[0] = self.x;
+        }
+        fn import_state(&mut self, state: &[f64]) -> Result<(), StateError> {
+            self.x = state[0];
+            Ok(())
+        }
+        fn apply_parameters(&mut self, _: &[f64]) -> Result<(), ParamUpdateError> {
+            Ok(())
+        }
+    }
+
+    const SELF: u32 = 7;
+    const OLD: u32 = 3;
+    const T: f64 = 1e-3;
+
+    fn begin_shadow(side: &mut ControllerSwap, seq: u64) {
+        let mut m = SwapMsg::new(kind::BEGIN);
+        m.swap_id = 1;
+        m.from_id = OLD;
+        m.to_id = SELF;
+        m.seq = seq;
+        side.offer_message(&m);
+    }
+
+    /// One period on sample `seq`: the command the plant gets.
+    fn period(
+        p: &mut ControllerPeriod<&mut Counter>,
+        side: &mut ControllerSwap,
+        seq: u64,
+        handover: bool,
+        applied_by: u32,
+        field_applied: f64,
+    ) -> f64 {
+        let s = SensorSample {
+            seq,
+            t: seq as f64 * T,
+            flags: if handover { sensor_flags::HANDOVER } else { 0 },
+            controller_id: applied_by,
+            field_applied,
+            ..SensorSample::new()
+        };
+        p.begin(&s, 1, 0, side).unwrap();
+        p.step(side).map(|c| c.v).unwrap_or(f64::NAN)
+    }
+
+    #[test]
+    fn a_shadow_candidate_holds_the_applied_field_at_the_switch_then_blends_into_its_law() {
+        let mut law = Counter { x: 0.0, nan: false };
+        let mut side = ControllerSwap::new(&law, SELF, T, Some(1), None);
+        let mut p = ControllerPeriod::new(&mut law, SELF);
+        begin_shadow(&mut side, 10);
+        assert!(
+            period(&mut p, &mut side, 9, false, OLD, 900.0).is_nan(),
+            "before BEGIN"
+        );
+        // Warm-up: the old controller drives; the candidate answers with its own law (the
+        // plant judges it), its state tracking the applied field from the second period on.
+        assert_eq!(period(&mut p, &mut side, 10, false, OLD, 1000.0), 100.0);
+        assert_eq!(period(&mut p, &mut side, 11, false, OLD, 5000.0), 5100.0);
+        // The plant says the candidate drives: the applied field held, not the law's 6100.
+        assert_eq!(period(&mut p, &mut side, 12, true, OLD, 6000.0), 6000.0);
+        // It drove: the law tracks the field it was given (x = 60, its command 6100), and
+        // the gap of −100 decays by λ = exp(−ω·T) per period.
+        let lambda = (-controllers::DEFAULT_HANDOVER_BANDWIDTH * T).exp();
+        let mut applied = 6000.0;
+        let mut gap = -100.0;
+        for seq in 13..40 {
+            let v = period(&mut p, &mut side, seq, seq < 20, SELF, applied);
+            gap *= lambda;
+            let law_v = applied + 100.0;
+            assert!(
+                (v - (law_v + gap)).abs() < 1e-9,
+                "seq {seq}: {v} vs {}",
+                law_v + gap
+            );
+            applied = v;
+        }
+        // Confirmed: the blend goes on until the gap is gone, then the law drives as it is.
+        let mut done = SwapMsg::new(kind::DONE);
+        done.swap_id = 1;
+        done.code = outcome::CONFIRMED;
+        side.offer_message(&done);
+        assert!(!side.is_candidate() && side.take_priority());
+        for seq in 40..400 {
+            applied = period(&mut p, &mut side, seq, false, SELF, applied);
+        }
+        let last = period(&mut p, &mut side, 400, false, SELF, applied);
+        assert_eq!(
+            last,
+            applied + 100.0,
+            "no blend left: the law's own command"
+        );
+        assert!(side.take_outbox().is_empty() && side.take_export().is_none());
+    }
+
+    #[test]
+    fn a_candidate_fallen_back_on_holds_again_and_an_invalid_command_is_never_hidden() {
+        let mut law = Counter { x: 0.0, nan: false };
+        let mut side = ControllerSwap::new(&law, SELF, T, Some(1), None);
+        let mut p = ControllerPeriod::new(&mut law, SELF);
+        begin_shadow(&mut side, 0);
+        assert_eq!(period(&mut p, &mut side, 0, true, OLD, 2000.0), 2000.0);
+        // Its command missed the period: the plant fell back on the old controller's field.
+        assert_eq!(period(&mut p, &mut side, 1, true, OLD, 2500.0), 2500.0);
+        let mut law = Counter { x: 0.0, nan: true };
+        let mut side = ControllerSwap::new(&law, SELF, T, Some(1), None);
+        let mut p = ControllerPeriod::new(&mut law, SELF);
+        begin_shadow(&mut side, 0);
+        assert!(period(&mut p, &mut side, 0, true, OLD, 2000.0).is_nan());
+    }
+
+    #[test]
+    fn the_running_controller_is_never_conditioned() {
+        let mut law = Counter { x: 0.0, nan: false };
+        let mut side = ControllerSwap::new(&law, OLD, T, None, None);
+        let mut p = ControllerPeriod::new(&mut law, OLD);
+        for seq in 0..5 {
+            let v = period(&mut p, &mut side, seq, seq > 2, SELF, 12345.0);
+            assert_eq!(v, 100.0 * (seq + 1) as f64);
         }
     }
 }

@@ -208,6 +208,9 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
     };
 
     let locked = plan.mlockall && hysteron_base::rt::try_mlockall();
+    // The timer baseline and the IPC ping-pong run under the same idle-state bound as the
+    // loops (each `hysteron up` holds its own), so the baseline stays a fair cyclictest.
+    let (_idle_hold, idle) = crate::launcher::hold_idle_states(&cfg.group);
     let mut results = BenchResults::empty(&command_line());
     results.config = match &args.config {
         Some(p) => p.display().to_string(),
@@ -237,6 +240,9 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
         results.warnings.push(
             "SCHED_FIFO was requested but not granted (run as root or give CAP_SYS_NICE): every figure is at normal priority".into(),
         );
+    }
+    if let Some(why) = idle.refused {
+        results.warnings.push(why);
     }
     if plan.mlockall && !locked {
         results

@@ -22,11 +22,12 @@ use crate::samples::{
     TraceRow,
 };
 use crate::signals;
-use crate::summary::{self, NodeReports, NodeSummary, RestartRecord, RunInfo, Summary};
+use crate::summary::{self, IdleBound, NodeReports, NodeSummary, RestartRecord, RunInfo, Summary};
 use crate::swap::supervisor::Supervisor;
 use crate::transport::{self, events, Endpoint, Event, PubSub, Qos, Role, Svc};
 use crate::util;
 use anyhow::{bail, Context, Result};
+use hysteron_base::rt::IdleHold;
 use iceoryx2::port::{
     listener::Listener, notifier::Notifier, publisher::Publisher, subscriber::Subscriber,
 };
@@ -380,6 +381,8 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     transport::quiet_iceoryx();
     let run = RunFolder::prepare(loaded, opts)?;
     let cleanup = transport::cleanup_group(&g.name)?;
+    // Held until `up` returns: the nodes' wake-ups, not only the launcher's.
+    let (_idle_hold, cpu_dma_latency) = hold_idle_states(g);
     let ep = Endpoint::new(&g.name, Role::Launcher, 0)?;
     let ports = Ports::create(&ep, &g.qos())?;
     // Live swaps: requests, scheduled swaps, candidate processes.
@@ -429,12 +432,54 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         outcome: outcome.label(),
         stale_nodes_removed: cleanup.dead_nodes_removed,
         stale_services_removed: cleanup.services_removed,
+        cpu_dma_latency,
     };
     write_outputs(cfg, &info, &stats, &nodes, &restarts, &swaps)?;
     Ok(UpResult {
         out: run.out,
         outcome,
     })
+}
+
+/// Realtime: keep every core out of idle states slower to leave than
+/// `group.scheduling.cpu_dma_latency_us` while the group runs. A refusal is a warning with
+/// the fix, and the summary says so: the loop runs, with the longer wake-ups.
+pub fn hold_idle_states(g: &GroupConfig) -> (Option<IdleHold>, IdleBound) {
+    let requested_us = match g.mode {
+        Mode::Realtime => g.scheduling.cpu_dma_latency_us.bound_us(),
+        Mode::Lockstep => None,
+    };
+    let Some(us) = requested_us else {
+        return (None, IdleBound::default());
+    };
+    match IdleHold::new(us) {
+        Ok(hold) => (
+            Some(hold),
+            IdleBound {
+                requested_us,
+                held: true,
+                refused: None,
+            },
+        ),
+        Err(e) => {
+            let why = format!(
+                "cannot hold {} at {us} µs ({e}): idle cores may sleep deep and wake tens of µs \
+                 late. Run as root, or let this user write the file (a udev rule: \
+                 KERNEL==\"cpu_dma_latency\", GROUP=\"<group>\", MODE=\"0660\"), or set \
+                 group.scheduling.cpu_dma_latency_us = \"off\"",
+                hysteron_base::rt::CPU_DMA_LATENCY
+            );
+            eprintln!("hysteron: warning: {why}");
+            (
+                None,
+                IdleBound {
+                    requested_us,
+                    held: false,
+                    refused: Some(why),
+                },
+            )
+        }
+    }
 }
 
 /// Start the plant, the controller and (when enabled) the estimator, instance 1 each.

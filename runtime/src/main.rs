@@ -183,6 +183,10 @@ fn check(config: &Path, design: bool, sets: &[String]) -> Result<ExitCode, CliEr
             .into_iter()
             .filter_map(|(n, p)| p.core().map(|k| (n.to_string(), k)))
             .collect(),
+        idle_latency_us: match g.mode {
+            runtime::config::group::Mode::Realtime => g.scheduling.cpu_dma_latency_us.bound_us(),
+            runtime::config::group::Mode::Lockstep => None,
+        },
     });
     print!("{}", rights.report());
     let ipc = runtime::transport::root::location();

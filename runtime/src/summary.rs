@@ -161,12 +161,27 @@ pub struct Summary {
     pub swaps: Vec<SwapRecord>,
     /// What the start-up clean-up removed.
     pub stale_cleanup: StaleCleanup,
+    /// The idle-state bound held while the group ran.
+    #[serde(default)]
+    pub cpu_dma_latency: IdleBound,
     /// Start, UTC ISO-8601.
     pub started_utc: String,
     /// Wall-clock length of `up`, s.
     pub wall_s: f64,
     /// Run folder.
     pub out_dir: String,
+}
+
+/// `cpu_dma_latency`: cores kept out of deep idle (PM QoS) while the group ran.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, Eq)]
+pub struct IdleBound {
+    /// `group.scheduling.cpu_dma_latency_us` (`null`: "off", or lockstep, which has no
+    /// deadline to keep).
+    pub requested_us: Option<u32>,
+    /// The bound was held for the whole run.
+    pub held: bool,
+    /// Why it was not, with the fix.
+    pub refused: Option<String>,
 }
 
 /// `tracking`: y − ym over the run (`null` values: no finite error).
@@ -329,6 +344,8 @@ pub struct RunInfo {
     pub stale_nodes_removed: usize,
     /// Stale services removed at start.
     pub stale_services_removed: usize,
+    /// The idle-state bound.
+    pub cpu_dma_latency: IdleBound,
 }
 
 /// Tracking and inversion statistics read back from trace.csv.
@@ -537,6 +554,7 @@ impl Summary {
                 dead_nodes_removed: info.stale_nodes_removed,
                 services_removed: info.stale_services_removed,
             },
+            cpu_dma_latency: info.cpu_dma_latency.clone(),
             started_utc: info.started_utc.clone(),
             wall_s: info.wall_s,
             out_dir: info.out.display().to_string(),

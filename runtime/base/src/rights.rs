@@ -5,7 +5,7 @@
 //!
 //! ```
 //! use hysteron_base::rights::{probe, Wanted};
-//! let r = probe(&Wanted { fifo_priority: 0, mlockall: false, cores: vec![] });
+//! let r = probe(&Wanted { fifo_priority: 0, mlockall: false, cores: vec![], idle_latency_us: None });
 //! assert!(r.fixes().is_empty());
 //! ```
 
@@ -23,6 +23,8 @@ pub struct Wanted {
     pub mlockall: bool,
     /// `(node, core)` for every node pinned to a core.
     pub cores: Vec<(String, usize)>,
+    /// The idle-state bound to hold (`group.scheduling.cpu_dma_latency_us`; `None`: off).
+    pub idle_latency_us: Option<u32>,
 }
 
 /// A resource limit: soft value, `None` for unlimited.
@@ -59,6 +61,8 @@ pub struct Rights {
     pub fifo: Option<Result<(), String>>,
     /// `(node, core, pinned)` per wanted core.
     pub cores: Vec<(String, usize, bool)>,
+    /// The idle-state bound file could be opened for writing (`None`: not asked).
+    pub idle_hold: Option<Result<(), String>>,
 }
 
 /// mlockall of a node needs room for its pages and every shared-memory segment it maps; less
@@ -98,6 +102,16 @@ impl Rights {
             out.push(format!(
                 "mlockall: add `{} - memlock unlimited` to {limits} and log in again, or grant \
                  the binary `sudo setcap cap_sys_nice,cap_ipc_lock+ep $(command -v hysteron)`",
+                self.who()
+            ));
+        }
+        if let (Some(Err(_)), Some(us)) = (&self.idle_hold, self.wanted.idle_latency_us) {
+            out.push(format!(
+                "idle states ({us} µs): run as root, or let {} write {} (a udev rule: \
+                 KERNEL==\"cpu_dma_latency\", GROUP=\"<a group of {}>\", MODE=\"0660\"), or set \
+                 group.scheduling.cpu_dma_latency_us = \"off\"",
+                self.who(),
+                crate::rt::CPU_DMA_LATENCY,
                 self.who()
             ));
         }
@@ -147,6 +161,19 @@ impl Rights {
                 },
                 caps(self.cap_ipc_lock, "CAP_IPC_LOCK")
             )),
+        }
+        match (&self.idle_hold, self.wanted.idle_latency_us) {
+            (Some(r), Some(us)) => s.push_str(&format!(
+                "  idle states held at {us} µs ({}): {}\n",
+                crate::rt::CPU_DMA_LATENCY,
+                match r {
+                    Ok(()) => "granted".to_string(),
+                    Err(e) => format!("refused: {e}"),
+                }
+            )),
+            _ => s.push_str(
+                "  idle states: not held (group.scheduling.cpu_dma_latency_us = \"off\")\n",
+            ),
         }
         if self.cores.is_empty() {
             s.push_str("  cores: none pinned\n");
@@ -227,6 +254,14 @@ pub fn probe(wanted: &Wanted) -> Rights {
     })
     .join()
     .unwrap_or((None, Vec::new()));
+    // Opening registers a request only until the file is closed, right here.
+    let idle_hold = wanted.idle_latency_us.map(|_| {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(crate::rt::CPU_DMA_LATENCY)
+            .map(drop)
+            .map_err(|e| e.to_string())
+    });
     Rights {
         uid,
         user: user_name(uid),
@@ -237,6 +272,7 @@ pub fn probe(wanted: &Wanted) -> Rights {
         wanted: wanted.clone(),
         fifo,
         cores: pinned,
+        idle_hold,
     }
 }
 
@@ -250,6 +286,7 @@ mod tests {
             fifo_priority: 10,
             mlockall: true,
             cores: vec![("plant".into(), 0)],
+            idle_latency_us: Some(0),
         });
         assert!(!crate::rt::current_policy_is_fifo());
         assert!(r.fifo.is_some());
@@ -270,15 +307,18 @@ mod tests {
                 fifo_priority: 80,
                 mlockall: true,
                 cores: vec![("controller".into(), 7)],
+                idle_latency_us: Some(0),
             },
             fifo: Some(Err("Operation not permitted".into())),
             cores: vec![("controller".into(), 7, false)],
+            idle_hold: Some(Err("Permission denied (os error 13)".into())),
         };
         let f = r.fixes();
-        assert_eq!(f.len(), 3, "{f:?}");
+        assert_eq!(f.len(), 4, "{f:?}");
         assert!(f[0].contains("alice - rtprio 80"), "{}", f[0]);
         assert!(f[1].contains("alice - memlock unlimited"), "{}", f[1]);
-        assert!(f[2].contains("group.cores.controller"), "{}", f[2]);
+        assert!(f[2].contains("cpu_dma_latency_us = \"off\""), "{}", f[2]);
+        assert!(f[3].contains("group.cores.controller"), "{}", f[3]);
         assert!(
             r.report().contains("RLIMIT_MEMLOCK 8192 KiB"),
             "{}",

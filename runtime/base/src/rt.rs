@@ -136,6 +136,49 @@ pub fn try_mlockall() -> bool {
     unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0 }
 }
 
+/// The PM QoS file that bounds how deep an idle core may sleep (the kernel's
+/// `Documentation/power/pm_qos_interface.rst`): the bound holds while the file is open.
+pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
+
+/// Keeps every core out of idle states whose exit latency exceeds the bound, while it lives
+/// (what `cyclictest` does by default): a core woken from a deep idle state takes tens of µs
+/// to run the woken thread, which is most of a loop's tail on a machine without a real-time
+/// kernel.
+///
+/// ```no_run
+/// let hold = hysteron_base::rt::IdleHold::new(0).expect("root or write access to the file");
+/// // ... the loop runs with cores kept out of deep idle ...
+/// drop(hold); // the bound is lifted
+/// ```
+#[derive(Debug)]
+pub struct IdleHold {
+    _file: std::fs::File,
+    latency_us: u32,
+}
+
+impl IdleHold {
+    /// Holds the idle exit latency at `latency_us` µs (0: cores only poll when idle). Fails
+    /// when the file cannot be opened for writing (it is root's, mode 0600, unless a udev rule
+    /// says otherwise) or the kernel refuses the value.
+    pub fn new(latency_us: u32) -> std::io::Result<IdleHold> {
+        use std::io::Write;
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(CPU_DMA_LATENCY)?;
+        // The kernel takes a 32-bit binary value (or a hex string); it counts while open.
+        file.write_all(&(latency_us.min(i32::MAX as u32) as i32).to_ne_bytes())?;
+        Ok(IdleHold {
+            _file: file,
+            latency_us,
+        })
+    }
+
+    /// The bound held, µs.
+    pub fn latency_us(&self) -> u32 {
+        self.latency_us
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -128,6 +128,10 @@ pub struct Scheduling {
     pub fifo_priority: i32,
     /// mlockall in plant and controller.
     pub mlockall: bool,
+    /// Realtime: while the group runs, cores are kept out of idle states that take longer
+    /// than this to leave (PM QoS `/dev/cpu_dma_latency`, as `cyclictest` does); `"off"`
+    /// lets them sleep deep.
+    pub cpu_dma_latency_us: IdleLatency,
 }
 
 impl Default for Scheduling {
@@ -135,6 +139,63 @@ impl Default for Scheduling {
         Scheduling {
             fifo_priority: 80,
             mlockall: true,
+            cpu_dma_latency_us: IdleLatency::Us(0),
+        }
+    }
+}
+
+/// `group.scheduling.cpu_dma_latency_us`: a bound in µs (0: idle cores only poll), or `"off"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdleLatency {
+    /// Hold the bound while the group runs.
+    Us(u32),
+    /// No bound.
+    Off,
+}
+
+impl Serialize for IdleLatency {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            IdleLatency::Us(us) => s.serialize_u32(*us),
+            IdleLatency::Off => s.serialize_str("off"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for IdleLatency {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        const EXPECTED: &str = "a bound in µs (an integer from 0, e.g. 0) or \"off\"";
+        impl serde::de::Visitor<'_> for V {
+            type Value = IdleLatency;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(EXPECTED)
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<IdleLatency, E> {
+                u32::try_from(v)
+                    .map(IdleLatency::Us)
+                    .map_err(|_| E::custom(format!("{v} is not {EXPECTED}")))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<IdleLatency, E> {
+                self.visit_i64(i64::try_from(v).unwrap_or(-1))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<IdleLatency, E> {
+                match v {
+                    "off" => Ok(IdleLatency::Off),
+                    _ => Err(E::custom(format!("\"{v}\" is not {EXPECTED}"))),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl IdleLatency {
+    /// The bound to hold, if any.
+    pub fn bound_us(&self) -> Option<u32> {
+        match self {
+            IdleLatency::Us(us) => Some(*us),
+            IdleLatency::Off => None,
         }
     }
 }
@@ -569,6 +630,21 @@ mod tests {
 
     fn base() -> GroupConfig {
         toml::from_str("name = \"t\"\nrate_hz = 1000\nduration_s = 1\nmode = \"realtime\"").unwrap()
+    }
+
+    #[test]
+    fn the_idle_bound_is_microseconds_or_off_and_on_at_zero_by_default() {
+        assert_eq!(base().scheduling.cpu_dma_latency_us.bound_us(), Some(0));
+        let parse = |v: &str| {
+            toml::from_str::<Scheduling>(&format!("cpu_dma_latency_us = {v}"))
+                .map(|s| s.cpu_dma_latency_us)
+        };
+        assert_eq!(parse("\"off\"").unwrap(), IdleLatency::Off);
+        assert_eq!(parse("20").unwrap(), IdleLatency::Us(20));
+        for bad in ["-1", "\"on\"", "2.5"] {
+            let e = parse(bad).unwrap_err().to_string();
+            assert!(e.contains("\"off\""), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -111,12 +111,16 @@ impl CommandArbiter {
         &mut self.board
     }
 
-    fn begin(&mut self, k: u64, deadline_ns: u64) {
+    fn clear(&mut self, k: u64) {
         self.k = k;
         self.chosen = None;
         self.taken_ns = 0;
         self.answered_invalid = false;
         self.late = 0;
+    }
+
+    fn begin(&mut self, k: u64, deadline_ns: u64) {
+        self.clear(k);
         self.board.begin_period(k, deadline_ns);
     }
 
@@ -149,6 +153,14 @@ impl CommandArbiter {
     pub fn settled(&self) -> bool {
         self.board
             .settled(self.chosen.is_some() || (self.lockstep && self.answered_invalid))
+    }
+
+    /// Period k was skipped by the plant (no sample, so no command can answer it): cleared
+    /// like [`CommandArbiter::begin`], but the switchboard takes it as the plant's own period
+    /// (no handover begins in it, the candidate is not judged on it).
+    fn skip(&mut self, k: u64, deadline_ns: u64) {
+        self.clear(k);
+        self.board.skip_period(k, deadline_ns);
     }
 
     fn resolve(&mut self) -> u32 {
@@ -267,6 +279,7 @@ impl PlantPeriod {
     /// it). Publish the switchboard's events before the sample.
     pub fn begin(&mut self, k: u64, deadline_ns: u64, late_ns: u64) {
         self.open(k, deadline_ns, late_ns);
+        self.arbiter.begin(k, deadline_ns);
         if late_ns > self.period_ns {
             self.flags |= trace_flags::OVERRUN;
             self.counters.overruns += 1;
@@ -278,7 +291,6 @@ impl PlantPeriod {
         self.deadline_ns = deadline_ns;
         self.late_ns = late_ns;
         self.flags = 0;
-        self.arbiter.begin(k, deadline_ns);
     }
 
     fn last(&self) -> bool {
@@ -401,6 +413,7 @@ impl PlantPeriod {
     /// A skipped period is not counted as a timer overrun: the stall is counted in `skipped`.
     pub fn skip(&mut self, k: u64, deadline_ns: u64, late_ns: u64) -> TraceRow {
         self.open(k, deadline_ns, late_ns);
+        self.arbiter.skip(k, deadline_ns);
         self.r = self.reference.value(self.meas.t);
         self.resolve();
         self.flags |= trace_flags::SKIPPED;

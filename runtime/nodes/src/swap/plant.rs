@@ -23,6 +23,17 @@
 //!
 //! [`CommandArbiter`]: crate::plant::CommandArbiter
 //!
+//! Periods that are the plant's own: a period the plant skipped after a stall of its own
+//! ([`Switchboard::skip_period`] instead of `begin_period`: no sample went out, so no
+//! controller could answer it) and a period the whole loop missed (neither controller's
+//! command came: the plant woke late, or the shared core was taken) say nothing about the
+//! candidate. Such a period is a loop miss (`misses_during`) but neither a candidate miss nor a
+//! good period, and it does not break "in a row": the candidate is abandoned after
+//! `max_misses` misses in a row *of the periods it could answer*. No `BEGIN` is issued in a
+//! skipped period (it must reach the controllers with its sample); the next period that runs
+//! begins, and the switch, named by the first period the new command drove, is always a
+//! period that ran.
+//!
 //! The loop therefore never lacks a valid command because of a swap: until confirmation the
 //! old controller computes every period and its command is at hand.
 //!
@@ -401,13 +412,24 @@ impl Switchboard {
         self.next_scheduled += 1;
     }
 
-    /// Start of period `k` (before the sample is published): clear the slots, begin when
-    /// the candidate is ready.
-    pub fn begin_period(&mut self, k: u64, deadline_ns: u64) {
+    fn open_period(&mut self, k: u64, deadline_ns: u64) {
         self.k = k;
         self.deadline_ns = deadline_ns;
         self.from_slot = Slot::empty();
         self.to_slot = Slot::empty();
+    }
+
+    /// Period `k` was skipped by the plant (it stalled past it; no sample goes out): the
+    /// plant's own period, see the module docs. Call [`Switchboard::resolve`] as usual; no
+    /// handover begins in it.
+    pub fn skip_period(&mut self, k: u64, deadline_ns: u64) {
+        self.open_period(k, deadline_ns);
+    }
+
+    /// Start of period `k` (before the sample is published): clear the slots, begin when
+    /// the candidate is ready.
+    pub fn begin_period(&mut self, k: u64, deadline_ns: u64) {
+        self.open_period(k, deadline_ns);
         let begin = match self.phase {
             Phase::Prepared { ready: true } => k >= self.plan.at_seq,
             Phase::Warm { again: true, .. } => true,
@@ -571,8 +593,8 @@ impl Switchboard {
                 self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
                 return;
             }
-            // When the old controller missed too, the loop as a whole did (the
-            // plant woke late): the timer's miss, not the candidate's.
+            // Neither command came (a skipped period, or the loop as a whole missed): the
+            // plant's own period, neither good nor a miss of the candidate's.
             SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
@@ -636,6 +658,7 @@ impl Switchboard {
                 self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
                 return bits;
             }
+            // The plant's own period, as in the warm-up.
             SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
@@ -1056,6 +1079,102 @@ mod tests {
         assert_eq!(sb.active(), Some(2));
         assert_eq!(sb.figures().fallbacks, 1);
         assert_eq!(sb.figures().misses_during, 0);
+    }
+
+    /// A skipped period: no command is offered (the plant published no sample).
+    fn skipped(sb: &mut Switchboard, k: u64) -> (u32, Vec<Event>) {
+        sb.skip_period(k, 1_000 * k);
+        let (mut chosen, mut taken) = (None, 0);
+        let bits = sb.resolve(&mut chosen, &mut taken);
+        assert!(chosen.is_none());
+        (bits, sb.take_events().into_iter().flatten().collect())
+    }
+
+    #[test]
+    fn skipped_periods_neither_count_as_candidate_misses_nor_break_the_row() {
+        // Warm-up: a miss, three skipped periods, a miss: two misses in a row of the periods
+        // the candidate could answer, so it is abandoned (max_misses 2).
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(false));
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.0)]);
+        assert!(period(&mut sb, 1, &[(1, 1.0)]).3.is_empty());
+        for k in 2..5 {
+            let (bits, ev) = skipped(&mut sb, k);
+            assert_ne!(bits & trace_bits::HANDOVER, 0);
+            assert!(ev.is_empty(), "{ev:?}");
+        }
+        assert_eq!(sb.figures().candidate_misses, 1);
+        let (.., ev) = period(&mut sb, 5, &[(1, 1.0)]);
+        assert!(matches!(
+            ev[0],
+            Event::Done {
+                outcome: outcome::ABANDONED,
+                reason: reason::MISSED_DEADLINES,
+                seq: 5,
+                ..
+            }
+        ));
+        assert_eq!(sb.figures().candidate_misses, 2);
+        assert_eq!(
+            sb.figures().misses_during,
+            3,
+            "skipped periods are loop misses"
+        );
+
+        // Nor are they good periods: warm 3 needs three answered ones; confirm 4 likewise.
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(false));
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.0)]);
+        skipped(&mut sb, 1);
+        skipped(&mut sb, 2);
+        period(&mut sb, 3, &[(1, 1.0), (2, 1.0)]);
+        assert_eq!(
+            period(&mut sb, 4, &[(1, 1.0), (2, 1.0)]).0,
+            Some(1),
+            "still warming up"
+        );
+        skipped(&mut sb, 5);
+        let (bits, ev) = skipped(&mut sb, 6);
+        assert_eq!(
+            bits & trace_bits::SWITCH,
+            0,
+            "the switch is a period that ran"
+        );
+        assert!(ev.is_empty());
+        let (id, _, bits, ev) = period(&mut sb, 7, &[(1, 1.0), (2, 2.0)]);
+        assert_eq!(id, Some(2));
+        assert_ne!(bits & trace_bits::SWITCH, 0);
+        assert_eq!(ev, vec![Event::Switched { seq: 7 }]);
+        for k in [8, 10, 12] {
+            assert!(sb.in_handover());
+            let (bits, _) = skipped(&mut sb, k);
+            assert_eq!(bits & trace_bits::FALLBACK, 0);
+            period(&mut sb, k + 1, &[(1, 1.0), (2, 2.0)]);
+        }
+        assert!(!sb.in_handover(), "confirmed after 4 driven periods");
+        assert_eq!(sb.active(), Some(2));
+        let f = sb.figures();
+        assert_eq!((f.candidate_misses, f.fallbacks), (0, 0));
+        assert_eq!((f.misses_during, f.end_seq), (7, 13));
+    }
+
+    #[test]
+    fn no_begin_in_a_skipped_period() {
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(true));
+        sb.ready(7);
+        assert!(skipped(&mut sb, 0).1.is_empty());
+        assert!(!sb.in_handover());
+        let (.., ev) = period(&mut sb, 1, &[(1, 1.0)]);
+        assert_eq!(ev, vec![Event::Begin { seq: 1 }]);
+        // A begin-again asked for (lost state) waits for a period that runs as well.
+        sb.need_state(7);
+        assert!(skipped(&mut sb, 2).1.is_empty());
+        let (.., ev) = period(&mut sb, 3, &[(1, 1.0)]);
+        assert_eq!(ev, vec![Event::Begin { seq: 3 }]);
+        assert_eq!(sb.figures().begins, 2);
     }
 
     #[test]

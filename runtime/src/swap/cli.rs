@@ -8,7 +8,7 @@
 
 use super::channel::{self, ExchangeSub, Services};
 use super::config::{Fault, HandoverMode, SwapSpec};
-use super::messages::{kind, outcome, Exchange};
+use super::messages::{Exchange, MsgKind, Outcome};
 use super::record::SwapRecord;
 use crate::clock::now_ns;
 use crate::samples::Sample;
@@ -141,7 +141,7 @@ pub fn run(args: &SwapArgs) -> u8 {
         }
     };
     let request = now_ns() ^ ((std::process::id() as u64) << 40);
-    let mut m = Exchange::new(kind::REQUEST);
+    let mut m = Exchange::new(MsgKind::Request);
     m.request = request;
     m.set_text(&text);
     if !channel::send(&publ, &m) {
@@ -166,8 +166,8 @@ fn wait_for_result(args: &SwapArgs, spec: &SwapSpec, sub: &ExchangeSub, request:
             if !r.layout_ok() || r.request != request {
                 continue;
             }
-            match r.kind {
-                kind::ACCEPTED => {
+            match r.kind() {
+                Ok(MsgKind::Accepted) => {
                     accepted = true;
                     if !args.json {
                         eprintln!(
@@ -178,7 +178,7 @@ fn wait_for_result(args: &SwapArgs, spec: &SwapSpec, sub: &ExchangeSub, request:
                         );
                     }
                 }
-                kind::RESULT => return report(args, &r),
+                Ok(MsgKind::Result) => return report(args, &r),
                 _ => {}
             }
         }
@@ -208,8 +208,11 @@ fn shown<T: serde::Serialize>(x: &Option<T>) -> String {
 }
 
 fn report(args: &SwapArgs, r: &Exchange) -> u8 {
-    let label = outcome::label(r.code);
-    if r.code == outcome::REFUSED {
+    // An outcome code this version does not know is said as "unknown" (and exits as an
+    // abandoned swap): the old controller is the one known to drive.
+    let outcome = r.outcome().ok();
+    let label = outcome.map_or("unknown", Outcome::label);
+    if outcome == Some(Outcome::Refused) {
         eprintln!("hysteron swap: refused: {}", r.text());
         return EXIT_REFUSED;
     }
@@ -222,7 +225,7 @@ fn report(args: &SwapArgs, r: &Exchange) -> u8 {
         };
         println!("{v}");
     }
-    if r.code == outcome::CONFIRMED {
+    if outcome == Some(Outcome::Confirmed) {
         if !args.json {
             let none = || "–".to_string();
             let (from, to, at_seq, handover_us, jump, misses_during) = match &rec {

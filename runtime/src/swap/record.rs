@@ -2,12 +2,13 @@
 //! the swap section of `report.md`.
 //!
 //! ```
+//! use runtime::swap::messages::Outcome;
 //! use runtime::swap::record::{marks, report_section, SwapRecord};
 //! let swaps = [SwapRecord {
 //!     at_seq: Some(2500),
 //!     from: "l1".into(),
 //!     to: "l1".into(),
-//!     outcome: "confirmed".into(),
+//!     outcome: Outcome::Confirmed,
 //!     ..Default::default()
 //! }];
 //! assert_eq!(marks(&swaps, 1000.0), vec![2.5]);
@@ -15,7 +16,7 @@
 //! ```
 
 use super::config::{HandoverMode, SwapSpec};
-use super::messages::{count, outcome, value, SwapMsg};
+use super::messages::{count, value, Outcome, SwapMsg};
 use anyhow::{Context, Result};
 use controllers::ControllerKind;
 use serde::{Deserialize, Serialize};
@@ -44,7 +45,7 @@ pub struct SwapRecord {
     /// Periods without a valid applied command from BEGIN to the end of the handover.
     pub misses_during: u64,
     /// `confirmed` | `abandoned` | `rolled_back` | `interrupted`.
-    pub outcome: String,
+    pub outcome: Outcome,
     /// Launcher's swap number.
     pub swap_id: u32,
     /// `live` (hysteron swap) or `scheduled` ([[swap]]).
@@ -106,7 +107,7 @@ impl SwapRecord {
             handover_us: None,
             jump: None,
             misses_during: 0,
-            outcome: outcome::label(outcome::ABANDONED).into(),
+            outcome: Outcome::Abandoned,
             swap_id: 0,
             trigger: if index > 0 { "scheduled" } else { "live" }.into(),
             from_id,
@@ -145,7 +146,7 @@ impl SwapRecord {
         ready_ns: Option<u64>,
         begin: Option<&SwapMsg>,
         done: Option<&SwapMsg>,
-        code: u32,
+        code: Outcome,
         reason: String,
     ) -> Self {
         let mut r = SwapRecord::not_started(spec, from.0, from.1, index, reason);
@@ -159,7 +160,7 @@ impl SwapRecord {
             "shadow"
         }
         .into();
-        r.outcome = outcome::label(code).into();
+        r.outcome = code;
         r.start_us = ready_ns.map(|t| t.saturating_sub(requested_ns) as f64 / 1e3);
         r.begin_seq = begin.map(|b| b.seq);
         if let Some(d) = done {

@@ -10,7 +10,9 @@
 use super::channel::{self, ExchangePub, ExchangeSub, MsgPub, MsgSub, Services};
 use super::config::{at_seq, candidate_controller, HandoverMode, SwapSpec};
 use super::controller::{ENV_FAULT, ENV_LIVE_PRIORITY, ENV_SWAP_ID};
-use super::messages::{count, flags as mflags, kind, outcome, reason, value, Exchange, SwapMsg};
+use super::messages::{
+    count, flags as mflags, value, Exchange, MsgKind, Outcome, Reason, SwapMsg, UnknownCode,
+};
 use super::record::SwapRecord;
 use crate::clock::now_ns;
 use crate::config::group::Mode;
@@ -100,7 +102,15 @@ pub struct Supervisor {
     current: Option<InFlight>,
     records: Vec<SwapRecord>,
     retiring: Vec<(Child, Instant)>,
-    done: Option<SwapMsg>,
+    done: Option<Done>,
+}
+
+/// The plant's `DONE` for the swap in flight, its codes decoded.
+#[derive(Debug, Clone, Copy)]
+struct Done {
+    msg: SwapMsg,
+    outcome: Outcome,
+    reason: Reason,
 }
 
 impl Supervisor {
@@ -168,13 +178,23 @@ impl Supervisor {
         self.current.is_some()
     }
 
-    fn reply(&self, kind: u32, request: u64, code: u32, swap_id: u32, to_id: u32, text: &str) {
+    fn reply(
+        &self,
+        kind: MsgKind,
+        request: u64,
+        outcome: Option<Outcome>,
+        swap_id: u32,
+        to_id: u32,
+        text: &str,
+    ) {
         if request == 0 {
             return;
         }
         let mut m = Exchange::new(kind);
         m.request = request;
-        m.code = code;
+        if let Some(o) = outcome {
+            m.set_outcome(o);
+        }
         m.swap_id = swap_id;
         m.to_id = to_id;
         m.set_text(text);
@@ -182,7 +202,7 @@ impl Supervisor {
     }
 
     fn refuse(&self, request: u64, why: &str) {
-        self.reply(kind::RESULT, request, outcome::REFUSED, 0, 0, why);
+        self.reply(MsgKind::Result, request, Some(Outcome::Refused), 0, 0, why);
     }
 
     /// Call from the launcher's loop (every few ms). `seq_end`: the recorder's position;
@@ -199,7 +219,7 @@ impl Supervisor {
             self.floor = self.floor.max(controller);
         }
         while let Ok(Some(m)) = self.ex_sub.receive() {
-            if m.layout_ok() && m.kind == kind::REQUEST {
+            if m.layout_ok() && m.kind() == Ok(MsgKind::Request) {
                 self.take_request(&m);
             }
         }
@@ -219,43 +239,64 @@ impl Supervisor {
         promotion
     }
 
+    /// A message whose codes this version does not know is ignored, and said on stderr.
+    fn ignore(m: &SwapMsg, e: UnknownCode) {
+        eprintln!(
+            "hysteron: swap {}: ignored a message of the swap service: {e}",
+            m.swap_id
+        );
+    }
+
     fn on_message(&mut self, m: &SwapMsg) {
-        match m.kind {
-            kind::READY => {
+        let kind = match m.kind() {
+            Ok(k) => k,
+            Err(e) => return Self::ignore(m, e),
+        };
+        match kind {
+            MsgKind::Ready => {
                 if let Some(c) = &mut self.current {
                     if m.swap_id == c.swap_id && m.to_id == c.instance {
                         c.ready_ns = Some(m.stamp_ns);
                     }
                 }
             }
-            kind::FAILED => {
+            MsgKind::Failed => {
                 if let Some(c) = &mut self.current {
                     if m.swap_id == c.swap_id {
                         c.failed_text = Some(m.text().to_string());
                     }
                 }
             }
-            kind::BEGIN => {
+            MsgKind::Begin => {
                 if let Some(c) = &mut self.current {
                     if m.swap_id == c.swap_id && c.begin.is_none() {
                         c.begin = Some(*m);
                     }
                 }
             }
-            kind::SWITCHED => {
+            MsgKind::Switched => {
                 if let Some(c) = &mut self.current {
                     if m.swap_id == c.swap_id {
                         c.switched = Some(*m);
                     }
                 }
             }
-            kind::DONE
+            MsgKind::Done
                 if self
                     .current
                     .as_ref()
                     .is_some_and(|c| c.swap_id == m.swap_id) =>
             {
-                self.done = Some(*m);
+                match (m.outcome(), m.reason()) {
+                    (Ok(outcome), Ok(reason)) => {
+                        self.done = Some(Done {
+                            msg: *m,
+                            outcome,
+                            reason,
+                        })
+                    }
+                    (Err(e), _) | (_, Err(e)) => Self::ignore(m, e),
+                }
             }
             _ => {}
         }
@@ -327,9 +368,16 @@ impl Supervisor {
         };
         if let Err(e) = self.start(p.clone()) {
             let why = format!("{e:#}");
-            self.reply(kind::RESULT, p.request, outcome::ABANDONED, 0, 0, &why);
+            self.reply(
+                MsgKind::Result,
+                p.request,
+                Some(Outcome::Abandoned),
+                0,
+                0,
+                &why,
+            );
             if p.index > 0 {
-                let mut m = SwapMsg::new(kind::ABORT);
+                let mut m = SwapMsg::new(MsgKind::Abort);
                 m.index = p.index;
                 channel::send(&self.msg_pub, &m);
             }
@@ -376,7 +424,7 @@ impl Supervisor {
         self.floor = instance;
         let (child, log) = self.spawn(instance, &start_config, swap_id, &p.spec, prio)?;
 
-        let mut m = SwapMsg::new(kind::PREPARE);
+        let mut m = SwapMsg::new(MsgKind::Prepare);
         m.swap_id = swap_id;
         m.from_id = from.instance;
         m.to_id = instance;
@@ -396,7 +444,7 @@ impl Supervisor {
         m.confirm_periods = p.spec.confirm_periods;
         m.max_misses = p.spec.max_misses;
         channel::send(&self.msg_pub, &m);
-        self.reply(kind::ACCEPTED, p.request, 0, swap_id, instance, "");
+        self.reply(MsgKind::Accepted, p.request, None, swap_id, instance, "");
         self.current = Some(InFlight {
             swap_id,
             to_kind: p.spec.controller,
@@ -448,7 +496,7 @@ impl Supervisor {
         if c.abort.is_some() {
             return;
         }
-        let mut m = SwapMsg::new(kind::ABORT);
+        let mut m = SwapMsg::new(MsgKind::Abort);
         m.swap_id = c.swap_id;
         m.index = c.pending.index;
         channel::send(&self.msg_pub, &m);
@@ -512,27 +560,27 @@ impl Supervisor {
         None
     }
 
-    fn finish(&mut self, done: Option<SwapMsg>) -> Option<Promotion> {
+    fn finish(&mut self, done: Option<Done>) -> Option<Promotion> {
         let c = self.current.take().expect("in flight");
         let code = done.map_or(
             if c.switched.is_some() {
-                outcome::ROLLED_BACK
+                Outcome::RolledBack
             } else {
-                outcome::ABANDONED
+                Outcome::Abandoned
             },
-            |d| d.code,
+            |d| d.outcome,
         );
         let reason_text = match (&done, &c.abort, &c.failed_text) {
-            (Some(d), _, _) if d.code == outcome::CONFIRMED => String::new(),
+            (Some(d), _, _) if d.outcome == Outcome::Confirmed => String::new(),
             (_, Some((why, _)), _) => why.clone(),
-            (Some(d), None, Some(t)) if d.reason == reason::CANDIDATE_FAILED => {
+            (Some(d), None, Some(t)) if d.reason == Reason::CandidateFailed => {
                 format!("the new controller gave up: {t}")
             }
-            (Some(d), None, _) => explain(d),
+            (Some(d), None, _) => explain(d.reason, &d.msg),
             (None, None, _) => "no answer from the plant".into(),
         };
-        self.conclude(&c, done.as_ref(), code, reason_text);
-        if code == outcome::CONFIRMED {
+        self.conclude(&c, done.as_ref().map(|d| &d.msg), code, reason_text);
+        if code == Outcome::Confirmed {
             let restart_config = match self.write_config(c.swap_id, &c.pending.spec.sets(), "") {
                 Ok(p) => Some(p),
                 Err(_) => Some(
@@ -560,7 +608,7 @@ impl Supervisor {
     }
 
     /// Record how the swap in flight `c` ended and answer its requester with the record.
-    fn conclude(&mut self, c: &InFlight, done: Option<&SwapMsg>, code: u32, reason: String) {
+    fn conclude(&mut self, c: &InFlight, done: Option<&SwapMsg>, code: Outcome, reason: String) {
         let rec = SwapRecord::finished(
             c.swap_id,
             &c.pending.spec,
@@ -577,9 +625,9 @@ impl Supervisor {
         );
         let json = serde_json::to_string(&rec).unwrap_or_default();
         self.reply(
-            kind::RESULT,
+            MsgKind::Result,
             c.pending.request,
-            code,
+            Some(code),
             c.swap_id,
             c.instance,
             &json,
@@ -627,19 +675,19 @@ impl Supervisor {
                 signal(&c.child, libc::SIGKILL);
                 let _ = c.child.wait();
             }
-            let done = self.done;
+            let done = self.done.map(|d| d.msg);
             self.conclude(
                 &c,
                 done.as_ref(),
-                outcome::INTERRUPTED,
+                Outcome::Interrupted,
                 "the run ended before the handover did".into(),
             );
         }
         for p in std::mem::take(&mut self.queue) {
             self.reply(
-                kind::RESULT,
+                MsgKind::Result,
                 p.request,
-                outcome::INTERRUPTED,
+                Some(Outcome::Interrupted),
                 0,
                 0,
                 "the run ended before this swap could start",
@@ -658,26 +706,26 @@ impl Supervisor {
     }
 }
 
-/// A person-readable reason from the plant's `DONE`.
-pub fn explain(d: &SwapMsg) -> String {
+/// A person-readable reason from the plant's `DONE` `d` (its `reason`, decoded).
+pub fn explain(reason: Reason, d: &SwapMsg) -> String {
     let seq = d.counts[count::SEQ];
     let v = d.values[value::VALUE];
-    match d.reason {
-        reason::INVALID_COMMAND => {
+    match reason {
+        Reason::InvalidCommand => {
             format!("the new controller sent an invalid command (v = {v}) at seq {seq}")
         }
-        reason::MISSED_DEADLINES => {
+        Reason::MissedDeadlines => {
             format!("the new controller missed {v} deadlines in a row (the last at seq {seq})")
         }
-        reason::NOT_REPRODUCED => format!(
+        Reason::NotReproduced => format!(
             "with the imported state and the same config the new controller's command differed \
              from the running one's by {v:e} relative at seq {seq} (tolerance 1e-9)"
         ),
-        reason::STATE_LOST => {
+        Reason::StateLost => {
             format!("the exported state did not reach the new controller ({v} attempts)")
         }
-        reason::CANDIDATE_FAILED => "the new controller gave up".into(),
-        reason::ABORTED => "aborted by the launcher".into(),
-        _ => String::new(),
+        Reason::CandidateFailed => "the new controller gave up".into(),
+        Reason::Aborted => "aborted by the launcher".into(),
+        Reason::None => String::new(),
     }
 }

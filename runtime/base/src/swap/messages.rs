@@ -14,17 +14,26 @@
 //! Both carry a layout hash like every sample of [`crate::samples`]: a node built from another
 //! version of this file is refused when it opens the service.
 //!
+//! The wire layout is `#[repr(C)]` structs of plain integers; the codes they carry (`kind`,
+//! `code`, `reason`) are decoded once, here, into [`MsgKind`], [`Outcome`] and [`Reason`]
+//! ([`SwapMsg::kind`], ...; an unknown code is an [`UnknownCode`] error) and encoded by
+//! [`SwapMsg::new`] and the setters, so nothing above this module handles a raw code.
+//!
 //! ```
 //! use hysteron_base::samples::Sample;
-//! use hysteron_base::swap::messages::{kind, Exchange, SwapMsg};
-//! let mut m = Exchange::new(kind::REQUEST);
+//! use hysteron_base::swap::messages::{Exchange, MsgKind, SwapMsg};
+//! let mut m = Exchange::new(MsgKind::Request);
 //! m.set_text("controller = \"l1\"");
 //! assert_eq!(m.text(), "controller = \"l1\"");
-//! assert!(m.layout_ok() && SwapMsg::new(kind::READY).layout_ok());
+//! assert!(m.layout_ok() && SwapMsg::new(MsgKind::Ready).layout_ok());
+//! assert_eq!(m.kind(), Ok(MsgKind::Request));
+//! m.kind = 99; // a peer of another version: decoded as an error, never a panic
+//! assert!(m.kind().is_err());
 //! ```
 
 use crate::samples::{layout_hash, Sample};
 use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 /// Bytes of free text a [`SwapMsg`] carries (a candidate's reason for giving up).
 pub const TEXT_BYTES: usize = 384;
@@ -37,38 +46,87 @@ pub const MAX_CHUNKS: usize = 16;
 /// Largest controller state a same-kind handover can carry.
 pub const MAX_STATE_VALUES: usize = CHUNK_VALUES * MAX_CHUNKS;
 
-/// Values of [`SwapMsg::kind`] and [`Exchange::kind`]. Direction in brackets: L launcher, P plant, A running
-/// controller, B candidate controller, C the `hysteron swap` command.
-pub mod kind {
-    /// [C → L] Swap request; `text` = the `SwapSpec` of the config as TOML.
-    pub const REQUEST: u32 = 1;
-    /// [L → C] The request was taken: `swap_id`, `to_id` of the new process.
-    pub const ACCEPTED: u32 = 2;
-    /// [L → C] Final answer: `code` = [`super::outcome`], `text` = the swap record as JSON or
-    /// the reason the request was refused.
-    pub const RESULT: u32 = 3;
-    /// [L → P] A candidate is being started: ids, handover mode, periods, `seq` = first
-    /// sequence the handover may begin at (scheduled swaps), `index` = scheduled swap + 1.
-    pub const PREPARE: u32 = 4;
-    /// [B → P, L] The candidate has its ports, its real-time set-up and a law of
-    /// `state_len` values; it is reading samples.
-    pub const READY: u32 = 5;
-    /// [P → A, B, L] Handover begins at sample `seq`: with `flags & EXPORT` the running
-    /// controller exports its state after answering `seq` and the candidate answers from
-    /// `seq + 1`; in shadow the candidate answers from `seq`.
-    pub const BEGIN: u32 = 6;
-    /// [B → P] The exported state did not arrive whole before the next sample: begin again.
-    pub const NEED_STATE: u32 = 7;
-    /// [B → P, L] The candidate cannot go on (`code` = [`super::reason`], `text` = why).
-    pub const FAILED: u32 = 8;
-    /// [P → L, B] The new controller drove the plant for the first time at `seq`; `values`
-    /// hold the jump (see [`super::value`]).
-    pub const SWITCHED: u32 = 9;
-    /// [P → L, A, B] The handover ended: `code` = [`super::outcome`], `reason` why when it
-    /// was not confirmed, `values` and `counts` the figures.
-    pub const DONE: u32 = 10;
-    /// [L → P] Give up this swap (candidate died, timed out, run ending).
-    pub const ABORT: u32 = 11;
+/// A wire code (`kind`, `code`, `reason` of a message) that names no value of its enum: a peer
+/// built from another version of this file, or a message not meant for this protocol. The
+/// reader ignores the message (and counts or reports it); decoding never panics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} code {code}")]
+pub struct UnknownCode {
+    /// The enum the code should have named.
+    pub what: &'static str,
+    /// The code on the wire.
+    pub code: u32,
+}
+
+/// A `#[repr(u32)]` enum of wire codes: `code()` encodes, `TryFrom<u32>` decodes.
+macro_rules! wire_codes {
+    (
+        $(#[$meta:meta])*
+        pub enum $name:ident {
+            $( $(#[$vmeta:meta])* $variant:ident = $code:literal, )+
+        }
+    ) => {
+        $(#[$meta])*
+        #[repr(u32)]
+        pub enum $name {
+            $( $(#[$vmeta])* $variant = $code, )+
+        }
+
+        impl $name {
+            /// The wire code.
+            pub const fn code(self) -> u32 {
+                self as u32
+            }
+        }
+
+        impl TryFrom<u32> for $name {
+            type Error = UnknownCode;
+            fn try_from(code: u32) -> Result<Self, UnknownCode> {
+                match code {
+                    $( $code => Ok($name::$variant), )+
+                    _ => Err(UnknownCode { what: stringify!($name), code }),
+                }
+            }
+        }
+    };
+}
+
+wire_codes! {
+    /// What a [`SwapMsg`] or an [`Exchange`] is ([`SwapMsg::kind`], [`Exchange::kind`]).
+    /// Direction in brackets: L launcher, P plant, A running controller, B candidate
+    /// controller, C the `hysteron swap` command.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+    pub enum MsgKind {
+        /// [C → L] Swap request; `text` = the `SwapSpec` of the config as TOML.
+        Request = 1,
+        /// [L → C] The request was taken: `swap_id`, `to_id` of the new process.
+        Accepted = 2,
+        /// [L → C] Final answer: `code` = an [`Outcome`], `text` = the swap record as JSON or
+        /// the reason the request was refused.
+        Result = 3,
+        /// [L → P] A candidate is being started: ids, handover mode, periods, `seq` = first
+        /// sequence the handover may begin at (scheduled swaps), `index` = scheduled swap + 1.
+        Prepare = 4,
+        /// [B → P, L] The candidate has its ports, its real-time set-up and a law of
+        /// `state_len` values; it is reading samples.
+        Ready = 5,
+        /// [P → A, B, L] Handover begins at sample `seq`: with `flags & EXPORT` the running
+        /// controller exports its state after answering `seq` and the candidate answers from
+        /// `seq + 1`; in shadow the candidate answers from `seq`.
+        Begin = 6,
+        /// [B → P] The exported state did not arrive whole before the next sample: begin again.
+        NeedState = 7,
+        /// [B → P, L] The candidate cannot go on (`text` = why).
+        Failed = 8,
+        /// [P → L, B] The new controller drove the plant for the first time at `seq`; `values`
+        /// hold the jump (see [`value`]).
+        Switched = 9,
+        /// [P → L, A, B] The handover ended: `code` = an [`Outcome`], `reason` why when it
+        /// was not confirmed, `values` and `counts` the figures.
+        Done = 10,
+        /// [L → P] Give up this swap (candidate died, timed out, run ending).
+        Abort = 11,
+    }
 }
 
 /// Bits of [`SwapMsg::flags`].
@@ -80,48 +138,66 @@ pub mod flags {
     pub const EXPECT_IDENTICAL: u32 = 2;
 }
 
-/// Values of [`SwapMsg::code`] in `RESULT` and `DONE`.
-pub mod outcome {
-    /// The new controller drives the plant; the old one was stopped.
-    pub const CONFIRMED: u32 = 1;
-    /// Abandoned before the switch: the old controller never stopped driving.
-    pub const ABANDONED: u32 = 2;
-    /// Abandoned after the switch: the old controller took over again at once.
-    pub const ROLLED_BACK: u32 = 3;
-    /// The request was refused before anything started (invalid, busy).
-    pub const REFUSED: u32 = 4;
-    /// The run ended before the handover did.
-    pub const INTERRUPTED: u32 = 5;
+wire_codes! {
+    /// How a swap ended ([`SwapMsg::outcome`] of `DONE`, [`Exchange::outcome`] of `RESULT`).
+    /// Serialized (summary.json's `swaps[].outcome`, `hysteron swap --json`) as its
+    /// [`Outcome::label`].
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+    #[serde(rename_all = "snake_case")]
+    pub enum Outcome {
+        /// The new controller drives the plant; the old one was stopped.
+        Confirmed = 1,
+        /// Abandoned before the switch: the old controller never stopped driving. (The
+        /// default: a swap record that says nothing else never drove.)
+        #[default]
+        Abandoned = 2,
+        /// Abandoned after the switch: the old controller took over again at once.
+        RolledBack = 3,
+        /// The request was refused before anything started (invalid, busy).
+        Refused = 4,
+        /// The run ended before the handover did.
+        Interrupted = 5,
+    }
+}
 
-    /// Label used in summary.json and on the command line.
-    pub fn label(code: u32) -> &'static str {
-        match code {
-            CONFIRMED => "confirmed",
-            ABANDONED => "abandoned",
-            ROLLED_BACK => "rolled_back",
-            REFUSED => "refused",
-            INTERRUPTED => "interrupted",
-            _ => "unknown",
+impl Outcome {
+    /// Label used in summary.json and on the command line (the serde name).
+    pub const fn label(self) -> &'static str {
+        match self {
+            Outcome::Confirmed => "confirmed",
+            Outcome::Abandoned => "abandoned",
+            Outcome::RolledBack => "rolled_back",
+            Outcome::Refused => "refused",
+            Outcome::Interrupted => "interrupted",
         }
     }
 }
 
-/// Values of [`SwapMsg::reason`] (why a handover was not confirmed).
-pub mod reason {
-    /// None (confirmed).
-    pub const NONE: u32 = 0;
-    /// The candidate sent a non-finite command (`counts[SEQ]`, `values[VALUE]`).
-    pub const INVALID_COMMAND: u32 = 1;
-    /// The candidate missed `counts[MISSES]` deadlines in a row.
-    pub const MISSED_DEADLINES: u32 = 2;
-    /// Same config, imported state, yet a command differed (`values[VALUE]` relative).
-    pub const NOT_REPRODUCED: u32 = 3;
-    /// The exported state never arrived whole.
-    pub const STATE_LOST: u32 = 4;
-    /// The candidate reported a failure (its `FAILED` text says what).
-    pub const CANDIDATE_FAILED: u32 = 5;
-    /// The launcher aborted (its record says why).
-    pub const ABORTED: u32 = 6;
+impl core::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.label())
+    }
+}
+
+wire_codes! {
+    /// Why a handover was not confirmed ([`SwapMsg::reason`] of `DONE`).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+    pub enum Reason {
+        /// None (confirmed).
+        None = 0,
+        /// The candidate sent a non-finite command (`counts[SEQ]`, `values[VALUE]`).
+        InvalidCommand = 1,
+        /// The candidate missed `counts[MISSES]` deadlines in a row.
+        MissedDeadlines = 2,
+        /// Same config, imported state, yet a command differed (`values[VALUE]` relative).
+        NotReproduced = 3,
+        /// The exported state never arrived whole.
+        StateLost = 4,
+        /// The candidate reported a failure (its `FAILED` text says what).
+        CandidateFailed = 5,
+        /// The launcher aborted (its record says why).
+        Aborted = 6,
+    }
 }
 
 /// Indices into [`SwapMsg::values`].
@@ -163,7 +239,7 @@ pub mod count {
 pub struct SwapMsg {
     /// Layout hash of the writer.
     pub layout: u64,
-    /// See [`kind`].
+    /// A [`MsgKind`] code: read it with [`SwapMsg::kind`].
     pub kind: u32,
     /// Launcher-assigned swap number, from 1.
     pub swap_id: u32,
@@ -173,9 +249,9 @@ pub struct SwapMsg {
     pub to_id: u32,
     /// See [`flags`].
     pub flags: u32,
-    /// See [`outcome`].
+    /// An [`Outcome`] code (`DONE`), 0 otherwise: read it with [`SwapMsg::outcome`].
     pub code: u32,
-    /// See [`reason`].
+    /// A [`Reason`] code: read it with [`SwapMsg::reason`].
     pub reason: u32,
     /// Scheduled swap index + 1 (0: live request).
     pub index: u32,
@@ -257,16 +333,16 @@ impl Sample for StateChunk {
 
 impl SwapMsg {
     /// An empty message of `kind` with the right layout word.
-    pub fn new(kind: u32) -> Self {
+    pub fn new(kind: MsgKind) -> Self {
         SwapMsg {
             layout: Self::LAYOUT_HASH,
-            kind,
+            kind: kind.code(),
             swap_id: 0,
             from_id: 0,
             to_id: 0,
             flags: 0,
             code: 0,
-            reason: reason::NONE,
+            reason: Reason::None.code(),
             index: 0,
             warm_periods: 0,
             confirm_periods: 0,
@@ -279,6 +355,31 @@ impl SwapMsg {
             counts: [0; 8],
             text: [0; TEXT_BYTES],
         }
+    }
+
+    /// What this message is.
+    pub fn kind(&self) -> Result<MsgKind, UnknownCode> {
+        MsgKind::try_from(self.kind)
+    }
+
+    /// How the swap ended (`DONE`).
+    pub fn outcome(&self) -> Result<Outcome, UnknownCode> {
+        Outcome::try_from(self.code)
+    }
+
+    /// Set the outcome (`DONE`).
+    pub fn set_outcome(&mut self, o: Outcome) {
+        self.code = o.code();
+    }
+
+    /// Why the swap was not confirmed (`DONE`).
+    pub fn reason(&self) -> Result<Reason, UnknownCode> {
+        Reason::try_from(self.reason)
+    }
+
+    /// Set the reason.
+    pub fn set_reason(&mut self, r: Reason) {
+        self.reason = r.code();
     }
 
     /// Store `s`, cut at [`TEXT_BYTES`] on a character boundary.
@@ -312,9 +413,10 @@ fn get_text(buf: &[u8], len: u32) -> &str {
 pub struct Exchange {
     /// Layout hash of the writer.
     pub layout: u64,
-    /// [`kind::REQUEST`], [`kind::ACCEPTED`] or [`kind::RESULT`].
+    /// A [`MsgKind`] code ([`MsgKind::Request`], [`MsgKind::Accepted`] or
+    /// [`MsgKind::Result`]): read it with [`Exchange::kind`].
     pub kind: u32,
-    /// See [`outcome`] (RESULT).
+    /// An [`Outcome`] code (RESULT), 0 otherwise: read it with [`Exchange::outcome`].
     pub code: u32,
     /// Launcher's swap number (ACCEPTED, RESULT).
     pub swap_id: u32,
@@ -347,10 +449,10 @@ impl Sample for Exchange {
 
 impl Exchange {
     /// An empty message of `kind`.
-    pub fn new(kind: u32) -> Self {
+    pub fn new(kind: MsgKind) -> Self {
         Exchange {
             layout: Self::LAYOUT_HASH,
-            kind,
+            kind: kind.code(),
             code: 0,
             swap_id: 0,
             to_id: 0,
@@ -360,6 +462,21 @@ impl Exchange {
             reserved: 0,
             text: [0; EXCHANGE_TEXT_BYTES],
         }
+    }
+
+    /// What this message is.
+    pub fn kind(&self) -> Result<MsgKind, UnknownCode> {
+        MsgKind::try_from(self.kind)
+    }
+
+    /// The answer (`RESULT`).
+    pub fn outcome(&self) -> Result<Outcome, UnknownCode> {
+        Outcome::try_from(self.code)
+    }
+
+    /// Set the answer (`RESULT`).
+    pub fn set_outcome(&mut self, o: Outcome) {
+        self.code = o.code();
     }
 
     /// Store `s`, cut at [`EXCHANGE_TEXT_BYTES`] on a character boundary.
@@ -460,12 +577,64 @@ mod tests {
 
     #[test]
     fn text_is_cut_on_a_char_boundary() {
-        let mut m = SwapMsg::new(kind::FAILED);
+        let mut m = SwapMsg::new(MsgKind::Failed);
         let long = "é".repeat(TEXT_BYTES);
         m.set_text(&long);
         assert!(m.text_len as usize <= TEXT_BYTES);
         assert!(m.text().chars().all(|c| c == 'é'));
         m.text_len = 7; // cuts 'é' in half: malformed reads as empty, never garbage
         assert_eq!(m.text(), "");
+    }
+
+    #[test]
+    fn codes_round_trip_and_unknown_codes_are_errors() {
+        for code in 0..16 {
+            if let Ok(k) = MsgKind::try_from(code) {
+                assert_eq!(k.code(), code);
+            }
+            if let Ok(o) = Outcome::try_from(code) {
+                assert_eq!(o.code(), code);
+                let json = serde_json::to_string(&o).unwrap();
+                assert_eq!(json, format!("\"{}\"", o.label()));
+                assert_eq!(serde_json::from_str::<Outcome>(&json).unwrap(), o);
+            }
+            if let Ok(r) = Reason::try_from(code) {
+                assert_eq!(r.code(), code);
+            }
+        }
+        // The codes of the wire (what peers of this version send) are fixed.
+        assert_eq!((MsgKind::Request.code(), MsgKind::Abort.code()), (1, 11));
+        assert_eq!(
+            (Outcome::Confirmed.code(), Outcome::Interrupted.code()),
+            (1, 5)
+        );
+        assert_eq!((Reason::None.code(), Reason::Aborted.code()), (0, 6));
+        assert_eq!(Outcome::RolledBack.label(), "rolled_back");
+
+        let mut m = SwapMsg::new(MsgKind::Done);
+        assert_eq!(m.reason(), Ok(Reason::None));
+        assert!(m.outcome().is_err(), "no outcome set");
+        m.set_outcome(Outcome::RolledBack);
+        m.set_reason(Reason::InvalidCommand);
+        assert_eq!(
+            (m.kind(), m.outcome(), m.reason()),
+            (
+                Ok(MsgKind::Done),
+                Ok(Outcome::RolledBack),
+                Ok(Reason::InvalidCommand)
+            )
+        );
+        m.kind = 0;
+        m.code = 6;
+        m.reason = 7;
+        assert_eq!(
+            m.kind(),
+            Err(UnknownCode {
+                what: "MsgKind",
+                code: 0
+            })
+        );
+        assert!(m.outcome().is_err() && m.reason().is_err());
+        assert_eq!(m.reason().unwrap_err().to_string(), "unknown Reason code 7");
     }
 }

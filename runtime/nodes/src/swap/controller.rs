@@ -35,7 +35,7 @@ use controllers::{Applied, Command, ControlLaw, Observation};
 use hysteron_base::samples::{Sample, SensorSample};
 use hysteron_base::swap::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
 use hysteron_base::swap::messages::{
-    flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
+    flags as mflags, MsgKind, Outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
 };
 use hysteron_base::transport::Endpoint;
 use hysteron_config::swap::{Fault, FaultKind};
@@ -164,7 +164,7 @@ impl ControllerSide {
     /// set-up, before the loop).
     pub fn announce(&mut self) {
         if let Some(c) = &self.candidate {
-            let mut m = SwapMsg::new(kind::READY);
+            let mut m = SwapMsg::new(MsgKind::Ready);
             m.swap_id = c.swap_id;
             m.to_id = self.id;
             m.state_len = self.state_len as u64;
@@ -172,7 +172,7 @@ impl ControllerSide {
         }
     }
 
-    fn tell(&self, kind: u32, swap_id: u32, seq: u64, text: &str) {
+    fn tell(&self, kind: MsgKind, swap_id: u32, seq: u64, text: &str) {
         let mut m = SwapMsg::new(kind);
         m.swap_id = swap_id;
         m.to_id = self.id;
@@ -186,8 +186,8 @@ impl ControllerSide {
             if !m.layout_ok() {
                 continue;
             }
-            match m.kind {
-                kind::BEGIN => {
+            match m.kind() {
+                Ok(MsgKind::Begin) => {
                     if m.from_id == self.id && m.flags & mflags::EXPORT != 0 {
                         self.export = Some((m.swap_id, m.seq));
                     }
@@ -198,10 +198,10 @@ impl ControllerSide {
                         }
                     }
                 }
-                kind::DONE => {
+                Ok(MsgKind::Done) => {
                     if let Some(c) = &mut self.candidate {
                         if m.swap_id == c.swap_id {
-                            if m.code == outcome::CONFIRMED {
+                            if m.outcome() == Ok(Outcome::Confirmed) {
                                 self.candidate = None;
                                 if self.live_priority > 0 {
                                     // Once, when this process takes over.
@@ -338,7 +338,7 @@ impl ControllerSide {
         if !whole || s.seq != begin + 1 {
             // The state did not come whole before the next sample, or this process missed
             // that sample: the states would not line up. Ask for a new BEGIN.
-            self.tell(kind::NEED_STATE, swap_id, s.seq, "");
+            self.tell(MsgKind::NeedState, swap_id, s.seq, "");
             if let Some(c) = &mut self.candidate {
                 c.begin = None;
             }
@@ -431,7 +431,7 @@ impl ControllerSide {
     }
 
     fn fail(&mut self, swap_id: u32, seq: u64, why: &str) {
-        self.tell(kind::FAILED, swap_id, seq, why);
+        self.tell(MsgKind::Failed, swap_id, seq, why);
         if let Some(c) = &mut self.candidate {
             c.failed = true;
         }
@@ -478,7 +478,7 @@ impl ControllerSide {
     ) {
         let n = law.state_len();
         if n + MAX_HANDOVER_VALUES > self.state.len().min(MAX_STATE_VALUES) {
-            self.tell(kind::FAILED, swap_id, seq, &format!(
+            self.tell(MsgKind::Failed, swap_id, seq, &format!(
                 "the running controller's state has {n} values, a handover carries at most {}; swap with handover = \"shadow\"",
                 MAX_STATE_VALUES - MAX_HANDOVER_VALUES
             ));

@@ -52,7 +52,7 @@ use hysteron_base::clock::now_ns;
 use hysteron_base::samples::{ActuatorCommand, Sample};
 use hysteron_base::swap::channel::{self, MsgPub, MsgSub, Services};
 use hysteron_base::swap::messages::{
-    count, flags as mflags, kind, outcome, reason, value, SwapMsg,
+    count, flags as mflags, value, MsgKind, Outcome, Reason, SwapMsg,
 };
 use hysteron_base::swap::trace_bits;
 use hysteron_base::transport::Endpoint;
@@ -173,10 +173,10 @@ pub enum Event {
     },
     /// The handover ended.
     Done {
-        /// See [`outcome`].
-        outcome: u32,
-        /// See [`reason`].
-        reason: u32,
+        /// How it ended.
+        outcome: Outcome,
+        /// Why, when it was not confirmed.
+        reason: Reason,
         /// The sequence the reason refers to.
         seq: u64,
         /// The value that explains it.
@@ -251,6 +251,7 @@ pub struct Switchboard {
     events: [Option<Event>; EVENTS],
     scheduled: Vec<u64>,
     next_scheduled: usize,
+    ignored: u64,
 }
 
 impl Switchboard {
@@ -282,6 +283,7 @@ impl Switchboard {
             events: [None; EVENTS],
             scheduled: scheduled.to_vec(),
             next_scheduled: 0,
+            ignored: 0,
         }
     }
 
@@ -360,31 +362,46 @@ impl Switchboard {
     }
 
     /// `FAILED` or `ABORT`: give up the handover (rolling back if the new one drove).
-    pub fn give_up(&mut self, swap_id: u32, why: u32) {
+    pub fn give_up(&mut self, swap_id: u32, why: Reason) {
         if self.matches(swap_id) {
             self.abandon(why, self.k, f64::NAN);
         }
     }
 
-    /// Take one message addressed to the plant.
+    /// Messages ignored because their kind code is unknown (a peer of another version).
+    pub fn ignored_messages(&self) -> u64 {
+        self.ignored
+    }
+
+    /// Take one message of the swap service (the plant reads the ones addressed to it; an
+    /// unknown kind is ignored and counted).
     pub fn on_message(&mut self, m: &SwapMsg) {
         if !m.layout_ok() {
             return;
         }
-        match m.kind {
-            kind::PREPARE => self.prepare(Plan::from_msg(m)),
-            kind::READY => self.ready(m.swap_id),
-            kind::NEED_STATE => self.need_state(m.swap_id),
-            kind::FAILED => self.give_up(m.swap_id, reason::CANDIDATE_FAILED),
-            kind::ABORT => {
+        let Ok(kind) = m.kind() else {
+            self.ignored += 1;
+            return;
+        };
+        match kind {
+            MsgKind::Prepare => self.prepare(Plan::from_msg(m)),
+            MsgKind::Ready => self.ready(m.swap_id),
+            MsgKind::NeedState => self.need_state(m.swap_id),
+            MsgKind::Failed => self.give_up(m.swap_id, Reason::CandidateFailed),
+            MsgKind::Abort => {
                 if self.matches(m.swap_id) {
-                    self.give_up(m.swap_id, reason::ABORTED);
+                    self.give_up(m.swap_id, Reason::Aborted);
                 } else if m.index as usize > self.next_scheduled {
                     // A scheduled swap the launcher could not even prepare.
                     self.next_scheduled = m.index as usize;
                 }
             }
-            _ => {}
+            MsgKind::Request
+            | MsgKind::Accepted
+            | MsgKind::Result
+            | MsgKind::Begin
+            | MsgKind::Switched
+            | MsgKind::Done => {}
         }
     }
 
@@ -437,7 +454,7 @@ impl Switchboard {
         };
         if begin {
             if self.figures.begins >= MAX_BEGINS {
-                self.abandon(reason::STATE_LOST, k, self.figures.begins as f64);
+                self.abandon(Reason::StateLost, k, self.figures.begins as f64);
                 return;
             }
             if self.figures.begins == 0 {
@@ -584,13 +601,13 @@ impl Switchboard {
                     let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
                     self.figures.warm_max_diff = self.figures.warm_max_diff.max(d);
                     if self.plan.expect_identical && rel > BUMPLESS_REL_TOL {
-                        self.abandon(reason::NOT_REPRODUCED, k, rel);
+                        self.abandon(Reason::NotReproduced, k, rel);
                         return;
                     }
                 }
             }
             SlotState::Invalid => {
-                self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                self.abandon(Reason::InvalidCommand, k, self.to_slot.cmd.v);
                 return;
             }
             // Neither command came (a skipped period, or the loop as a whole missed): the
@@ -600,7 +617,7 @@ impl Switchboard {
                 self.figures.candidate_misses += 1;
                 in_row += 1;
                 if in_row >= self.plan.max_misses {
-                    self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                    self.abandon(Reason::MissedDeadlines, k, in_row as f64);
                     return;
                 }
             }
@@ -655,7 +672,7 @@ impl Switchboard {
                     in_row,
                     drove,
                 };
-                self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                self.abandon(Reason::InvalidCommand, k, self.to_slot.cmd.v);
                 return bits;
             }
             // The plant's own period, as in the warm-up.
@@ -673,7 +690,7 @@ impl Switchboard {
                         in_row,
                         drove,
                     };
-                    self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                    self.abandon(Reason::MissedDeadlines, k, in_row as f64);
                     return bits;
                 }
             }
@@ -727,14 +744,14 @@ impl Switchboard {
         self.active = Some(self.plan.to);
         self.phase = Phase::Idle;
         self.push(Event::Done {
-            outcome: outcome::CONFIRMED,
-            reason: reason::NONE,
+            outcome: Outcome::Confirmed,
+            reason: Reason::None,
             seq: k,
             value: f64::NAN,
         });
     }
 
-    fn abandon(&mut self, why: u32, seq: u64, value: f64) {
+    fn abandon(&mut self, why: Reason, seq: u64, value: f64) {
         let drove = matches!(self.phase, Phase::Confirm { drove: true, .. });
         if self.phase == Phase::Idle {
             return;
@@ -749,9 +766,9 @@ impl Switchboard {
         self.phase = Phase::Idle;
         self.push(Event::Done {
             outcome: if drove {
-                outcome::ROLLED_BACK
+                Outcome::RolledBack
             } else {
-                outcome::ABANDONED
+                Outcome::Abandoned
             },
             reason: why,
             seq,
@@ -823,9 +840,9 @@ impl Handover {
 /// The message that tells the launcher and the controllers about `e`.
 fn event_msg(e: &Event, p: &Plan, f: &Figures) -> SwapMsg {
     let mut m = SwapMsg::new(match e {
-        Event::Begin { .. } => kind::BEGIN,
-        Event::Switched { .. } => kind::SWITCHED,
-        Event::Done { .. } => kind::DONE,
+        Event::Begin { .. } => MsgKind::Begin,
+        Event::Switched { .. } => MsgKind::Switched,
+        Event::Done { .. } => MsgKind::Done,
     });
     m.swap_id = p.swap_id;
     m.from_id = p.from;
@@ -856,8 +873,8 @@ fn event_msg(e: &Event, p: &Plan, f: &Figures) -> SwapMsg {
             value: v,
         } => {
             m.seq = f.switch_seq.unwrap_or(u64::MAX);
-            m.code = outcome;
-            m.reason = reason;
+            m.set_outcome(outcome);
+            m.set_reason(reason);
             m.counts[count::SEQ] = seq;
             m.values[value::VALUE] = v;
         }
@@ -954,7 +971,7 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::CONFIRMED,
+                outcome: Outcome::Confirmed,
                 ..
             }
         ));
@@ -976,8 +993,8 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::ABANDONED,
-                reason: reason::NOT_REPRODUCED,
+                outcome: Outcome::Abandoned,
+                reason: Reason::NotReproduced,
                 seq: 1,
                 ..
             }
@@ -1013,8 +1030,8 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::ROLLED_BACK,
-                reason: reason::INVALID_COMMAND,
+                outcome: Outcome::RolledBack,
+                reason: Reason::InvalidCommand,
                 seq: 3,
                 ..
             }
@@ -1034,8 +1051,8 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::ABANDONED,
-                reason: reason::MISSED_DEADLINES,
+                outcome: Outcome::Abandoned,
+                reason: Reason::MissedDeadlines,
                 ..
             }
         ));
@@ -1109,8 +1126,8 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::ABANDONED,
-                reason: reason::MISSED_DEADLINES,
+                outcome: Outcome::Abandoned,
+                reason: Reason::MissedDeadlines,
                 seq: 5,
                 ..
             }
@@ -1161,6 +1178,49 @@ mod tests {
     }
 
     #[test]
+    fn messages_are_decoded_once_and_unknown_kinds_are_counted() {
+        let mut sb = Switchboard::new(false, &[]);
+        let mut m = SwapMsg::new(MsgKind::Prepare);
+        m.swap_id = 7;
+        m.from_id = 1;
+        m.to_id = 2;
+        m.max_misses = 3;
+        m.kind = 99;
+        sb.on_message(&m);
+        assert_eq!(sb.ignored_messages(), 1);
+        assert_eq!(sb.plan().swap_id, 0, "an unknown kind prepares nothing");
+        m.kind = MsgKind::Prepare.code();
+        sb.on_message(&m);
+        let mut r = SwapMsg::new(MsgKind::Ready);
+        r.swap_id = 7;
+        sb.on_message(&r);
+        let mut f = SwapMsg::new(MsgKind::Failed);
+        f.swap_id = 7;
+        period(&mut sb, 0, &[(1, 1.0)]);
+        sb.on_message(&f);
+        let e = sb.take_events()[0].unwrap();
+        assert!(matches!(
+            e,
+            Event::Done {
+                outcome: Outcome::Abandoned,
+                reason: Reason::CandidateFailed,
+                ..
+            }
+        ));
+        // The event goes out with its codes encoded.
+        let out = event_msg(&e, sb.plan(), sb.figures());
+        assert_eq!(
+            (out.kind(), out.outcome(), out.reason()),
+            (
+                Ok(MsgKind::Done),
+                Ok(Outcome::Abandoned),
+                Ok(Reason::CandidateFailed)
+            )
+        );
+        assert_eq!(sb.ignored_messages(), 1);
+    }
+
+    #[test]
     fn no_begin_in_a_skipped_period() {
         let mut sb = Switchboard::new(false, &[]);
         sb.prepare(plan(true));
@@ -1192,7 +1252,7 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                reason: reason::STATE_LOST,
+                reason: Reason::StateLost,
                 ..
             }
         ));

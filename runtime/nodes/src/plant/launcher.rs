@@ -1,11 +1,13 @@
 //! The plant's link to the launcher: the control channel that starts the run, paces a
 //! lossless trace to the recorder, and ends the process once the recorder has every row.
 
+use crate::ports::{listener, subscriber};
 use crate::{NodeError, PortResult};
 use hysteron_base::clock::now_ns;
 use hysteron_base::samples::{control_kind, Control, Sample};
 use hysteron_base::signals;
-use hysteron_base::transport::Svc;
+use hysteron_base::transport::{events, Endpoint, Svc};
+use hysteron_config::RunConfig;
 use iceoryx2::port::{listener::Listener, subscriber::Subscriber};
 use std::time::Duration;
 
@@ -15,17 +17,29 @@ const RECORDER_WAIT_NS: u64 = 10_000_000_000;
 
 /// The control channel from the launcher.
 pub(crate) struct LauncherLink {
-    pub(crate) sub: Subscriber<Svc, Control, ()>,
-    pub(crate) ev: Listener<Svc>,
+    sub: Subscriber<Svc, Control, ()>,
+    ev: Listener<Svc>,
     /// The launcher's process id (a different parent later means it died).
-    pub(crate) pid: u32,
+    pid: u32,
     /// Lockstep flow control: rows the recorder may be behind (None: lossy trace).
-    pub(crate) ahead_max: Option<u64>,
+    ahead_max: Option<u64>,
     /// Rows the recorder has acknowledged.
-    pub(crate) recorded: u64,
+    recorded: u64,
 }
 
 impl LauncherLink {
+    /// Open the control channel of the group; the launcher is this process's parent.
+    pub(crate) fn open(ep: &Endpoint, cfg: &RunConfig) -> Result<Self, NodeError> {
+        let qos = cfg.group.qos();
+        Ok(LauncherLink {
+            sub: subscriber(ep, &qos, None, "control subscriber")?,
+            ev: listener(ep, events::CONTROL, "control listener")?,
+            pid: std::os::unix::process::parent_id(),
+            ahead_max: qos.lossless_trace.then_some((qos.trace_buffer / 2) as u64),
+            recorded: 0,
+        })
+    }
+
     /// Wait for START (every node connected); false: STOP or a signal came first.
     pub(crate) fn wait_for_start(&mut self) -> Result<bool, NodeError> {
         loop {

@@ -359,14 +359,15 @@ pub struct GroupConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Overrun {
-    /// Go on at the grid point the plant is in; the periods in between are skipped (counted,
-    /// flagged in the record, and integrated without a command so plant time stays wall
-    /// time). Each skipped period is a period without control: on this shared VM, where the
-    /// plant stalls in a few % of periods under load, that costs tracking and the live swap's
-    /// miss budget, so it is not the default yet.
-    Skip,
-    /// Run every missed period, back to back, until the loop is on its grid again.
+    /// Go on at the grid point the plant is in (the default); the periods in between are
+    /// skipped (counted, flagged in the record, and integrated without a command so plant
+    /// time stays wall time). Each skipped period is a period without control; a live swap's
+    /// switchboard takes it as the plant's own (neither a miss nor a good period of the
+    /// candidate).
     #[default]
+    Skip,
+    /// Run every missed period, back to back, until the loop is on its grid again (each one
+    /// late, so the record's lateness after a stall is the stall's length).
     CatchUp,
 }
 
@@ -620,13 +621,13 @@ mod tests {
         assert_eq!(c.backoff_ms_after(0), 10.0);
         assert_eq!(c.backoff_ms_after(2), 40.0);
         assert_eq!(c.backoff_ms_after(200), MAX_BACKOFF_MS);
-        assert_eq!(g.overrun, Overrun::CatchUp);
+        assert_eq!(g.overrun, Overrun::Skip);
         assert_eq!(g.watchdog_periods, 100);
         let o: GroupConfig = toml::from_str(
-            "name = \"t\"\nrate_hz = 1000\nduration_s = 1\nmode = \"realtime\"\noverrun = \"skip\"",
+            "name = \"t\"\nrate_hz = 1000\nduration_s = 1\nmode = \"realtime\"\noverrun = \"catch_up\"",
         )
         .unwrap();
-        assert_eq!(o.overrun, Overrun::Skip);
+        assert_eq!(o.overrun, Overrun::CatchUp);
     }
 
     #[test]

@@ -48,7 +48,7 @@ use controllers::{Applied, Command, ControlLaw, Observation};
 use hysteron_base::samples::{sensor_flags, Sample, SensorSample};
 use hysteron_base::swap::channel::{self, ChunkPub, ChunkSub, MsgPub, MsgSub, Services};
 use hysteron_base::swap::messages::{
-    flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
+    flags as mflags, MsgKind, Outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
 };
 use hysteron_base::transport::Endpoint;
 use hysteron_config::swap::{Fault, FaultKind};
@@ -176,7 +176,7 @@ impl ControllerSwap {
             prev_law_v: f64::NAN,
             lambda: (-law.handover_bandwidth() * period_s).exp(),
             blend: None,
-            outbox: [SwapMsg::new(kind::READY); OUTBOX],
+            outbox: [SwapMsg::new(MsgKind::Ready); OUTBOX],
             outbox_len: 0,
         }
     }
@@ -195,7 +195,7 @@ impl ControllerSwap {
     /// before the loop).
     pub fn announce(&mut self) {
         if let Some(c) = &self.candidate {
-            let mut m = SwapMsg::new(kind::READY);
+            let mut m = SwapMsg::new(MsgKind::Ready);
             m.swap_id = c.swap_id;
             m.to_id = self.id;
             m.state_len = self.state_len as u64;
@@ -212,7 +212,7 @@ impl ControllerSwap {
         }
     }
 
-    fn tell(&mut self, kind: u32, swap_id: u32, seq: u64, text: &str) {
+    fn tell(&mut self, kind: MsgKind, swap_id: u32, seq: u64, text: &str) {
         let mut m = SwapMsg::new(kind);
         m.swap_id = swap_id;
         m.to_id = self.id;
@@ -249,8 +249,8 @@ impl ControllerSwap {
         if !m.layout_ok() {
             return;
         }
-        match m.kind {
-            kind::BEGIN => {
+        match m.kind() {
+            Ok(MsgKind::Begin) => {
                 if m.from_id == self.id && m.flags & mflags::EXPORT != 0 {
                     self.export_request = Some((m.swap_id, m.seq));
                 }
@@ -262,10 +262,10 @@ impl ControllerSwap {
                     }
                 }
             }
-            kind::DONE => {
+            Ok(MsgKind::Done) => {
                 if let Some(c) = &mut self.candidate {
                     if m.swap_id == c.swap_id {
-                        if m.code == outcome::CONFIRMED {
+                        if m.outcome() == Ok(Outcome::Confirmed) {
                             self.candidate = None;
                             self.take_priority = true;
                         } else {
@@ -434,7 +434,7 @@ impl ControllerSwap {
         if !whole || s.seq != begin + 1 {
             // The state did not come whole before the next sample, or this process missed
             // that sample: the states would not line up. Ask for a new BEGIN.
-            self.tell(kind::NEED_STATE, swap_id, s.seq, "");
+            self.tell(MsgKind::NeedState, swap_id, s.seq, "");
             if let Some(c) = &mut self.candidate {
                 c.begin = None;
             }
@@ -530,7 +530,7 @@ impl ControllerSwap {
     }
 
     fn fail(&mut self, swap_id: u32, seq: u64, why: &str) {
-        self.tell(kind::FAILED, swap_id, seq, why);
+        self.tell(MsgKind::Failed, swap_id, seq, why);
         if let Some(c) = &mut self.candidate {
             c.failed = true;
         }
@@ -612,7 +612,7 @@ impl ControllerSwap {
                  swap with handover = \"shadow\"",
                 MAX_STATE_VALUES - MAX_HANDOVER_VALUES
             );
-            self.tell(kind::FAILED, swap_id, seq, &why);
+            self.tell(MsgKind::Failed, swap_id, seq, &why);
             return;
         }
         law.export_state(&mut self.state[..n]);
@@ -812,7 +812,7 @@ mod tests {
     const T: f64 = 1e-3;
 
     fn begin_shadow(side: &mut ControllerSwap, seq: u64) {
-        let mut m = SwapMsg::new(kind::BEGIN);
+        let mut m = SwapMsg::new(MsgKind::Begin);
         m.swap_id = 1;
         m.from_id = OLD;
         m.to_id = SELF;
@@ -874,9 +874,9 @@ mod tests {
             applied = v;
         }
         // Confirmed: the blend goes on until the gap is gone, then the law drives as it is.
-        let mut done = SwapMsg::new(kind::DONE);
+        let mut done = SwapMsg::new(MsgKind::Done);
         done.swap_id = 1;
-        done.code = outcome::CONFIRMED;
+        done.set_outcome(Outcome::Confirmed);
         side.offer_message(&done);
         assert!(!side.is_candidate() && side.take_priority());
         for seq in 40..400 {

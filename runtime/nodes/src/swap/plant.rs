@@ -23,6 +23,17 @@
 //!
 //! [`CommandArbiter`]: crate::plant::CommandArbiter
 //!
+//! Periods that are the plant's own: a period the plant skipped after a stall of its own
+//! ([`Switchboard::skip_period`] instead of `begin_period`: no sample went out, so no
+//! controller could answer it) and a period the whole loop missed (neither controller's
+//! command came: the plant woke late, or the shared core was taken) say nothing about the
+//! candidate. Such a period is a loop miss (`misses_during`) but neither a candidate miss nor a
+//! good period, and it does not break "in a row": the candidate is abandoned after
+//! `max_misses` misses in a row *of the periods it could answer*. No `BEGIN` is issued in a
+//! skipped period (it must reach the controllers with its sample); the next period that runs
+//! begins, and the switch, named by the first period the new command drove, is always a
+//! period that ran.
+//!
 //! The loop therefore never lacks a valid command because of a swap: until confirmation the
 //! old controller computes every period and its command is at hand.
 //!
@@ -41,7 +52,7 @@ use hysteron_base::clock::now_ns;
 use hysteron_base::samples::{ActuatorCommand, Sample};
 use hysteron_base::swap::channel::{self, MsgPub, MsgSub, Services};
 use hysteron_base::swap::messages::{
-    count, flags as mflags, kind, outcome, reason, value, SwapMsg,
+    count, flags as mflags, value, MsgKind, Outcome, Reason, SwapMsg,
 };
 use hysteron_base::swap::trace_bits;
 use hysteron_base::transport::Endpoint;
@@ -162,10 +173,10 @@ pub enum Event {
     },
     /// The handover ended.
     Done {
-        /// See [`outcome`].
-        outcome: u32,
-        /// See [`reason`].
-        reason: u32,
+        /// How it ended.
+        outcome: Outcome,
+        /// Why, when it was not confirmed.
+        reason: Reason,
         /// The sequence the reason refers to.
         seq: u64,
         /// The value that explains it.
@@ -240,6 +251,7 @@ pub struct Switchboard {
     events: [Option<Event>; EVENTS],
     scheduled: Vec<u64>,
     next_scheduled: usize,
+    ignored: u64,
 }
 
 impl Switchboard {
@@ -271,6 +283,7 @@ impl Switchboard {
             events: [None; EVENTS],
             scheduled: scheduled.to_vec(),
             next_scheduled: 0,
+            ignored: 0,
         }
     }
 
@@ -355,31 +368,46 @@ impl Switchboard {
     }
 
     /// `FAILED` or `ABORT`: give up the handover (rolling back if the new one drove).
-    pub fn give_up(&mut self, swap_id: u32, why: u32) {
+    pub fn give_up(&mut self, swap_id: u32, why: Reason) {
         if self.matches(swap_id) {
             self.abandon(why, self.k, f64::NAN);
         }
     }
 
-    /// Take one message addressed to the plant.
+    /// Messages ignored because their kind code is unknown (a peer of another version).
+    pub fn ignored_messages(&self) -> u64 {
+        self.ignored
+    }
+
+    /// Take one message of the swap service (the plant reads the ones addressed to it; an
+    /// unknown kind is ignored and counted).
     pub fn on_message(&mut self, m: &SwapMsg) {
         if !m.layout_ok() {
             return;
         }
-        match m.kind {
-            kind::PREPARE => self.prepare(Plan::from_msg(m)),
-            kind::READY => self.ready(m.swap_id),
-            kind::NEED_STATE => self.need_state(m.swap_id),
-            kind::FAILED => self.give_up(m.swap_id, reason::CANDIDATE_FAILED),
-            kind::ABORT => {
+        let Ok(kind) = m.kind() else {
+            self.ignored += 1;
+            return;
+        };
+        match kind {
+            MsgKind::Prepare => self.prepare(Plan::from_msg(m)),
+            MsgKind::Ready => self.ready(m.swap_id),
+            MsgKind::NeedState => self.need_state(m.swap_id),
+            MsgKind::Failed => self.give_up(m.swap_id, Reason::CandidateFailed),
+            MsgKind::Abort => {
                 if self.matches(m.swap_id) {
-                    self.give_up(m.swap_id, reason::ABORTED);
+                    self.give_up(m.swap_id, Reason::Aborted);
                 } else if m.index as usize > self.next_scheduled {
                     // A scheduled swap the launcher could not even prepare.
                     self.next_scheduled = m.index as usize;
                 }
             }
-            _ => {}
+            MsgKind::Request
+            | MsgKind::Accepted
+            | MsgKind::Result
+            | MsgKind::Begin
+            | MsgKind::Switched
+            | MsgKind::Done => {}
         }
     }
 
@@ -407,13 +435,24 @@ impl Switchboard {
         self.next_scheduled += 1;
     }
 
-    /// Start of period `k` (before the sample is published): clear the slots, begin when
-    /// the candidate is ready.
-    pub fn begin_period(&mut self, k: u64, deadline_ns: u64) {
+    fn open_period(&mut self, k: u64, deadline_ns: u64) {
         self.k = k;
         self.deadline_ns = deadline_ns;
         self.from_slot = Slot::empty();
         self.to_slot = Slot::empty();
+    }
+
+    /// Period `k` was skipped by the plant (it stalled past it; no sample goes out): the
+    /// plant's own period, see the module docs. Call [`Switchboard::resolve`] as usual; no
+    /// handover begins in it.
+    pub fn skip_period(&mut self, k: u64, deadline_ns: u64) {
+        self.open_period(k, deadline_ns);
+    }
+
+    /// Start of period `k` (before the sample is published): clear the slots, begin when
+    /// the candidate is ready.
+    pub fn begin_period(&mut self, k: u64, deadline_ns: u64) {
+        self.open_period(k, deadline_ns);
         let begin = match self.phase {
             Phase::Prepared { ready: true } => k >= self.plan.at_seq,
             Phase::Warm { again: true, .. } => true,
@@ -421,7 +460,7 @@ impl Switchboard {
         };
         if begin {
             if self.figures.begins >= MAX_BEGINS {
-                self.abandon(reason::STATE_LOST, k, self.figures.begins as f64);
+                self.abandon(Reason::StateLost, k, self.figures.begins as f64);
                 return;
             }
             if self.figures.begins == 0 {
@@ -568,23 +607,23 @@ impl Switchboard {
                     let (d, rel) = rel_diff(self.to_slot.cmd.v, self.from_slot.cmd.v);
                     self.figures.warm_max_diff = self.figures.warm_max_diff.max(d);
                     if self.plan.expect_identical && rel > BUMPLESS_REL_TOL {
-                        self.abandon(reason::NOT_REPRODUCED, k, rel);
+                        self.abandon(Reason::NotReproduced, k, rel);
                         return;
                     }
                 }
             }
             SlotState::Invalid => {
-                self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                self.abandon(Reason::InvalidCommand, k, self.to_slot.cmd.v);
                 return;
             }
-            // When the old controller missed too, the loop as a whole did (the
-            // plant woke late): the timer's miss, not the candidate's.
+            // Neither command came (a skipped period, or the loop as a whole missed): the
+            // plant's own period, neither good nor a miss of the candidate's.
             SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
                 in_row += 1;
                 if in_row >= self.plan.max_misses {
-                    self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                    self.abandon(Reason::MissedDeadlines, k, in_row as f64);
                     return;
                 }
             }
@@ -639,9 +678,10 @@ impl Switchboard {
                     in_row,
                     drove,
                 };
-                self.abandon(reason::INVALID_COMMAND, k, self.to_slot.cmd.v);
+                self.abandon(Reason::InvalidCommand, k, self.to_slot.cmd.v);
                 return bits;
             }
+            // The plant's own period, as in the warm-up.
             SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
@@ -656,7 +696,7 @@ impl Switchboard {
                         in_row,
                         drove,
                     };
-                    self.abandon(reason::MISSED_DEADLINES, k, in_row as f64);
+                    self.abandon(Reason::MissedDeadlines, k, in_row as f64);
                     return bits;
                 }
             }
@@ -710,14 +750,14 @@ impl Switchboard {
         self.active = Some(self.plan.to);
         self.phase = Phase::Idle;
         self.push(Event::Done {
-            outcome: outcome::CONFIRMED,
-            reason: reason::NONE,
+            outcome: Outcome::Confirmed,
+            reason: Reason::None,
             seq: k,
             value: f64::NAN,
         });
     }
 
-    fn abandon(&mut self, why: u32, seq: u64, value: f64) {
+    fn abandon(&mut self, why: Reason, seq: u64, value: f64) {
         let drove = matches!(self.phase, Phase::Confirm { drove: true, .. });
         if self.phase == Phase::Idle {
             return;
@@ -732,9 +772,9 @@ impl Switchboard {
         self.phase = Phase::Idle;
         self.push(Event::Done {
             outcome: if drove {
-                outcome::ROLLED_BACK
+                Outcome::RolledBack
             } else {
-                outcome::ABANDONED
+                Outcome::Abandoned
             },
             reason: why,
             seq,
@@ -806,9 +846,9 @@ impl Handover {
 /// The message that tells the launcher and the controllers about `e`.
 fn event_msg(e: &Event, p: &Plan, f: &Figures) -> SwapMsg {
     let mut m = SwapMsg::new(match e {
-        Event::Begin { .. } => kind::BEGIN,
-        Event::Switched { .. } => kind::SWITCHED,
-        Event::Done { .. } => kind::DONE,
+        Event::Begin { .. } => MsgKind::Begin,
+        Event::Switched { .. } => MsgKind::Switched,
+        Event::Done { .. } => MsgKind::Done,
     });
     m.swap_id = p.swap_id;
     m.from_id = p.from;
@@ -839,8 +879,8 @@ fn event_msg(e: &Event, p: &Plan, f: &Figures) -> SwapMsg {
             value: v,
         } => {
             m.seq = f.switch_seq.unwrap_or(u64::MAX);
-            m.code = outcome;
-            m.reason = reason;
+            m.set_outcome(outcome);
+            m.set_reason(reason);
             m.counts[count::SEQ] = seq;
             m.values[value::VALUE] = v;
         }
@@ -937,7 +977,7 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::CONFIRMED,
+                outcome: Outcome::Confirmed,
                 ..
             }
         ));
@@ -959,8 +999,8 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::ABANDONED,
-                reason: reason::NOT_REPRODUCED,
+                outcome: Outcome::Abandoned,
+                reason: Reason::NotReproduced,
                 seq: 1,
                 ..
             }
@@ -996,8 +1036,8 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::ROLLED_BACK,
-                reason: reason::INVALID_COMMAND,
+                outcome: Outcome::RolledBack,
+                reason: Reason::InvalidCommand,
                 seq: 3,
                 ..
             }
@@ -1017,8 +1057,8 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                outcome: outcome::ABANDONED,
-                reason: reason::MISSED_DEADLINES,
+                outcome: Outcome::Abandoned,
+                reason: Reason::MissedDeadlines,
                 ..
             }
         ));
@@ -1064,6 +1104,145 @@ mod tests {
         assert_eq!(sb.figures().misses_during, 0);
     }
 
+    /// A skipped period: no command is offered (the plant published no sample).
+    fn skipped(sb: &mut Switchboard, k: u64) -> (u32, Vec<Event>) {
+        sb.skip_period(k, 1_000 * k);
+        let (mut chosen, mut taken) = (None, 0);
+        let bits = sb.resolve(&mut chosen, &mut taken);
+        assert!(chosen.is_none());
+        (bits, sb.take_events().into_iter().flatten().collect())
+    }
+
+    #[test]
+    fn skipped_periods_neither_count_as_candidate_misses_nor_break_the_row() {
+        // Warm-up: a miss, three skipped periods, a miss: two misses in a row of the periods
+        // the candidate could answer, so it is abandoned (max_misses 2).
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(false));
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.0)]);
+        assert!(period(&mut sb, 1, &[(1, 1.0)]).3.is_empty());
+        for k in 2..5 {
+            let (bits, ev) = skipped(&mut sb, k);
+            assert_ne!(bits & trace_bits::HANDOVER, 0);
+            assert!(ev.is_empty(), "{ev:?}");
+        }
+        assert_eq!(sb.figures().candidate_misses, 1);
+        let (.., ev) = period(&mut sb, 5, &[(1, 1.0)]);
+        assert!(matches!(
+            ev[0],
+            Event::Done {
+                outcome: Outcome::Abandoned,
+                reason: Reason::MissedDeadlines,
+                seq: 5,
+                ..
+            }
+        ));
+        assert_eq!(sb.figures().candidate_misses, 2);
+        assert_eq!(
+            sb.figures().misses_during,
+            3,
+            "skipped periods are loop misses"
+        );
+
+        // Nor are they good periods: warm 3 needs three answered ones; confirm 4 likewise.
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(false));
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.0)]);
+        skipped(&mut sb, 1);
+        skipped(&mut sb, 2);
+        period(&mut sb, 3, &[(1, 1.0), (2, 1.0)]);
+        assert_eq!(
+            period(&mut sb, 4, &[(1, 1.0), (2, 1.0)]).0,
+            Some(1),
+            "still warming up"
+        );
+        skipped(&mut sb, 5);
+        let (bits, ev) = skipped(&mut sb, 6);
+        assert_eq!(
+            bits & trace_bits::SWITCH,
+            0,
+            "the switch is a period that ran"
+        );
+        assert!(ev.is_empty());
+        let (id, _, bits, ev) = period(&mut sb, 7, &[(1, 1.0), (2, 2.0)]);
+        assert_eq!(id, Some(2));
+        assert_ne!(bits & trace_bits::SWITCH, 0);
+        assert_eq!(ev, vec![Event::Switched { seq: 7 }]);
+        for k in [8, 10, 12] {
+            assert!(sb.in_handover());
+            let (bits, _) = skipped(&mut sb, k);
+            assert_eq!(bits & trace_bits::FALLBACK, 0);
+            period(&mut sb, k + 1, &[(1, 1.0), (2, 2.0)]);
+        }
+        assert!(!sb.in_handover(), "confirmed after 4 driven periods");
+        assert_eq!(sb.active(), Some(2));
+        let f = sb.figures();
+        assert_eq!((f.candidate_misses, f.fallbacks), (0, 0));
+        assert_eq!((f.misses_during, f.end_seq), (7, 13));
+    }
+
+    #[test]
+    fn messages_are_decoded_once_and_unknown_kinds_are_counted() {
+        let mut sb = Switchboard::new(false, &[]);
+        let mut m = SwapMsg::new(MsgKind::Prepare);
+        m.swap_id = 7;
+        m.from_id = 1;
+        m.to_id = 2;
+        m.max_misses = 3;
+        m.kind = 99;
+        sb.on_message(&m);
+        assert_eq!(sb.ignored_messages(), 1);
+        assert_eq!(sb.plan().swap_id, 0, "an unknown kind prepares nothing");
+        m.kind = MsgKind::Prepare.code();
+        sb.on_message(&m);
+        let mut r = SwapMsg::new(MsgKind::Ready);
+        r.swap_id = 7;
+        sb.on_message(&r);
+        let mut f = SwapMsg::new(MsgKind::Failed);
+        f.swap_id = 7;
+        period(&mut sb, 0, &[(1, 1.0)]);
+        sb.on_message(&f);
+        let e = sb.take_events()[0].unwrap();
+        assert!(matches!(
+            e,
+            Event::Done {
+                outcome: Outcome::Abandoned,
+                reason: Reason::CandidateFailed,
+                ..
+            }
+        ));
+        // The event goes out with its codes encoded.
+        let out = event_msg(&e, sb.plan(), sb.figures());
+        assert_eq!(
+            (out.kind(), out.outcome(), out.reason()),
+            (
+                Ok(MsgKind::Done),
+                Ok(Outcome::Abandoned),
+                Ok(Reason::CandidateFailed)
+            )
+        );
+        assert_eq!(sb.ignored_messages(), 1);
+    }
+
+    #[test]
+    fn no_begin_in_a_skipped_period() {
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(true));
+        sb.ready(7);
+        assert!(skipped(&mut sb, 0).1.is_empty());
+        assert!(!sb.in_handover());
+        let (.., ev) = period(&mut sb, 1, &[(1, 1.0)]);
+        assert_eq!(ev, vec![Event::Begin { seq: 1 }]);
+        // A begin-again asked for (lost state) waits for a period that runs as well.
+        sb.need_state(7);
+        assert!(skipped(&mut sb, 2).1.is_empty());
+        let (.., ev) = period(&mut sb, 3, &[(1, 1.0)]);
+        assert_eq!(ev, vec![Event::Begin { seq: 3 }]);
+        assert_eq!(sb.figures().begins, 2);
+    }
+
     #[test]
     fn lost_state_begins_again_then_gives_up() {
         let mut sb = Switchboard::new(false, &[]);
@@ -1079,7 +1258,7 @@ mod tests {
         assert!(matches!(
             ev[0],
             Event::Done {
-                reason: reason::STATE_LOST,
+                reason: Reason::StateLost,
                 ..
             }
         ));

@@ -36,20 +36,61 @@ pub enum HandoverMode {
     Shadow,
 }
 
-/// A test aid: make the new controller fail on purpose, to exercise the rollback paths.
+/// A test aid: make the new controller fail on purpose, to exercise the rollback paths and
+/// the plant's command checks. From the `after_commands`-th command on, each command is:
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultKind {
-    /// Exit with an error before announcing itself.
+    /// (none: the process aborts before announcing itself).
     CrashAtStart,
-    /// Send a NaN field from the `after_commands`-th command on.
+    /// sent with a NaN field.
     Nan,
-    /// Stop answering from the `after_commands`-th command on (it misses its deadlines).
+    /// not sent (the process stays alive and misses its deadlines).
     Stall,
+    /// sent with a +∞ field.
+    Inf,
+    /// held back until `fraction` of a period after the sample was received, then sent.
+    Late,
+    /// sent with the previous sample's sequence instead of its own.
+    StaleSeq,
+    /// sent twice.
+    Duplicate,
 }
 
-/// `fault = { kind = "nan", after_commands = 15 }`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+impl FaultKind {
+    /// Every kind, with its config / `--fault` name.
+    pub const NAMES: [(FaultKind, &'static str); 7] = [
+        (FaultKind::CrashAtStart, "crash_at_start"),
+        (FaultKind::Nan, "nan"),
+        (FaultKind::Stall, "stall"),
+        (FaultKind::Inf, "inf"),
+        (FaultKind::Late, "late"),
+        (FaultKind::StaleSeq, "stale_seq"),
+        (FaultKind::Duplicate, "duplicate"),
+    ];
+
+    /// The config / `--fault` name.
+    pub fn name(self) -> &'static str {
+        FaultKind::NAMES
+            .iter()
+            .find(|(k, _)| *k == self)
+            .map_or("?", |(_, n)| n)
+    }
+
+    fn parse(s: &str) -> Option<FaultKind> {
+        FaultKind::NAMES
+            .iter()
+            .find(|(_, n)| *n == s)
+            .map(|(k, _)| *k)
+    }
+}
+
+/// A late command's hold when the fault gives none, in periods after the sample was received:
+/// past the default command window (0.5), so every late command is a miss.
+pub const DEFAULT_LATE_FRACTION: f64 = 0.6;
+
+/// `fault = { kind = "nan", after_commands = 15 }`, `fault = { kind = "late", fraction = 0.6 }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
     /// What goes wrong.
@@ -57,32 +98,81 @@ pub struct Fault {
     /// Commands answered normally before it does.
     #[serde(default)]
     pub after_commands: u64,
+    /// `late` only: the hold, in periods after the sample was received (default
+    /// [`DEFAULT_LATE_FRACTION`]); in (0, 1) so the command still leaves before the next sample.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fraction: Option<f64>,
 }
 
 impl Fault {
-    /// `kind:after` for the candidate's environment.
+    /// `kind` from the `after`-th command on, with the default fraction.
+    pub fn new(kind: FaultKind, after_commands: u64) -> Fault {
+        Fault {
+            kind,
+            after_commands,
+            fraction: None,
+        }
+    }
+
+    /// The hold of a `late` fault, periods.
+    pub fn late_fraction(&self) -> f64 {
+        self.fraction.unwrap_or(DEFAULT_LATE_FRACTION)
+    }
+
+    /// `kind:after` (`late:after:fraction` when a fraction is given) for the candidate's
+    /// environment and `hysteron swap --fault`.
     pub fn encode(&self) -> String {
-        let k = match self.kind {
-            FaultKind::CrashAtStart => "crash_at_start",
-            FaultKind::Nan => "nan",
-            FaultKind::Stall => "stall",
-        };
-        format!("{k}:{}", self.after_commands)
+        match self.fraction {
+            Some(f) => format!("{}:{}:{f}", self.kind.name(), self.after_commands),
+            None => format!("{}:{}", self.kind.name(), self.after_commands),
+        }
     }
 
     /// Inverse of [`Fault::encode`].
     pub fn decode(s: &str) -> Option<Fault> {
-        let (k, n) = s.split_once(':')?;
-        let kind = match k {
-            "crash_at_start" => FaultKind::CrashAtStart,
-            "nan" => FaultKind::Nan,
-            "stall" => FaultKind::Stall,
-            _ => return None,
+        let mut parts = s.split(':');
+        let kind = FaultKind::parse(parts.next()?)?;
+        let after_commands = parts.next()?.parse().ok()?;
+        let fraction = match parts.next() {
+            Some(f) => Some(f.parse().ok()?),
+            None => None,
         };
+        if parts.next().is_some() {
+            return None;
+        }
         Some(Fault {
             kind,
-            after_commands: n.parse().ok()?,
+            after_commands,
+            fraction,
         })
+    }
+
+    /// Range checks; `key` names the fault (`swap[0].fault`).
+    pub fn check(&self, key: &str) -> Result<(), ParamError> {
+        if self.kind == FaultKind::CrashAtStart && self.after_commands != 0 {
+            return Err(ParamError::new(
+                format!("{key}.after_commands"),
+                self.after_commands,
+                "crash_at_start happens before any command; remove after_commands",
+            ));
+        }
+        if let Some(f) = self.fraction {
+            if self.kind != FaultKind::Late {
+                return Err(ParamError::new(
+                    format!("{key}.fraction"),
+                    f,
+                    "only a \"late\" fault has a fraction; remove it",
+                ));
+            }
+            if !(f.is_finite() && f > 0.0 && f < 1.0) {
+                return Err(ParamError::new(
+                    format!("{key}.fraction"),
+                    f,
+                    "give a hold in (0, 1) periods: the command must still leave before the next sample",
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -250,13 +340,7 @@ impl SwapSpec {
             ));
         }
         if let Some(f) = self.fault {
-            if f.kind == FaultKind::CrashAtStart && f.after_commands != 0 {
-                return Err(ParamError::new(
-                    format!("{key}.fault.after_commands"),
-                    f.after_commands,
-                    "crash_at_start happens before any command; remove after_commands",
-                ));
-            }
+            f.check(&format!("{key}.fault"))?;
         }
         let c = candidate_controller(running, self, key)?;
         controllers::build(&c, g.period_s(), reference).map_err(|e| {
@@ -370,21 +454,57 @@ mod tests {
     #[test]
     fn faults_round_trip() {
         for f in [
+            Fault::new(FaultKind::Nan, 15),
+            Fault::new(FaultKind::CrashAtStart, 0),
+            Fault::new(FaultKind::Stall, 3),
+            Fault::new(FaultKind::Inf, 4),
+            Fault::new(FaultKind::StaleSeq, 5),
+            Fault::new(FaultKind::Duplicate, 6),
+            Fault::new(FaultKind::Late, 7),
             Fault {
-                kind: FaultKind::Nan,
-                after_commands: 15,
-            },
-            Fault {
-                kind: FaultKind::CrashAtStart,
-                after_commands: 0,
-            },
-            Fault {
-                kind: FaultKind::Stall,
-                after_commands: 3,
+                fraction: Some(0.75),
+                ..Fault::new(FaultKind::Late, 8)
             },
         ] {
             assert_eq!(Fault::decode(&f.encode()), Some(f));
         }
+        assert_eq!(
+            Fault::decode("nan:15"),
+            Some(Fault::new(FaultKind::Nan, 15))
+        );
         assert_eq!(Fault::decode("boom:1"), None);
+        assert_eq!(Fault::decode("late:1:0.5:2"), None);
+        assert_eq!(Fault::decode("late:1:x"), None);
+    }
+
+    #[test]
+    fn a_late_fault_takes_a_fraction_in_0_1_and_only_it_does() {
+        let late: SwapSpec = toml::from_str(
+            "controller = \"l1\"\nfault = { kind = \"late\", after_commands = 3, fraction = 0.7 }",
+        )
+        .unwrap();
+        let f = late.fault.unwrap();
+        assert_eq!((f.kind, f.late_fraction()), (FaultKind::Late, 0.7));
+        assert!(f.check("swap[0].fault").is_ok());
+        assert_eq!(
+            Fault::new(FaultKind::Late, 0).late_fraction(),
+            DEFAULT_LATE_FRACTION
+        );
+        for bad in [0.0, 1.0, f64::NAN, -0.1] {
+            let f = Fault {
+                fraction: Some(bad),
+                ..Fault::new(FaultKind::Late, 0)
+            };
+            assert_eq!(f.check("f").unwrap_err().key, "f.fraction", "{bad}");
+        }
+        let f = Fault {
+            fraction: Some(0.5),
+            ..Fault::new(FaultKind::Nan, 0)
+        };
+        assert_eq!(f.check("f").unwrap_err().key, "f.fraction");
+        let e = Fault::new(FaultKind::CrashAtStart, 2)
+            .check("f")
+            .unwrap_err();
+        assert_eq!(e.key, "f.after_commands");
     }
 }

@@ -69,7 +69,8 @@ pub struct SwapArgs {
     /// Print the swap record as JSON on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Test aid: make the new controller fail (crash_at_start:0, nan:N, stall:N).
+    /// Test aid: make the new controller fail from its N-th command on (crash_at_start:0,
+    /// nan:N, inf:N, stall:N, late:N[:FRACTION], stale_seq:N, duplicate:N).
     #[arg(long, hide = true)]
     pub fault: Option<String>,
 }

@@ -9,12 +9,13 @@
 
 use super::channel::{self, ExchangePub, ExchangeSub, MsgPub, MsgSub, Services};
 use super::config::{at_seq, candidate_controller, HandoverMode, SwapSpec};
-use super::controller::{ENV_FAULT, ENV_LIVE_PRIORITY, ENV_SWAP_ID};
+use super::controller::{ENV_LIVE_PRIORITY, ENV_SWAP_ID};
 use super::messages::{count, flags as mflags, kind, outcome, reason, value, Exchange, SwapMsg};
 use super::record::SwapRecord;
 use crate::clock::now_ns;
 use crate::config::group::Mode;
 use crate::config::{self, Input, Loaded, RunConfig};
+use crate::node::controller::fault::ENV_FAULT;
 use crate::process::{describe, log_line, signal, spawn_node, NodeSpawn};
 use crate::samples::Sample;
 use crate::transport::Endpoint;

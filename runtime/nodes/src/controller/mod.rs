@@ -6,16 +6,21 @@
 //! hybrid of `wake`). Estimator coefficients are applied at the sample boundary named by
 //! their `effective_seq`, never in the middle of a period; a slow or dead estimator only
 //! means the previous coefficients stay in use.
+//!
+//! A swap candidate may carry an injected fault ([`fault`]); the shell applies it where it
+//! publishes, so the period and the swap side know nothing of it.
 
+pub mod fault;
 pub mod period;
 
+pub use fault::{CommandFault, Delivery};
 pub use period::{ControllerPeriod, Gate, NoSwap, SwapGate};
 
 use crate::ports::{listener, notifier, publisher, subscriber};
 use crate::swap::controller::ControllerSide;
 use crate::{NodeArgs, NodeError, PortResult, Shell};
 use controllers::ControlLaw;
-use hysteron_base::clock::now_ns;
+use hysteron_base::clock::{now_ns, sleep_until};
 use hysteron_base::rt::RtRequest;
 use hysteron_base::samples::{sensor_flags, ActuatorCommand, ParameterUpdate, SensorSample};
 use hysteron_base::transport::{events, Endpoint, Role, Svc};
@@ -47,6 +52,7 @@ pub struct ControllerNodeCounters {
 pub(crate) struct ControllerShell {
     period: ControllerPeriod<Box<dyn ControlLaw>>,
     swap: ControllerSide,
+    fault: Option<CommandFault>,
     sensor_sub: Subscriber<Svc, SensorSample, ()>,
     command_pub: Publisher<Svc, ActuatorCommand, ()>,
     params_sub: Subscriber<Svc, ParameterUpdate, ()>,
@@ -71,9 +77,15 @@ impl Shell for ControllerShell {
         let command_ev = notifier(ep, events::COMMAND, "command notifier")?;
         // State export/import and candidate gating; before the real-time set-up.
         let swap = ControllerSide::new(ep, cfg, &*law, args.instance)?;
+        let fault = CommandFault::from_env(swap.is_candidate(), g.period_ns());
+        if fault.is_some_and(|f| f.crashes_at_start()) {
+            eprintln!("hysteron node controller: injected fault crash_at_start (swap test aid)");
+            std::process::abort();
+        }
         Ok(ControllerShell {
             period: ControllerPeriod::new(law, args.instance),
             swap,
+            fault,
             sensor_sub,
             command_pub,
             params_sub,
@@ -101,15 +113,15 @@ impl Shell for ControllerShell {
             while let Ok(Some(p)) = self.params_sub.receive() {
                 self.period.offer_update(&p);
             }
+            if self.fault.is_some_and(|f| !f.answers()) {
+                self.period.withhold();
+            }
             if let Some(mut cmd) = self.period.step(&mut self.swap) {
-                cmd.sent_ns = now_ns();
-                self.command_pub
-                    .loan_uninit()
-                    .port("command loan")?
-                    .write_payload(cmd)
-                    .send()
-                    .port("command send")?;
-                let _ = self.command_ev.notify();
+                let delivery = match &mut self.fault {
+                    Some(f) => f.deliver(&mut cmd),
+                    None => Delivery::Now { copies: 1 },
+                };
+                self.publish(cmd, delivery)?;
                 // Realtime: the next sample is due one period after this one's deadline.
                 // Lockstep: it comes as soon as the plant has integrated, so there is nothing
                 // to sleep for.
@@ -126,6 +138,29 @@ impl Shell for ControllerShell {
 }
 
 impl ControllerShell {
+    /// Publish `cmd` (stamped when it leaves) as `delivery` says: once, unless a fault holds it
+    /// back (an absolute clock sleep, not a tick-rounded wait) or sends it twice.
+    fn publish(&mut self, mut cmd: ActuatorCommand, delivery: Delivery) -> Result<(), NodeError> {
+        let copies = match delivery {
+            Delivery::Now { copies } => copies,
+            Delivery::At { at_ns } => {
+                sleep_until(at_ns);
+                1
+            }
+        };
+        for _ in 0..copies {
+            cmd.sent_ns = now_ns();
+            self.command_pub
+                .loan_uninit()
+                .port("command loan")?
+                .write_payload(cmd)
+                .send()
+                .port("command send")?;
+            let _ = self.command_ev.notify();
+        }
+        Ok(())
+    }
+
     /// Wait for the next sensor sample (due at `expected`, when known); the newest of those
     /// received at once and how many there were. `None`: a stop was requested.
     fn receive(&mut self, expected: Option<u64>) -> Result<Option<(SensorSample, u64)>, NodeError> {

@@ -168,6 +168,12 @@ where
             .receive(p, self.sample.seq, &mut self.parameter_version, &mut apply);
     }
 
+    /// Do not answer this sample (an injected stall): [`Self::step`] still applies the
+    /// updates due, but neither steps the law nor returns a command.
+    pub fn withhold(&mut self) {
+        self.gate = Gate::Skip;
+    }
+
     /// Apply the updates due at this sample boundary, then, unless the gate said skip, step
     /// the law. Returns the command (its `sent_ns` for the caller to stamp).
     pub fn step(&mut self, swap: &mut impl SwapGate) -> Option<ActuatorCommand> {

@@ -38,13 +38,10 @@ use hysteron_base::swap::messages::{
     flags as mflags, kind, outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
 };
 use hysteron_base::transport::Endpoint;
-use hysteron_config::swap::{Fault, FaultKind};
 use hysteron_config::RunConfig;
 
 /// Environment of a candidate: its swap id.
 pub const ENV_SWAP_ID: &str = "HYSTERON_SWAP_ID";
-/// Environment of a candidate: the fault to inject ([`Fault::encode`]).
-pub const ENV_FAULT: &str = "HYSTERON_SWAP_FAULT";
 /// Environment of a candidate: the SCHED_FIFO priority to take once confirmed (0: none).
 pub const ENV_LIVE_PRIORITY: &str = "HYSTERON_SWAP_PRIORITY";
 
@@ -73,9 +70,7 @@ pub struct ControllerSide {
     state_len: usize,
     export: Option<(u32, u64)>,
     candidate: Option<Candidate>,
-    fault: Option<Fault>,
     live_priority: i32,
-    answered: u64,
     /// Shadow tracking: the law's state before its step on `prev_obs`.
     snapshot: Vec<f64>,
     snapshot_seq: Option<u64>,
@@ -106,17 +101,6 @@ impl ControllerSide {
             parameter_version: 0,
             pending_values: 0,
         });
-        let fault = candidate
-            .and_then(|_| std::env::var(ENV_FAULT).ok())
-            .and_then(|s| Fault::decode(&s));
-        if let Some(Fault {
-            kind: FaultKind::CrashAtStart,
-            ..
-        }) = fault
-        {
-            eprintln!("hysteron node controller: injected fault crash_at_start (swap test aid)");
-            std::process::abort();
-        }
         if candidate.is_some() && cfg.group.scheduling.mlockall {
             // A refusal is reported again by the real-time set-up.
             hysteron_base::rt::try_mlockall();
@@ -139,9 +123,7 @@ impl ControllerSide {
             state_len,
             export: None,
             candidate,
-            fault,
             live_priority: env_u32(ENV_LIVE_PRIORITY).unwrap_or(0) as i32,
-            answered: 0,
             snapshot: vec![0.0; if candidate.is_some() { state_len } else { 0 }],
             snapshot_seq: None,
             prev_obs: Observation {
@@ -269,15 +251,6 @@ impl ControllerSide {
         pending: &mut PendingUpdates,
     ) -> Gate {
         self.take_messages();
-        if let Some(Fault {
-            kind: FaultKind::Stall,
-            after_commands,
-        }) = self.fault
-        {
-            if self.answered >= after_commands {
-                return Gate::Skip;
-            }
-        }
         let Some(c) = self.candidate else {
             return Gate::Answer {
                 parameter_version: None,
@@ -438,13 +411,12 @@ impl ControllerSide {
     }
 
     /// After the law stepped on `s` and before its command is published: export the state
-    /// with the estimator updates still `pending` when asked to (the running controller),
-    /// inject a fault (a test candidate).
+    /// with the estimator updates still `pending` when asked to (the running controller).
     pub fn after_step<L: ControlLaw + ?Sized>(
         &mut self,
         law: &L,
         s: &SensorSample,
-        cmd: &mut Command,
+        _cmd: &mut Command,
         parameter_version: u64,
         pending: &PendingUpdates,
     ) {
@@ -456,16 +428,6 @@ impl ControllerSide {
                 self.export = None;
             }
         }
-        if let Some(Fault {
-            kind: FaultKind::Nan,
-            after_commands,
-        }) = self.fault
-        {
-            if self.answered >= after_commands {
-                cmd.v = f64::NAN;
-            }
-        }
-        self.answered += 1;
     }
 
     fn export_state<L: ControlLaw + ?Sized>(

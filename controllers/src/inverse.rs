@@ -12,7 +12,9 @@
 //! when it applied that clamp.
 //!
 //! New Galerkin coefficients from the estimator ([`InverseFilter::apply_parameters`]) are
-//! taken between two calls of `invert`, i.e. at a sample boundary.
+//! taken between two calls of `invert`, i.e. at a sample boundary, and only when they describe
+//! a density at all: finite and ≥ 0 each (§2.2), and of a total weight above 0 and within
+//! [`MAX_COEFFICIENT_SCALE`] times the configured model's.
 //!
 //! ```no_run
 //! # fn demo(cfg: &controllers::InverseConfig) {
@@ -28,6 +30,15 @@ use plant::hem::InverseMethod;
 use plant::ParamError;
 
 use crate::config::InverseConfig;
+
+/// Largest total weight Σc of coefficients [`InverseFilter::apply_parameters`] takes, as a
+/// multiple of the configured model's Σc₀. The estimator's own scale is Σ|Θ̂(0)| (its step
+/// cap is a fraction of it), and the bounds of our scenarios allow 15 times it (three
+/// coefficients ≤ 5 from Σ = 1). A vector far beyond is no density this filter was designed
+/// around: positive and finite, it passes the §2.2 check, yet inverting it drove the loop away
+/// (measured with `hysteron chaos`' bad-coefficients-estimator: weights of 1e12 took
+/// |y − ym| from 5·10⁻³ to 2·10³ within a second, and the loop did not come back).
+pub const MAX_COEFFICIENT_SCALE: f64 = 100.0;
 use crate::{ControllerKind, ParamUpdateError, StateError};
 
 /// What one inversion gave.
@@ -202,6 +213,11 @@ impl InverseFilter {
                 index,
                 value: *value,
             });
+        }
+        let sum: f64 = coefficients.iter().sum();
+        let max = MAX_COEFFICIENT_SCALE * self.initial_coefficients.iter().sum::<f64>();
+        if !(sum > 0.0 && sum <= max) {
+            return Err(ParamUpdateError::Scale { sum, max });
         }
         self.actuator
             .hem_mut()

@@ -185,6 +185,11 @@ pub enum ParamUpdateError {
     Invalid { index: usize, value: f64 },
     #[error("the model rejected the coefficients: {0}")]
     Model(String),
+    #[error(
+        "the coefficients weigh {sum} in all: give more than 0 and at most {max} \
+         (inverse::MAX_COEFFICIENT_SCALE times the configured model's)"
+    )]
+    Scale { sum: f64, max: f64 },
 }
 
 /// One interface for every control law.

@@ -2,7 +2,7 @@
 
 mod common;
 
-use controllers::inverse::InverseFilter;
+use controllers::inverse::{InverseFilter, MAX_COEFFICIENT_SCALE};
 use controllers::{build, ControllerKind, ParamUpdateError};
 use plant::{HysteresisActuator, KernelKind};
 
@@ -83,6 +83,29 @@ fn parameter_updates() {
         b.apply_parameters(ControllerKind::L1, &coeffs),
         Err(ParamUpdateError::Invalid { index: 0, .. })
     ));
+    // positive and finite, but no density this filter was designed around: refused, and the
+    // coefficients in use stay
+    let mut initial = vec![0.0; n];
+    a.export_coefficients(&mut initial);
+    let sum0: f64 = initial.iter().sum();
+    let absurd: Vec<f64> = initial.iter().map(|x| x * 1e12).collect();
+    let mut before = vec![0.0; n];
+    b.export_coefficients(&mut before);
+    for bad in [absurd, vec![0.0; n]] {
+        assert!(matches!(
+            b.apply_parameters(ControllerKind::L1, &bad),
+            Err(ParamUpdateError::Scale { .. })
+        ));
+        let mut now = vec![0.0; n];
+        b.export_coefficients(&mut now);
+        assert_eq!(now, before);
+    }
+    // up to MAX_COEFFICIENT_SCALE times the configured weight is taken
+    let mut edge = vec![0.0; n];
+    edge[0] = MAX_COEFFICIENT_SCALE * sum0;
+    b.apply_parameters(ControllerKind::L1, &edge).unwrap();
+    edge[0] *= 1.0 + 1e-9;
+    assert!(b.apply_parameters(ControllerKind::L1, &edge).is_err());
     // a lognormal model has none to update
     let mut plain = InverseFilter::new(&cfg(), "controller.inverse", dt).unwrap();
     assert_eq!(

@@ -31,7 +31,7 @@
 //! assert_eq!((applied, version), (0.5, 1));
 //! ```
 
-use hysteron_base::samples::{ParameterUpdate, MAX_COEFFICIENTS};
+use hysteron_base::samples::{parameter_flags, ParameterUpdate, MAX_COEFFICIENTS};
 
 /// Updates kept for a future `effective_seq`.
 pub const PENDING: usize = 8;
@@ -107,10 +107,12 @@ impl PendingUpdates {
     }
 
     /// Queue `p`, received while handling sample `seq` with `version` in use (it follows when
-    /// due updates are applied to make room). Acknowledgements,
-    /// malformed, stale and already queued updates are left out. A full queue first applies
-    /// what is due at `seq` (see [`Self::apply_due`]); full of updates not due yet, `p` is
-    /// dropped and counted.
+    /// due updates are applied to make room). Acknowledgements (`ACK_ONLY`: lockstep pacing,
+    /// the realtime heartbeat) carry no coefficients and are left out, as are stale and
+    /// already queued updates; a new version whose coefficients are malformed (none, too
+    /// many, not finite, a foreign layout) is left out and counted as rejected. A full queue
+    /// first applies what is due at `seq` (see [`Self::apply_due`]); full of updates not due
+    /// yet, `p` is dropped and counted.
     pub fn receive(
         &mut self,
         p: &ParameterUpdate,
@@ -118,7 +120,11 @@ impl PendingUpdates {
         version: &mut u64,
         apply: &mut dyn FnMut(&[f64]) -> bool,
     ) {
-        if p.coefficients().is_none() || p.len == 0 || p.version <= *version || self.contains(p) {
+        if p.flags & parameter_flags::ACK_ONLY != 0 || p.version <= *version || self.contains(p) {
+            return;
+        }
+        if p.len == 0 || p.coefficients().is_none() {
+            self.rejected += 1;
             return;
         }
         if self.n == PENDING {
@@ -405,5 +411,33 @@ mod tests {
             q.receive(&update(k), 1, &mut version, &mut never);
         }
         assert_eq!((q.len(), q.dropped), (PENDING, 8));
+        assert_eq!(q.rejected, 0);
+    }
+
+    #[test]
+    fn a_heartbeat_is_ignored_and_malformed_coefficients_are_counted_as_rejected() {
+        let mut q = PendingUpdates::new();
+        let mut version = 4;
+        let mut never = |_: &[f64]| -> bool { panic!("nothing is due") };
+        // an acknowledgement with a version and coefficients still carries none to apply
+        let mut ack = update(9);
+        ack.flags = parameter_flags::ACK_ONLY;
+        q.receive(&ack, 1, &mut version, &mut never);
+        assert!(q.is_empty());
+        for k in 5..9 {
+            let mut p = update(k);
+            match k {
+                5 => p.coefficients[1] = f64::NAN,
+                6 => p.coefficients[0] = f64::INFINITY,
+                7 => p.len = 0,
+                _ => p.len = MAX_COEFFICIENTS as u32 + 1,
+            }
+            q.receive(&p, 1, &mut version, &mut never);
+        }
+        assert_eq!((q.len(), q.rejected, q.dropped, version), (0, 4, 0, 4));
+        let mut stale = update(3);
+        stale.coefficients[0] = f64::NAN;
+        q.receive(&stale, 1, &mut version, &mut never);
+        assert_eq!(q.rejected, 4, "a stale version is not judged");
     }
 }

@@ -4,7 +4,9 @@
 //!
 //! Supervision: a controller or estimator that ends, or that the watchdog finds alive but
 //! silent (realtime: `group.watchdog_periods` without a valid command, or without a parameter
-//! update beyond its publishing interval, in the record and in wall time alike) is killed if
+//! update — a new version or the estimator's `ACK_ONLY` heartbeat, which it sends at least
+//! every publishing interval, also while it warms up — beyond that interval, in the record
+//! and in wall time alike) is killed if
 //! need be and restarted after its backoff, while fewer than `max` restarts happened within
 //! its `window_s`; otherwise the run fails naming the spent budget. The backoff is a
 //! scheduled time, never a sleep: the recorder keeps draining meanwhile.
@@ -573,11 +575,12 @@ struct Watchdog {
     controller_ok_at: Instant,
     /// The estimator instance the figures below are about.
     estimator: u32,
-    /// That instance has published (a starting or warming-up instance is not judged).
+    /// That instance has published (a starting instance is not judged). Its heartbeat counts:
+    /// a restarted instance that warms up sends only that, and is judged from the first one.
     estimator_published: bool,
-    /// Driven rows (a valid command, not in safe state) since its last update: the estimator
-    /// learns only from periods a controller drove, so a safe state or an outage of the
-    /// controller is no silence of its own.
+    /// Driven rows (a valid command, not in safe state, not replayed after a stall of the
+    /// plant) since its last update: the estimator learns only from periods a controller
+    /// drove, so a safe state or an outage of the controller is no silence of its own.
     estimator_silent: u64,
     /// When the launcher last saw an update of that instance (or the instance changed).
     estimator_ok_at: Instant,
@@ -621,7 +624,12 @@ impl Watchdog {
             self.silent = 0;
             self.controller_ok_at = Instant::now();
             self.controller_drove |= row.controller_id == self.controller;
-            if self.estimator_published && !row.has(trace_flags::SAFE_STATE) {
+            // Rows the plant replays back to back after a stall of its own (OVERRUN) come
+            // faster than an estimator at normal priority can follow: no silence of its own.
+            if self.estimator_published
+                && !row.has(trace_flags::SAFE_STATE)
+                && !row.has(trace_flags::OVERRUN)
+            {
                 self.estimator_silent += 1;
             }
         } else if self.controller_drove {
@@ -629,7 +637,8 @@ impl Watchdog {
         }
     }
 
-    /// An estimator update arrived.
+    /// An estimator update arrived: a new version or a heartbeat (`ACK_ONLY`), both signs of
+    /// life.
     fn update(&mut self, p: &ParameterUpdate) {
         if p.estimator_instance == self.estimator {
             self.estimator_published = true;
@@ -1049,5 +1058,55 @@ mod tests {
             w.row(&row(k, trace_flags::MISSED, 0));
         }
         assert!(w.hung(Role::Controller).is_none());
+    }
+
+    #[test]
+    fn a_warming_up_estimator_is_judged_by_its_heartbeat() {
+        let cfg = config::load(
+            &config::Input::Embedded,
+            &["group.watchdog_periods=5".into()],
+        )
+        .unwrap()
+        .config;
+        let mut w = Watchdog::new(&cfg);
+        let limit = 5 + w.estimator_interval;
+        w.follow(Role::Estimator, 2);
+        let beat = ParameterUpdate {
+            estimator_instance: 2,
+            flags: crate::samples::parameter_flags::ACK_ONLY,
+            ..ParameterUpdate::new()
+        };
+        // Heartbeats every interval keep it alive however long it warms up.
+        let mut k = 0;
+        for _ in 0..5 {
+            w.update(&beat);
+            for _ in 0..w.estimator_interval {
+                w.row(&row(k, 0, 1));
+                k += 1;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+            assert!(w.hung(Role::Estimator).is_none(), "row {k}");
+        }
+        // Rows replayed after a stall of the plant are no silence of its own.
+        for _ in 0..limit {
+            w.row(&row(k, trace_flags::OVERRUN, 1));
+            k += 1;
+        }
+        std::thread::sleep(Duration::from_millis(limit + 5));
+        assert!(w.hung(Role::Estimator).is_none(), "replayed rows");
+        // Then it hangs: judged once the limit passed in rows and in wall time.
+        for _ in 0..limit {
+            w.row(&row(k, 0, 1));
+            k += 1;
+        }
+        std::thread::sleep(Duration::from_millis(limit + 5));
+        let why = w.hung(Role::Estimator).expect("hung");
+        assert!(why.starts_with("no parameter update for"), "{why}");
+        // A heartbeat of another instance is not this one's.
+        w.update(&ParameterUpdate {
+            estimator_instance: 1,
+            ..beat
+        });
+        assert!(w.hung(Role::Estimator).is_some());
     }
 }

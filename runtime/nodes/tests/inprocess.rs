@@ -100,11 +100,31 @@ fn a_restarted_estimator_warms_up_and_continues_the_versions_in_use() {
     let mut e = EstimatorPeriod::new(&rt, 2).unwrap();
     let in_use = samples[500].parameter_version;
     assert!(in_use > 0);
+    let interval = {
+        let c = rt.estimator.as_ref().unwrap();
+        c.publish_every as u64 * c.every_n as u64
+    };
+    let mut beats = vec![];
     for s in &samples[500..samples.len() - 1] {
         assert_eq!(s.flags & sensor_flags::LAST, 0);
-        // warming up: nothing is published, and realtime sends no acknowledgements
-        assert!(e.on_sample(s).unwrap().is_none(), "sample {}", s.seq);
+        // warming up: no coefficients are published; realtime sends only the heartbeat, an
+        // acknowledgement every publishing interval, so the watchdog can judge this instance
+        if let Some(u) = e.on_sample(s).unwrap() {
+            assert_eq!(
+                (u.flags, u.len, u.source_seq),
+                (parameter_flags::ACK_ONLY, 0, s.seq),
+                "sample {}",
+                s.seq
+            );
+            beats.push(s.seq);
+        }
     }
+    assert_eq!(beats.first(), Some(&500), "a heartbeat at once");
+    assert!(
+        beats.windows(2).all(|w| w[1] - w[0] == interval),
+        "{beats:?}"
+    );
+    assert_eq!(beats.len() as u64, 499u64.div_ceil(interval));
     let last = e
         .on_sample(samples.last().unwrap())
         .unwrap()
@@ -127,6 +147,57 @@ fn a_restarted_estimator_warms_up_and_continues_the_versions_in_use() {
         (r.samples, r.samples_missed, r.updates_published),
         (500, 0, 0)
     );
+}
+
+#[test]
+fn injected_estimator_faults_publish_fresh_versions_and_keep_the_numbering_monotonic() {
+    use hysteron_nodes::estimator::fault::{EstimatorFault, FLOOD_PER_SAMPLE};
+    let cfg = config(
+        "l1_estimator",
+        &["group.mode=realtime", "group.duration_s=1"],
+    );
+    let mut g = Lockstep::from_config(&config(
+        "l1_estimator",
+        &["group.mode=lockstep", "group.duration_s=1"],
+    ))
+    .unwrap();
+    let mut samples = vec![];
+    while !g.done() {
+        samples.push(g.period().unwrap().sample);
+    }
+    let f = EstimatorFault::decode("flood:100:105,bad_coefficients:200:204").unwrap();
+    let mut e = EstimatorPeriod::new(&cfg, 1).unwrap().with_fault(Some(f));
+    let mut versions = vec![];
+    let (mut flood, mut bad) = (0, 0);
+    for s in &samples {
+        if let Some(u) = e.on_sample(s).unwrap() {
+            if u.flags & parameter_flags::ACK_ONLY == 0 {
+                versions.push(u.version);
+            }
+        }
+        while let Some(u) = e.injected() {
+            assert_eq!(u.flags, 0);
+            assert_eq!(u.source_seq, s.seq);
+            assert_eq!(u.effective_seq, s.seq + 2);
+            versions.push(u.version);
+            match s.seq {
+                100..105 => {
+                    assert!(u
+                        .coefficients()
+                        .is_some_and(|c| c.iter().all(|&x| x >= 0.0)));
+                    flood += 1;
+                }
+                200..204 => bad += 1,
+                k => panic!("an injected update at {k}"),
+            }
+        }
+    }
+    assert_eq!((flood, bad), (5 * FLOOD_PER_SAMPLE, 4));
+    assert!(
+        versions.windows(2).all(|w| w[1] == w[0] + 1),
+        "one numbering, no gap, no repeat"
+    );
+    assert_eq!(e.report().updates_injected, (flood + bad) as u64);
 }
 
 /// `cargo test --release -p hysteron-nodes --test inprocess -- --ignored` after building the

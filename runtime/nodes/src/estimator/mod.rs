@@ -14,6 +14,7 @@
 //! [`RESTART_WARMUP_S`] of samples) before it may update or publish. Every update also
 //! carries the cumulative Σe² and count of the prediction error, which the launcher records.
 
+pub mod fault;
 mod period;
 
 pub use period::EstimatorPeriod;
@@ -57,6 +58,9 @@ pub struct EstimatorNodeCounters {
     pub resumed_after_version: u64,
     /// Θ̂ at the end.
     pub coefficients_final: Vec<f64>,
+    /// Updates an injected fault published ([`fault`]; 0 in any real run).
+    #[serde(default)]
+    pub updates_injected: u64,
 }
 
 /// The estimator process: its ports around its period.
@@ -75,7 +79,8 @@ impl Shell for EstimatorShell {
     fn open(ep: &Endpoint, cfg: &RunConfig, args: &NodeArgs) -> Result<Self, NodeError> {
         let qos = cfg.group.qos();
         Ok(EstimatorShell {
-            period: EstimatorPeriod::new(cfg, args.instance)?,
+            period: EstimatorPeriod::new(cfg, args.instance)?
+                .with_fault(fault::EstimatorFault::from_env()),
             sensor_sub: subscriber(ep, &qos, Some(ESTIMATOR_SENSOR_BUFFER), "sensor subscriber")?,
             params_pub: publisher(ep, &qos, "parameter publisher")?,
             sensor_ev: listener(ep, events::SENSOR, "sensor listener")?,
@@ -104,16 +109,28 @@ impl Shell for EstimatorShell {
             }
             while let Some(s) = self.sensor_sub.receive().port("sensor receive")? {
                 if let Some(update) = self.period.on_sample(&s)? {
-                    self.params_pub
-                        .loan_uninit()
-                        .port("parameter loan")?
-                        .write_payload(*update)
-                        .send()
-                        .port("parameter send")?;
-                    let _ = self.params_ev.notify();
+                    publish(&self.params_pub, &self.params_ev, update)?;
+                }
+                while let Some(update) = self.period.injected() {
+                    publish(&self.params_pub, &self.params_ev, update)?;
                 }
             }
         }
         Ok(Some(self.period.report()))
     }
+}
+
+fn publish(
+    params_pub: &Publisher<Svc, ParameterUpdate, ()>,
+    params_ev: &Notifier<Svc>,
+    update: &ParameterUpdate,
+) -> Result<(), NodeError> {
+    params_pub
+        .loan_uninit()
+        .port("parameter loan")?
+        .write_payload(*update)
+        .send()
+        .port("parameter send")?;
+    let _ = params_ev.notify();
+    Ok(())
 }

@@ -6,8 +6,19 @@
 //!
 //! The suite drives the binary from outside, as an operator would: it starts `hysteron up`,
 //! finds the nodes through iceoryx2's node list, and signals them (or starts a live swap whose
-//! candidate is made to fail). The record it reads is the run's own `trace.csv` and
-//! `summary.json`; nothing is measured in-process.
+//! candidate is made to fail, or sets the estimator's fault windows in the environment of the
+//! `up` it starts, see [`crate::node::estimator::fault`]). The record it reads is the run's
+//! own `trace.csv`, `summary.json` and node reports; nothing is measured in-process.
+//!
+//! What "handled" means differs by fault; each fault's doc says what the suite checks, and a
+//! fault that is not handled makes the suite fail (exit 1):
+//! - a controller that turns faulty once it drives alone (`nan`, `inf`, `stall`, `late`,
+//!   `stale`): every faulty command is a miss (`nan`/`inf` also counted invalid, `late`/`stale`
+//!   counted late by the plant), the plant is safe after `plant.silent_periods`, the watchdog
+//!   restarts the controller, and a valid command comes again: "recovered";
+//! - a duplicate command, a flooding estimator, bad coefficients: the loop keeps its valid
+//!   commands (no safe state, no restart) and the controller counts what it dropped or
+//!   rejected.
 //!
 //! Wall-clock time in the trace: the plant's period k starts at `k·T + wake_late_k` after its
 //! grid origin, a command is taken `latency` after that, and a missing one is decided when the
@@ -21,11 +32,17 @@
 //! std::process::exit(run(&args).unwrap());
 //! ```
 
+use crate::config::swap::{Fault as CandidateFault, FaultKind};
 use crate::config::{self, Input};
 use crate::error::CliError;
+use crate::node::estimator::fault::{
+    EstimatorFault, FaultWindow, ENV_FAULT as ENV_ESTIMATOR_FAULT,
+};
 use crate::rowtime::{self, RowClock, TimedRow};
 use crate::samples::trace_flags;
+use crate::summary::NodeReports;
 use crate::transport;
+use crate::transport::Role;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -42,6 +59,8 @@ const STOP_S: f64 = 1.0;
 const PLANT_STOP_S: f64 = 0.2;
 /// How long the CPU hog runs on the controller's core.
 const HOG_S: f64 = 1.0;
+/// How long an estimator fault lasts.
+const ESTIMATOR_FAULT_S: f64 = 1.0;
 /// A fault's window in the record opens this long before the suite's clock says it was
 /// injected: the suite's time zero (every node listed) and the plant's first period are tens
 /// of ms apart, in either direction.
@@ -86,6 +105,24 @@ pub enum Fault {
     NanController,
     /// A controller that stops answering while alive: swapped in live, it stalls once it drives.
     StallController,
+    /// A controller whose commands leave 0.6 period after the sample (past the command
+    /// window): swapped in live, late once it drives. Handled: recovered, the plant counted
+    /// late commands.
+    LateController,
+    /// A controller that sends +∞: handled as NaN (invalid commands counted, recovered).
+    InfController,
+    /// A controller that answers each sample with the previous sample's sequence. Handled:
+    /// recovered, the plant counted late commands.
+    StaleController,
+    /// A controller that sends each command twice. Handled: no safe state, no restart.
+    DuplicateController,
+    /// An estimator that publishes 32 extra versions per sample for 1 s. Handled: no safe
+    /// state, no restart, the controller counted the updates its queue dropped.
+    FloodEstimator,
+    /// An estimator that publishes a negative, NaN, +∞ or absurd (1e12) coefficient vector
+    /// every sample for 1 s. Handled: no safe state, no restart, the controller counted the
+    /// rejections.
+    BadCoefficientsEstimator,
     /// SIGKILL of the new controller in the middle of a live swap.
     KillDuringSwap,
     /// SIGKILL of `hysteron up` itself, in a short run of its own: no node may outlive it,
@@ -98,15 +135,21 @@ pub enum Fault {
 
 impl Fault {
     /// Every fault, in the suite's order.
-    pub const ALL: [Fault; 11] = [
+    pub const ALL: [Fault; 17] = [
         Fault::KillController,
         Fault::StopController,
         Fault::KillEstimator,
         Fault::StopEstimator,
+        Fault::FloodEstimator,
+        Fault::BadCoefficientsEstimator,
         Fault::StopPlant,
         Fault::HogControllerCore,
         Fault::NanController,
+        Fault::InfController,
         Fault::StallController,
+        Fault::LateController,
+        Fault::StaleController,
+        Fault::DuplicateController,
         Fault::KillDuringSwap,
         Fault::RecordDirFull,
         Fault::KillLauncher,
@@ -123,6 +166,12 @@ impl Fault {
             Fault::HogControllerCore => "hog-controller-core",
             Fault::NanController => "nan-controller",
             Fault::StallController => "stall-controller",
+            Fault::LateController => "late-controller",
+            Fault::InfController => "inf-controller",
+            Fault::StaleController => "stale-controller",
+            Fault::DuplicateController => "duplicate-controller",
+            Fault::FloodEstimator => "flood-estimator",
+            Fault::BadCoefficientsEstimator => "bad-coefficients-estimator",
             Fault::KillDuringSwap => "kill-during-swap",
             Fault::KillLauncher => "kill-launcher",
             Fault::RecordDirFull => "record-dir-full",
@@ -139,8 +188,110 @@ impl Fault {
     }
 
     fn needs_estimator(self) -> bool {
-        matches!(self, Fault::KillEstimator | Fault::StopEstimator)
+        matches!(
+            self,
+            Fault::KillEstimator
+                | Fault::StopEstimator
+                | Fault::FloodEstimator
+                | Fault::BadCoefficientsEstimator
+        )
     }
+
+    /// The estimator's fault window of this fault, if it is one.
+    fn estimator_window(self) -> Option<FaultWindow> {
+        match self {
+            Fault::FloodEstimator => Some(FaultWindow::Flood),
+            Fault::BadCoefficientsEstimator => Some(FaultWindow::BadCoefficients),
+            _ => None,
+        }
+    }
+
+    /// The `--fault` of a candidate that turns faulty once it drives alone.
+    fn candidate_fault(self) -> Option<FaultKind> {
+        Some(match self {
+            Fault::NanController => FaultKind::Nan,
+            Fault::StallController => FaultKind::Stall,
+            Fault::LateController => FaultKind::Late,
+            Fault::InfController => FaultKind::Inf,
+            Fault::StaleController => FaultKind::StaleSeq,
+            Fault::DuplicateController => FaultKind::Duplicate,
+            _ => return None,
+        })
+    }
+
+    /// The verdict on what the record shows, for the faults whose outcome alone does not say
+    /// it was handled; `None` for the others. `Err`: why it was not.
+    fn handled(self, r: &FaultRecord, run: &RunCounts) -> Option<Result<(), String>> {
+        // The loop kept its commands: no node was found hung, and no outage came near the
+        // watchdog's bound. A few short outages are this VM's: a 2-core VM shared with other
+        // work stalls the plant for tens of ms now and then (OVERRUN rows), and the safe state
+        // follows after `plant.silent_periods` misses whatever the fault.
+        let calm = || -> Result<(), String> {
+            // half the watchdog's bound (50 periods with the watchdog off)
+            let bound = if run.watchdog_periods > 0 {
+                run.watchdog_periods / 2
+            } else {
+                50
+            };
+            if r.longest_outage_periods >= bound {
+                return Err(format!(
+                    "an outage of {} periods (bound {bound})",
+                    r.longest_outage_periods
+                ));
+            }
+            if !r.restarts.is_empty() {
+                return Err(format!("a node was restarted ({})", r.restarts.join("; ")));
+            }
+            Ok(())
+        };
+        let recovered = || -> Result<(), String> {
+            if r.outcome != "recovered" {
+                return Err("no valid command came again".into());
+            }
+            Ok(())
+        };
+        Some(match self {
+            Fault::LateController | Fault::StaleController => recovered().and_then(|()| {
+                (run.late_commands > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the plant counted no late command".into())
+            }),
+            Fault::InfController => recovered().and_then(|()| {
+                (r.invalid_commands > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the plant counted no invalid command".into())
+            }),
+            Fault::DuplicateController => calm(),
+            Fault::FloodEstimator => calm().and_then(|()| {
+                (run.updates_dropped > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the controller counted no dropped update".into())
+            }),
+            Fault::BadCoefficientsEstimator => calm().and_then(|()| {
+                (run.updates_rejected > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the controller counted no rejected update".into())
+            }),
+            _ => return None,
+        })
+    }
+}
+
+/// Whole-run counts the per-fault verdicts use (the record has them per run, not per period).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct RunCounts {
+    /// Commands the plant received after their period (`deadline.late_commands`).
+    pub late_commands: u64,
+    /// Estimator updates the controllers' queues dropped (every instance that wrote a report).
+    pub updates_dropped: u64,
+    /// Estimator updates the controllers rejected (malformed or refused by the law).
+    pub updates_rejected: u64,
+    /// Estimator updates applied.
+    pub updates_applied: u64,
+    /// Updates the estimators' injected faults published.
+    pub updates_injected: u64,
+    /// `group.watchdog_periods`.
+    pub watchdog_periods: u64,
 }
 
 /// Parse `--faults`: names separated by commas; `None` is every fault.
@@ -174,6 +325,8 @@ pub struct FaultRecord {
     pub overruns: u64,
     /// Periods without a valid command.
     pub misses: u64,
+    /// The longest run of them.
+    pub longest_outage_periods: u64,
     /// Periods the plant skipped after a stall of its own.
     pub skipped: u64,
     /// Commands the plant rejected (NaN/Inf, out of range).
@@ -207,6 +360,8 @@ pub struct ChaosReport {
     pub up_exit_code: Option<i32>,
     /// Rows lost in the whole run (`samples.lost` of summary.json).
     pub rows_lost_total: u64,
+    /// Whole-run counts of the plant and the controllers.
+    pub counts: RunCounts,
     /// One record per fault, in order.
     pub faults: Vec<FaultRecord>,
 }
@@ -265,6 +420,7 @@ fn run_suite(
             run_dir: String::new(),
             up_exit_code: None,
             rows_lost_total: 0,
+            counts: RunCounts::default(),
             faults: Vec::new(),
         }
     } else {
@@ -325,6 +481,19 @@ fn main_run(
     for s in sets {
         up.arg("--set").arg(s);
     }
+    // The estimator faults are windows of plant time, set before the run starts.
+    let windows: Vec<(FaultWindow, u64, u64)> = faults
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| {
+            let at = LEAD_S + i as f64 * args.gap_s;
+            let seq = |t: f64| (t * cfg.group.rate_hz).round() as u64;
+            Some((f.estimator_window()?, seq(at), seq(at + ESTIMATOR_FAULT_S)))
+        })
+        .collect();
+    if !windows.is_empty() {
+        up.env(ENV_ESTIMATOR_FAULT, EstimatorFault::encode(&windows));
+    }
     let log = std::fs::File::create(out.join("up.log"))?;
     let mut child = up
         .stdout(Stdio::from(log.try_clone()?))
@@ -381,6 +550,7 @@ fn bare_record(fault: Fault, outcome: String) -> FaultRecord {
         lateness_max_us: f64::NAN,
         overruns: 0,
         misses: 0,
+        longest_outage_periods: 0,
         skipped: 0,
         invalid_commands: 0,
         safe_state_after_us: None,
@@ -675,16 +845,21 @@ fn inject(fault: Fault, group: &str, cfg: &config::RunConfig, exe: &Path) -> Res
             hog.join()
                 .map_err(|_| anyhow::anyhow!("the hog thread panicked"))
         }
-        Fault::NanController | Fault::StallController => {
+        Fault::NanController
+        | Fault::StallController
+        | Fault::LateController
+        | Fault::InfController
+        | Fault::StaleController
+        | Fault::DuplicateController => {
             // A candidate of the running kind that turns faulty once it drives alone: after
             // its warm-up and confirmation (a few hundred periods), plus a margin.
-            let kind = if fault == Fault::NanController {
-                "nan"
-            } else {
-                "stall"
-            };
+            let kind = fault.candidate_fault().expect("a candidate fault");
             let after = swap_budget_periods(cfg) + 200;
-            swap(exe, group, cfg, &format!("{kind}:{after}"))
+            swap(exe, group, cfg, &CandidateFault::new(kind, after).encode())
+        }
+        Fault::FloodEstimator | Fault::BadCoefficientsEstimator => {
+            // Its window was set when the run started: the estimator must be there for it.
+            pid_of(group, "estimator").map(|_| ())
         }
         Fault::KillDuringSwap => {
             let mut swap = Command::new(exe)
@@ -789,6 +964,52 @@ struct SummaryView {
     #[serde(default)]
     restarts: Vec<RestartView>,
     samples: SamplesView,
+    deadline: DeadlineView,
+}
+
+#[derive(serde::Deserialize)]
+struct DeadlineView {
+    late_commands: u64,
+}
+
+/// The run's counts: the plant's from the summary, the controllers' and estimators' from every
+/// node report in `run_dir/nodes/` (a killed instance wrote none).
+fn run_counts(run_dir: &Path, summary: &SummaryView, watchdog_periods: u64) -> RunCounts {
+    let mut c = RunCounts {
+        late_commands: summary.deadline.late_commands,
+        watchdog_periods,
+        ..RunCounts::default()
+    };
+    let Ok(dir) = std::fs::read_dir(run_dir.join("nodes")) else {
+        return c;
+    };
+    for e in dir.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(instance) = name
+            .strip_suffix(".json")
+            .and_then(|n| n.rsplit_once('-'))
+            .and_then(|(_, i)| i.parse().ok())
+        else {
+            continue;
+        };
+        let role = if name.starts_with("controller-") {
+            Role::Controller
+        } else if name.starts_with("estimator-") {
+            Role::Estimator
+        } else {
+            continue;
+        };
+        match NodeReports::read(run_dir, role, instance) {
+            Some(NodeReports::Controller(r)) => {
+                c.updates_dropped += r.counters.parameter_updates_dropped;
+                c.updates_rejected += r.counters.parameter_updates_rejected;
+                c.updates_applied += r.counters.parameter_updates_applied;
+            }
+            Some(NodeReports::Estimator(r)) => c.updates_injected += r.counters.updates_injected,
+            _ => {}
+        }
+    }
+    c
 }
 
 #[derive(serde::Deserialize)]
@@ -817,6 +1038,7 @@ fn analyze(
             .context("the run wrote no summary.json")?,
     )
     .context("summary.json")?;
+    let counts = run_counts(run_dir, &summary, cfg.group.watchdog_periods);
     let rate = cfg.group.rate_hz;
     let clock = RowClock::new(rate, cfg.group.command_window);
     let mut faults = Vec::with_capacity(injected.len());
@@ -845,6 +1067,7 @@ fn analyze(
                 .filter(|r| r.flags & trace_flags::OVERRUN != 0)
                 .count() as u64,
             misses: w.iter().filter(|r| r.missed).count() as u64,
+            longest_outage_periods: longest_run(w, |r| r.missed),
             skipped: w
                 .iter()
                 .filter(|r| r.flags & trace_flags::SKIPPED != 0)
@@ -895,6 +1118,11 @@ fn analyze(
         } else {
             rec.outcome = "no effect".into();
         }
+        match fault.handled(&rec, &counts) {
+            Some(Ok(())) => rec.outcome.push_str(", handled"),
+            Some(Err(why)) => rec.outcome = format!("not handled ({}: {why})", rec.outcome),
+            None => {}
+        }
         faults.push(rec);
     }
     Ok(ChaosReport {
@@ -904,6 +1132,7 @@ fn analyze(
         run_dir: run_dir.display().to_string(),
         up_exit_code,
         rows_lost_total: summary.samples.lost,
+        counts,
         faults,
     })
 }
@@ -930,6 +1159,16 @@ fn outage(w: &[TimedRow]) -> Option<(usize, usize)> {
         }
     }
     longest
+}
+
+/// The longest run of rows with `p`.
+fn longest_run(w: &[TimedRow], p: impl Fn(&TimedRow) -> bool) -> u64 {
+    let (mut best, mut cur) = (0, 0);
+    for r in w {
+        cur = if p(r) { cur + 1 } else { 0 };
+        best = best.max(cur);
+    }
+    best
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -981,7 +1220,9 @@ fn markdown(r: &ChaosReport) -> String {
     format!(
         "# hysteron chaos\n\nConfig {}, realtime at {} Hz; safe state budget \
          `plant.silent_periods` = {} periods. Run record: `{}` (`hysteron up` exit code {}), \
-         rows lost in the whole run: {}.\n\nWall-clock figures are taken from the plant's own \
+         rows lost in the whole run: {}. Whole run: {} late commands at the plant; \
+         estimator updates at the controllers {} applied, {} dropped (queue full), {} rejected; \
+         {} injected by estimator faults.\n\nWall-clock figures are taken from the plant's own \
          record: a period starts `k·T + wake_late` after the grid origin, a command is taken \
          `latency` later, a miss is decided when the command window closes.\n\n{}",
         r.config,
@@ -992,6 +1233,11 @@ fn markdown(r: &ChaosReport) -> String {
             .map(|c| c.to_string())
             .unwrap_or_else(|| "none (killed)".into()),
         r.rows_lost_total,
+        r.counts.late_commands,
+        r.counts.updates_applied,
+        r.counts.updates_dropped,
+        r.counts.updates_rejected,
+        r.counts.updates_injected,
         table(r)
     )
 }

@@ -510,6 +510,97 @@ fn a_candidate_that_stalls_is_abandoned_before_it_drives() {
     assert!(trace(&out).iter().filter(|r| !r.missed).all(|r| r.cid == 1));
 }
 
+#[test]
+fn late_stale_and_duplicate_candidates_are_judged_by_the_plant() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("late");
+    let cfg = config(dir.path(), "cfg", None, "");
+    let out = dir.path().join("run");
+    let up = spawn_up(
+        &cfg,
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=4".into()],
+    );
+    wait_rows(&out, 500);
+    let args = |fault: &'static str| {
+        [
+            "--controller",
+            "l1",
+            "--verify-periods",
+            "10",
+            "--confirm-periods",
+            "50",
+            "--fault",
+            fault,
+        ]
+    };
+    // Late (0.6 period, past the 0.5 command window) and stale commands are misses from the
+    // first faulty one on: the candidate is abandoned for its misses, the old controller
+    // drives on.
+    let mut failed = vec![];
+    for fault in ["late:15", "stale_seq:15"] {
+        let (o, _) = swap(&g, &args(fault));
+        assert_eq!(o.status.code(), Some(1), "{fault}: {}", show(&o));
+        failed.push(String::from_utf8_lossy(&o.stderr).into_owned());
+    }
+    // Each command twice: the plant takes one per period, the swap completes (misses are not
+    // this fault's matter: a generous budget for the loaded VM's own).
+    let mut dup = args("duplicate:15").to_vec();
+    dup.extend(["--max-misses", "20"]);
+    let (o, rec) = swap(&g, &dup);
+    assert!(o.status.success(), "{}", show(&o));
+    finish(up);
+
+    let s = summary(&out);
+    assert_eq!(s["outcome"], "complete", "{s}");
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 3, "{s}");
+    let rows = trace(&out);
+    assert_contiguous(&rows, 4000);
+    for (sw, err) in swaps[..2].iter().zip(&failed) {
+        assert_eq!(sw["outcome"], "rolled_back", "{sw}");
+        assert!(err.contains("missed 3 deadlines"), "{err}");
+        // the faulty periods fell back to the old controller's command of the same period
+        // (a miss of the loaded VM's own may add one)
+        assert!(sw["candidate_misses"].as_u64().unwrap() >= 3, "{sw}");
+        assert!(sw["fallbacks"].as_u64().unwrap() >= 3, "{sw}");
+        let end = sw["end_seq"].as_u64().unwrap() as usize;
+        let back = rows[..=end]
+            .iter()
+            .rev()
+            .take(3)
+            .filter(|r| r.flags & FALLBACK != 0 && r.cid == 1)
+            .count();
+        assert!(
+            back >= 2,
+            "the last faulty periods were the old controller's: {sw}"
+        );
+        // and it drives alone again
+        for r in rows[end + 1..end + 200].iter().filter(|r| !r.missed) {
+            assert_eq!(r.cid, 1, "row {}", r.seq);
+        }
+    }
+    assert_eq!(swaps[2]["outcome"], "confirmed");
+    assert!(
+        s["deadline"]["late_commands"].as_u64().unwrap() >= 2 * 3,
+        "the plant counted the late and stale commands: {}",
+        s["deadline"]
+    );
+    let dup = rec["to_id"].as_u64().unwrap() as u32;
+    let at = swaps[2]["at_seq"].as_u64().unwrap() as usize;
+    assert!(rows[at..]
+        .iter()
+        .filter(|r| !r.missed)
+        .all(|r| r.cid == dup));
+    assert!(
+        rows[at..]
+            .iter()
+            .all(|r| r.v.is_finite() && r.y.abs() < 10.0),
+        "the duplicating controller drives a bounded loop"
+    );
+}
+
 const SCHEDULE: &str = "[[swap]]\nat_s = 0.5\ncontroller = \"l1\"\n\n[[swap]]\nat_s = 1.0\ncontroller = \"mrac\"\nshadow_periods = 100\n\n[[swap]]\nat_s = 1.5\ncontroller = \"l1\"\nshadow_periods = 200\n";
 
 #[test]

@@ -589,10 +589,16 @@ fn late_stale_and_duplicate_candidates_are_judged_by_the_plant() {
     );
     let dup = rec["to_id"].as_u64().unwrap() as u32;
     let at = swaps[2]["at_seq"].as_u64().unwrap() as usize;
-    assert!(rows[at..]
-        .iter()
-        .filter(|r| !r.missed)
-        .all(|r| r.cid == dup));
+    // its commands drive from the switch on (or, during the confirmation, the old
+    // controller's covers a period it missed)
+    for r in rows[at..].iter().filter(|r| !r.missed) {
+        assert!(
+            r.cid == dup || r.flags & FALLBACK != 0,
+            "row {} by {}",
+            r.seq,
+            r.cid
+        );
+    }
     assert!(
         rows[at..]
             .iter()

@@ -1300,6 +1300,39 @@ mod tests {
     }
 
     #[test]
+    fn handled_needs_the_counts_and_no_restart_or_long_outage() {
+        let run = RunCounts {
+            late_commands: 5,
+            updates_dropped: 7,
+            updates_rejected: 0,
+            watchdog_periods: 100,
+            ..RunCounts::default()
+        };
+        let mut r = bare_record(Fault::FloodEstimator, "no effect".into());
+        assert_eq!(Fault::FloodEstimator.handled(&r, &run), Some(Ok(())));
+        let e = Fault::BadCoefficientsEstimator.handled(&r, &run).unwrap();
+        assert!(e.unwrap_err().contains("no rejected update"));
+        r.longest_outage_periods = 50;
+        assert!(Fault::DuplicateController
+            .handled(&r, &run)
+            .unwrap()
+            .unwrap_err()
+            .contains("outage of 50"));
+        r.longest_outage_periods = 3;
+        r.restarts = vec!["estimator: hung".into()];
+        assert!(Fault::FloodEstimator.handled(&r, &run).unwrap().is_err());
+        // a faulty controller must have been recovered from, with the plant's counts
+        let mut r = bare_record(Fault::LateController, "recovered".into());
+        assert_eq!(Fault::LateController.handled(&r, &run), Some(Ok(())));
+        assert!(Fault::InfController.handled(&r, &run).unwrap().is_err());
+        r.invalid_commands = 3;
+        assert_eq!(Fault::InfController.handled(&r, &run), Some(Ok(())));
+        r.outcome = "not recovered".into();
+        assert!(Fault::StaleController.handled(&r, &run).unwrap().is_err());
+        assert_eq!(Fault::NanController.handled(&r, &run), None);
+    }
+
+    #[test]
     fn median_ignores_non_finite() {
         assert_eq!(median(vec![3.0, f64::NAN, 1.0, 2.0]), 2.0);
         assert!(median(vec![]).is_nan());

@@ -1,6 +1,7 @@
 //! The estimator as a real process: in `l1_estimator` the inversion error of the
 //! last tenth is at least 10× below the first tenth's, and a SIGKILLed estimator leaves the
-//! loop running on its last coefficients until the restarted one continues the versions.
+//! loop running on its last coefficients until the restarted one continues the versions, and a
+//! restarted one that hangs while it warms up is judged by its heartbeat.
 //! Every test uses its own group name.
 
 mod common;
@@ -199,4 +200,86 @@ fn killed_estimator_leaves_the_loop_on_its_last_parameters() {
     // the record has both instances' error sums
     let e = &s["estimator"];
     assert!(f(&e["prediction_error_rms_last_tenth"]).is_finite(), "{e}");
+}
+
+/// Pids of the live estimators of group `g`.
+fn estimator_pids(g: &str) -> Vec<i32> {
+    list_nodes()
+        .unwrap()
+        .into_iter()
+        .filter(|n| n.group == g && n.role == "estimator" && n.alive)
+        .map(|n| n.pid)
+        .collect()
+}
+
+#[test]
+fn a_restarted_estimator_that_hangs_while_it_warms_up_is_restarted_again() {
+    // The restarted instance warms up for 7 s, longer than the run: it publishes no version,
+    // only its heartbeat, and the watchdog must judge it by that.
+    let dir = tempdir();
+    let out = dir.path().join("hang");
+    let g = group("est-hang");
+    let child = up_cmd(
+        &config("l1_estimator"),
+        &out,
+        4.0,
+        &[format!("group.name={g}"), "group.mode=realtime".into()],
+    )
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .expect("spawn hysteron up");
+    let until = Instant::now() + Duration::from_secs(30);
+    let wait_for = |what: &str, f: &dyn Fn() -> Option<i32>| loop {
+        if let Some(p) = f() {
+            break p;
+        }
+        assert!(Instant::now() < until, "{what}");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let rows = || {
+        std::fs::read_to_string(out.join("trace.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    let first = wait_for("the run did not get going", &|| {
+        let p = estimator_pids(&g);
+        (rows() > 500 && p.len() == 1).then(|| p[0])
+    });
+    // SAFETY: signalling a node of this test's own group.
+    unsafe { libc::kill(first, libc::SIGKILL) };
+    let second = wait_for("no second estimator", &|| {
+        estimator_pids(&g).into_iter().find(|&p| p != first)
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: as above.
+    unsafe { libc::kill(second, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(1000));
+    // SAFETY: as above (it may be gone already).
+    unsafe { libc::kill(second, libc::SIGCONT) };
+    let o = child.wait_with_output().expect("wait for up");
+    assert!(o.status.success(), "{}", show(&o));
+
+    let s = summary(&out);
+    let restarts: Vec<_> = s["restarts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["node"] == "estimator")
+        .collect();
+    assert_eq!(restarts.len(), 2, "{s}");
+    let hung = restarts[1];
+    assert_eq!(hung["old_pid"], second, "{hung}");
+    assert_eq!(hung["cause"], "hung", "{hung}");
+    assert!(
+        hung["reason"]
+            .as_str()
+            .unwrap()
+            .starts_with("no parameter update"),
+        "{hung}"
+    );
+    // stopped 0.3 s after it started, judged within the watchdog's bound (100 + 10 periods)
+    // and the launcher's polling, with room for the loaded VM
+    let after = hung["at_s"].as_f64().unwrap() - restarts[0]["at_s"].as_f64().unwrap();
+    assert!(after < 1.5, "judged {after} s after the first restart: {s}");
 }

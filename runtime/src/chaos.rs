@@ -134,19 +134,20 @@ pub enum Fault {
 }
 
 impl Fault {
-    /// Every fault, in the suite's order.
+    /// Every fault, in the suite's order (see [`schedule`] for the spacing).
     pub const ALL: [Fault; 17] = [
         Fault::KillController,
         Fault::StopController,
         Fault::KillEstimator,
         Fault::StopEstimator,
-        Fault::FloodEstimator,
-        Fault::BadCoefficientsEstimator,
         Fault::StopPlant,
         Fault::HogControllerCore,
         Fault::NanController,
         Fault::InfController,
         Fault::StallController,
+        // between the controller restarts: at most 3 in the default 10 s window
+        Fault::FloodEstimator,
+        Fault::BadCoefficientsEstimator,
         Fault::LateController,
         Fault::StaleController,
         Fault::DuplicateController,
@@ -382,21 +383,75 @@ pub fn run(args: &ChaosArgs) -> Result<i32, CliError> {
         None => Input::Embedded,
     };
     let group = format!("chaos-{}", std::process::id());
-    let in_run = faults.iter().filter(|f| !f.own_run()).count();
-    let duration = LEAD_S + in_run as f64 * args.gap_s + TAIL_S;
     let mut sets = args.sets.clone();
     sets.extend([
         "group.mode=realtime".to_string(),
         format!("group.name={group}"),
-        format!("group.duration_s={duration}"),
     ]);
+    // The restart budgets decide the schedule, the schedule the run's length.
+    let probe = config::load(
+        &input,
+        &[&sets[..], &["group.duration_s=3600".into()]].concat(),
+    )?;
+    let in_run: Vec<Fault> = faults.iter().copied().filter(|f| !f.own_run()).collect();
+    let at = schedule(&in_run, args.gap_s, &probe.config.group);
+    let duration = at.last().map_or(LEAD_S, |t| t + args.gap_s) + TAIL_S;
+    sets.push(format!("group.duration_s={duration}"));
     let loaded = config::load(&input, &sets)?;
-    Ok(run_suite(args, &faults, &loaded, &sets)?)
+    Ok(run_suite(args, &faults, &at, &loaded, &sets)?)
+}
+
+/// The node a fault makes the launcher restart, if any.
+fn restarts(f: Fault) -> Option<Role> {
+    match f {
+        Fault::KillController | Fault::StopController => Some(Role::Controller),
+        Fault::KillEstimator | Fault::StopEstimator => Some(Role::Estimator),
+        f => f
+            .candidate_fault()
+            .filter(|k| *k != FaultKind::Duplicate)
+            .map(|_| Role::Controller),
+    }
+}
+
+/// Plant time of each in-run fault: `gap_s` apart from [`LEAD_S`] on, except that a fault
+/// whose node the launcher restarts waits, a gap at a time, until fewer than that node's
+/// `group.restart.<node>.max` restarts of the suite fall within its `window_s` (and a second's
+/// margin for the restart's own delay). The suite measures what each fault does to the loop;
+/// spending the restart budget would end the run instead (a policy `hysteron up` has its own
+/// tests for).
+pub fn schedule(faults: &[Fault], gap_s: f64, g: &config::group::GroupConfig) -> Vec<f64> {
+    let mut at: Vec<f64> = Vec::with_capacity(faults.len());
+    for (i, &f) in faults.iter().enumerate() {
+        let mut t = at.last().map_or(LEAD_S, |p| p + gap_s);
+        if let Some(role) = restarts(f) {
+            let p = match role {
+                Role::Controller => &g.restart.controller,
+                _ => &g.restart.estimator,
+            };
+            if p.max > 0 {
+                let earlier: Vec<f64> = (0..i)
+                    .filter(|&j| restarts(faults[j]) == Some(role))
+                    .map(|j| at[j])
+                    .collect();
+                while earlier
+                    .iter()
+                    .filter(|&&e| e > t - p.window_s - 1.0)
+                    .count()
+                    >= p.max as usize
+                {
+                    t += gap_s;
+                }
+            }
+        }
+        at.push(t);
+    }
+    at
 }
 
 fn run_suite(
     args: &ChaosArgs,
     faults: &[Fault],
+    at: &[f64],
     loaded: &config::Loaded,
     sets: &[String],
 ) -> Result<i32> {
@@ -424,7 +479,7 @@ fn run_suite(
             faults: Vec::new(),
         }
     } else {
-        main_run(args, &faults, loaded, sets, &out, &run_dir, &exe)?
+        main_run(args, &faults, at, loaded, sets, &out, &run_dir, &exe)?
     };
     // Last, each in a short run of its own: kill-launcher after record-dir-full, so a
     // launcher that is gone is the suite's very last act.
@@ -463,6 +518,7 @@ fn run_suite(
 fn main_run(
     args: &ChaosArgs,
     faults: &[Fault],
+    at: &[f64],
     loaded: &config::Loaded,
     sets: &[String],
     out: &Path,
@@ -486,7 +542,7 @@ fn main_run(
         .iter()
         .enumerate()
         .filter_map(|(i, f)| {
-            let at = LEAD_S + i as f64 * args.gap_s;
+            let at = at[i];
             let seq = |t: f64| (t * cfg.group.rate_hz).round() as u64;
             Some((f.estimator_window()?, seq(at), seq(at + ESTIMATOR_FAULT_S)))
         })
@@ -509,8 +565,7 @@ fn main_run(
     let started = wait_running(group, cfg.estimator_enabled(), &mut child)?;
     let mut injected = Vec::with_capacity(faults.len());
     for (i, &fault) in faults.iter().enumerate() {
-        let at = LEAD_S + i as f64 * args.gap_s;
-        sleep_until(started, at);
+        sleep_until(started, at[i]);
         let t = started.elapsed().as_secs_f64();
         let skipped = if fault.needs_estimator() && !cfg.estimator_enabled() {
             Some("the config runs no estimator".to_string())
@@ -1330,6 +1385,41 @@ mod tests {
         r.outcome = "not recovered".into();
         assert!(Fault::StaleController.handled(&r, &run).unwrap().is_err());
         assert_eq!(Fault::NanController.handled(&r, &run), None);
+    }
+
+    #[test]
+    fn the_schedule_keeps_each_nodes_restarts_within_its_budget() {
+        let g = config::load(&Input::Embedded, &[]).unwrap().config.group;
+        assert_eq!(
+            (g.restart.controller.max, g.restart.controller.window_s),
+            (3, 10.0)
+        );
+        let all: Vec<Fault> = Fault::ALL.into_iter().filter(|f| !f.own_run()).collect();
+        let at = schedule(&all, 3.0, &g);
+        assert_eq!(at[0], LEAD_S);
+        assert_eq!(
+            at.last(),
+            Some(&(LEAD_S + 3.0 * (all.len() - 1) as f64)),
+            "the suite's order needs no delay"
+        );
+        assert!(at.windows(2).all(|w| w[1] - w[0] >= 3.0));
+        for role in [Role::Controller, Role::Estimator] {
+            let t: Vec<f64> = all
+                .iter()
+                .zip(&at)
+                .filter(|(f, _)| restarts(**f) == Some(role))
+                .map(|(_, &t)| t)
+                .collect();
+            // any max + 1 of them span more than the window (and the margin)
+            assert!(t.windows(4).all(|w| w[3] - w[0] > 11.0), "{role:?}: {t:?}");
+        }
+        // faults that restart nothing keep the plain gap
+        let calm = [
+            Fault::StopPlant,
+            Fault::FloodEstimator,
+            Fault::DuplicateController,
+        ];
+        assert_eq!(schedule(&calm, 3.0, &g), vec![2.0, 5.0, 8.0]);
     }
 
     #[test]

@@ -6,8 +6,19 @@
 //!
 //! The suite drives the binary from outside, as an operator would: it starts `hysteron up`,
 //! finds the nodes through iceoryx2's node list, and signals them (or starts a live swap whose
-//! candidate is made to fail). The record it reads is the run's own `trace.csv` and
-//! `summary.json`; nothing is measured in-process.
+//! candidate is made to fail, or sets the estimator's fault windows in the environment of the
+//! `up` it starts, see [`crate::node::estimator::fault`]). The record it reads is the run's
+//! own `trace.csv`, `summary.json` and node reports; nothing is measured in-process.
+//!
+//! What "handled" means differs by fault; each fault's doc says what the suite checks, and a
+//! fault that is not handled makes the suite fail (exit 1):
+//! - a controller that turns faulty once it drives alone (`nan`, `inf`, `stall`, `late`,
+//!   `stale`): every faulty command is a miss (`nan`/`inf` also counted invalid, `late`/`stale`
+//!   counted late by the plant), the plant is safe after `plant.silent_periods`, the watchdog
+//!   restarts the controller, and a valid command comes again: "recovered";
+//! - a duplicate command, a flooding estimator, bad coefficients: the loop keeps its valid
+//!   commands (no safe state, no restart) and the controller counts what it dropped or
+//!   rejected.
 //!
 //! Wall-clock time in the trace: the plant's period k starts at `k·T + wake_late_k` after its
 //! grid origin, a command is taken `latency` after that, and a missing one is decided when the
@@ -21,11 +32,17 @@
 //! std::process::exit(run(&args).unwrap());
 //! ```
 
+use crate::config::swap::{Fault as CandidateFault, FaultKind};
 use crate::config::{self, Input};
 use crate::error::CliError;
+use crate::node::estimator::fault::{
+    EstimatorFault, FaultWindow, ENV_FAULT as ENV_ESTIMATOR_FAULT,
+};
 use crate::rowtime::{self, RowClock, TimedRow};
 use crate::samples::trace_flags;
+use crate::summary::NodeReports;
 use crate::transport;
+use crate::transport::Role;
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -42,6 +59,8 @@ const STOP_S: f64 = 1.0;
 const PLANT_STOP_S: f64 = 0.2;
 /// How long the CPU hog runs on the controller's core.
 const HOG_S: f64 = 1.0;
+/// How long an estimator fault lasts.
+const ESTIMATOR_FAULT_S: f64 = 1.0;
 /// A fault's window in the record opens this long before the suite's clock says it was
 /// injected: the suite's time zero (every node listed) and the plant's first period are tens
 /// of ms apart, in either direction.
@@ -86,6 +105,24 @@ pub enum Fault {
     NanController,
     /// A controller that stops answering while alive: swapped in live, it stalls once it drives.
     StallController,
+    /// A controller whose commands leave 0.6 period after the sample (past the command
+    /// window): swapped in live, late once it drives. Handled: recovered, the plant counted
+    /// late commands.
+    LateController,
+    /// A controller that sends +∞: handled as NaN (invalid commands counted, recovered).
+    InfController,
+    /// A controller that answers each sample with the previous sample's sequence. Handled:
+    /// recovered, the plant counted late commands.
+    StaleController,
+    /// A controller that sends each command twice. Handled: no safe state, no restart.
+    DuplicateController,
+    /// An estimator that publishes 32 extra versions per sample for 1 s. Handled: no safe
+    /// state, no restart, the controller counted the updates its queue dropped.
+    FloodEstimator,
+    /// An estimator that publishes a negative, NaN, +∞ or absurd (1e12) coefficient vector
+    /// every sample for 1 s. Handled: no safe state, no restart, the controller counted the
+    /// rejections.
+    BadCoefficientsEstimator,
     /// SIGKILL of the new controller in the middle of a live swap.
     KillDuringSwap,
     /// SIGKILL of `hysteron up` itself, in a short run of its own: no node may outlive it,
@@ -97,8 +134,8 @@ pub enum Fault {
 }
 
 impl Fault {
-    /// Every fault, in the suite's order.
-    pub const ALL: [Fault; 11] = [
+    /// Every fault, in the suite's order (see [`schedule`] for the spacing).
+    pub const ALL: [Fault; 17] = [
         Fault::KillController,
         Fault::StopController,
         Fault::KillEstimator,
@@ -106,7 +143,14 @@ impl Fault {
         Fault::StopPlant,
         Fault::HogControllerCore,
         Fault::NanController,
+        Fault::InfController,
         Fault::StallController,
+        // between the controller restarts: at most 3 in the default 10 s window
+        Fault::FloodEstimator,
+        Fault::BadCoefficientsEstimator,
+        Fault::LateController,
+        Fault::StaleController,
+        Fault::DuplicateController,
         Fault::KillDuringSwap,
         Fault::RecordDirFull,
         Fault::KillLauncher,
@@ -123,6 +167,12 @@ impl Fault {
             Fault::HogControllerCore => "hog-controller-core",
             Fault::NanController => "nan-controller",
             Fault::StallController => "stall-controller",
+            Fault::LateController => "late-controller",
+            Fault::InfController => "inf-controller",
+            Fault::StaleController => "stale-controller",
+            Fault::DuplicateController => "duplicate-controller",
+            Fault::FloodEstimator => "flood-estimator",
+            Fault::BadCoefficientsEstimator => "bad-coefficients-estimator",
             Fault::KillDuringSwap => "kill-during-swap",
             Fault::KillLauncher => "kill-launcher",
             Fault::RecordDirFull => "record-dir-full",
@@ -139,8 +189,110 @@ impl Fault {
     }
 
     fn needs_estimator(self) -> bool {
-        matches!(self, Fault::KillEstimator | Fault::StopEstimator)
+        matches!(
+            self,
+            Fault::KillEstimator
+                | Fault::StopEstimator
+                | Fault::FloodEstimator
+                | Fault::BadCoefficientsEstimator
+        )
     }
+
+    /// The estimator's fault window of this fault, if it is one.
+    fn estimator_window(self) -> Option<FaultWindow> {
+        match self {
+            Fault::FloodEstimator => Some(FaultWindow::Flood),
+            Fault::BadCoefficientsEstimator => Some(FaultWindow::BadCoefficients),
+            _ => None,
+        }
+    }
+
+    /// The `--fault` of a candidate that turns faulty once it drives alone.
+    fn candidate_fault(self) -> Option<FaultKind> {
+        Some(match self {
+            Fault::NanController => FaultKind::Nan,
+            Fault::StallController => FaultKind::Stall,
+            Fault::LateController => FaultKind::Late,
+            Fault::InfController => FaultKind::Inf,
+            Fault::StaleController => FaultKind::StaleSeq,
+            Fault::DuplicateController => FaultKind::Duplicate,
+            _ => return None,
+        })
+    }
+
+    /// The verdict on what the record shows, for the faults whose outcome alone does not say
+    /// it was handled; `None` for the others. `Err`: why it was not.
+    fn handled(self, r: &FaultRecord, run: &RunCounts) -> Option<Result<(), String>> {
+        // The loop kept its commands: no node was found hung, and no outage came near the
+        // watchdog's bound. A few short outages are this VM's: a 2-core VM shared with other
+        // work stalls the plant for tens of ms now and then (OVERRUN rows), and the safe state
+        // follows after `plant.silent_periods` misses whatever the fault.
+        let calm = || -> Result<(), String> {
+            // half the watchdog's bound (50 periods with the watchdog off)
+            let bound = if run.watchdog_periods > 0 {
+                run.watchdog_periods / 2
+            } else {
+                50
+            };
+            if r.longest_outage_periods >= bound {
+                return Err(format!(
+                    "an outage of {} periods (bound {bound})",
+                    r.longest_outage_periods
+                ));
+            }
+            if !r.restarts.is_empty() {
+                return Err(format!("a node was restarted ({})", r.restarts.join("; ")));
+            }
+            Ok(())
+        };
+        let recovered = || -> Result<(), String> {
+            if r.outcome != "recovered" {
+                return Err("no valid command came again".into());
+            }
+            Ok(())
+        };
+        Some(match self {
+            Fault::LateController | Fault::StaleController => recovered().and_then(|()| {
+                (run.late_commands > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the plant counted no late command".into())
+            }),
+            Fault::InfController => recovered().and_then(|()| {
+                (r.invalid_commands > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the plant counted no invalid command".into())
+            }),
+            Fault::DuplicateController => calm(),
+            Fault::FloodEstimator => calm().and_then(|()| {
+                (run.updates_dropped > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the controller counted no dropped update".into())
+            }),
+            Fault::BadCoefficientsEstimator => calm().and_then(|()| {
+                (run.updates_rejected > 0)
+                    .then_some(())
+                    .ok_or_else(|| "the controller counted no rejected update".into())
+            }),
+            _ => return None,
+        })
+    }
+}
+
+/// Whole-run counts the per-fault verdicts use (the record has them per run, not per period).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct RunCounts {
+    /// Commands the plant received after their period (`deadline.late_commands`).
+    pub late_commands: u64,
+    /// Estimator updates the controllers' queues dropped (every instance that wrote a report).
+    pub updates_dropped: u64,
+    /// Estimator updates the controllers rejected (malformed or refused by the law).
+    pub updates_rejected: u64,
+    /// Estimator updates applied.
+    pub updates_applied: u64,
+    /// Updates the estimators' injected faults published.
+    pub updates_injected: u64,
+    /// `group.watchdog_periods`.
+    pub watchdog_periods: u64,
 }
 
 /// Parse `--faults`: names separated by commas; `None` is every fault.
@@ -174,6 +326,8 @@ pub struct FaultRecord {
     pub overruns: u64,
     /// Periods without a valid command.
     pub misses: u64,
+    /// The longest run of them.
+    pub longest_outage_periods: u64,
     /// Periods the plant skipped after a stall of its own.
     pub skipped: u64,
     /// Commands the plant rejected (NaN/Inf, out of range).
@@ -207,6 +361,8 @@ pub struct ChaosReport {
     pub up_exit_code: Option<i32>,
     /// Rows lost in the whole run (`samples.lost` of summary.json).
     pub rows_lost_total: u64,
+    /// Whole-run counts of the plant and the controllers.
+    pub counts: RunCounts,
     /// One record per fault, in order.
     pub faults: Vec<FaultRecord>,
 }
@@ -227,21 +383,75 @@ pub fn run(args: &ChaosArgs) -> Result<i32, CliError> {
         None => Input::Embedded,
     };
     let group = format!("chaos-{}", std::process::id());
-    let in_run = faults.iter().filter(|f| !f.own_run()).count();
-    let duration = LEAD_S + in_run as f64 * args.gap_s + TAIL_S;
     let mut sets = args.sets.clone();
     sets.extend([
         "group.mode=realtime".to_string(),
         format!("group.name={group}"),
-        format!("group.duration_s={duration}"),
     ]);
+    // The restart budgets decide the schedule, the schedule the run's length.
+    let probe = config::load(
+        &input,
+        &[&sets[..], &["group.duration_s=3600".into()]].concat(),
+    )?;
+    let in_run: Vec<Fault> = faults.iter().copied().filter(|f| !f.own_run()).collect();
+    let at = schedule(&in_run, args.gap_s, &probe.config.group);
+    let duration = at.last().map_or(LEAD_S, |t| t + args.gap_s) + TAIL_S;
+    sets.push(format!("group.duration_s={duration}"));
     let loaded = config::load(&input, &sets)?;
-    Ok(run_suite(args, &faults, &loaded, &sets)?)
+    Ok(run_suite(args, &faults, &at, &loaded, &sets)?)
+}
+
+/// The node a fault makes the launcher restart, if any.
+fn restarts(f: Fault) -> Option<Role> {
+    match f {
+        Fault::KillController | Fault::StopController => Some(Role::Controller),
+        Fault::KillEstimator | Fault::StopEstimator => Some(Role::Estimator),
+        f => f
+            .candidate_fault()
+            .filter(|k| *k != FaultKind::Duplicate)
+            .map(|_| Role::Controller),
+    }
+}
+
+/// Plant time of each in-run fault: `gap_s` apart from [`LEAD_S`] on, except that a fault
+/// whose node the launcher restarts waits, a gap at a time, until fewer than that node's
+/// `group.restart.<node>.max` restarts of the suite fall within its `window_s` (and a second's
+/// margin for the restart's own delay). The suite measures what each fault does to the loop;
+/// spending the restart budget would end the run instead (a policy `hysteron up` has its own
+/// tests for).
+pub fn schedule(faults: &[Fault], gap_s: f64, g: &config::group::GroupConfig) -> Vec<f64> {
+    let mut at: Vec<f64> = Vec::with_capacity(faults.len());
+    for (i, &f) in faults.iter().enumerate() {
+        let mut t = at.last().map_or(LEAD_S, |p| p + gap_s);
+        if let Some(role) = restarts(f) {
+            let p = match role {
+                Role::Controller => &g.restart.controller,
+                _ => &g.restart.estimator,
+            };
+            if p.max > 0 {
+                let earlier: Vec<f64> = (0..i)
+                    .filter(|&j| restarts(faults[j]) == Some(role))
+                    .map(|j| at[j])
+                    .collect();
+                while earlier
+                    .iter()
+                    .filter(|&&e| e > t - p.window_s - 1.0)
+                    .count()
+                    >= p.max as usize
+                {
+                    t += gap_s;
+                }
+            }
+        }
+        at.push(t);
+    }
+    at
 }
 
 fn run_suite(
     args: &ChaosArgs,
     faults: &[Fault],
+    at: &[f64],
     loaded: &config::Loaded,
     sets: &[String],
 ) -> Result<i32> {
@@ -265,10 +475,11 @@ fn run_suite(
             run_dir: String::new(),
             up_exit_code: None,
             rows_lost_total: 0,
+            counts: RunCounts::default(),
             faults: Vec::new(),
         }
     } else {
-        main_run(args, &faults, loaded, sets, &out, &run_dir, &exe)?
+        main_run(args, &faults, at, loaded, sets, &out, &run_dir, &exe)?
     };
     // Last, each in a short run of its own: kill-launcher after record-dir-full, so a
     // launcher that is gone is the suite's very last act.
@@ -307,6 +518,7 @@ fn run_suite(
 fn main_run(
     args: &ChaosArgs,
     faults: &[Fault],
+    at: &[f64],
     loaded: &config::Loaded,
     sets: &[String],
     out: &Path,
@@ -325,6 +537,19 @@ fn main_run(
     for s in sets {
         up.arg("--set").arg(s);
     }
+    // The estimator faults are windows of plant time, set before the run starts.
+    let windows: Vec<(FaultWindow, u64, u64)> = faults
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| {
+            let at = at[i];
+            let seq = |t: f64| (t * cfg.group.rate_hz).round() as u64;
+            Some((f.estimator_window()?, seq(at), seq(at + ESTIMATOR_FAULT_S)))
+        })
+        .collect();
+    if !windows.is_empty() {
+        up.env(ENV_ESTIMATOR_FAULT, EstimatorFault::encode(&windows));
+    }
     let log = std::fs::File::create(out.join("up.log"))?;
     let mut child = up
         .stdout(Stdio::from(log.try_clone()?))
@@ -340,8 +565,7 @@ fn main_run(
     let started = wait_running(group, cfg.estimator_enabled(), &mut child)?;
     let mut injected = Vec::with_capacity(faults.len());
     for (i, &fault) in faults.iter().enumerate() {
-        let at = LEAD_S + i as f64 * args.gap_s;
-        sleep_until(started, at);
+        sleep_until(started, at[i]);
         let t = started.elapsed().as_secs_f64();
         let skipped = if fault.needs_estimator() && !cfg.estimator_enabled() {
             Some("the config runs no estimator".to_string())
@@ -381,6 +605,7 @@ fn bare_record(fault: Fault, outcome: String) -> FaultRecord {
         lateness_max_us: f64::NAN,
         overruns: 0,
         misses: 0,
+        longest_outage_periods: 0,
         skipped: 0,
         invalid_commands: 0,
         safe_state_after_us: None,
@@ -675,16 +900,21 @@ fn inject(fault: Fault, group: &str, cfg: &config::RunConfig, exe: &Path) -> Res
             hog.join()
                 .map_err(|_| anyhow::anyhow!("the hog thread panicked"))
         }
-        Fault::NanController | Fault::StallController => {
+        Fault::NanController
+        | Fault::StallController
+        | Fault::LateController
+        | Fault::InfController
+        | Fault::StaleController
+        | Fault::DuplicateController => {
             // A candidate of the running kind that turns faulty once it drives alone: after
             // its warm-up and confirmation (a few hundred periods), plus a margin.
-            let kind = if fault == Fault::NanController {
-                "nan"
-            } else {
-                "stall"
-            };
+            let kind = fault.candidate_fault().expect("a candidate fault");
             let after = swap_budget_periods(cfg) + 200;
-            swap(exe, group, cfg, &format!("{kind}:{after}"))
+            swap(exe, group, cfg, &CandidateFault::new(kind, after).encode())
+        }
+        Fault::FloodEstimator | Fault::BadCoefficientsEstimator => {
+            // Its window was set when the run started: the estimator must be there for it.
+            pid_of(group, "estimator").map(|_| ())
         }
         Fault::KillDuringSwap => {
             let mut swap = Command::new(exe)
@@ -789,6 +1019,52 @@ struct SummaryView {
     #[serde(default)]
     restarts: Vec<RestartView>,
     samples: SamplesView,
+    deadline: DeadlineView,
+}
+
+#[derive(serde::Deserialize)]
+struct DeadlineView {
+    late_commands: u64,
+}
+
+/// The run's counts: the plant's from the summary, the controllers' and estimators' from every
+/// node report in `run_dir/nodes/` (a killed instance wrote none).
+fn run_counts(run_dir: &Path, summary: &SummaryView, watchdog_periods: u64) -> RunCounts {
+    let mut c = RunCounts {
+        late_commands: summary.deadline.late_commands,
+        watchdog_periods,
+        ..RunCounts::default()
+    };
+    let Ok(dir) = std::fs::read_dir(run_dir.join("nodes")) else {
+        return c;
+    };
+    for e in dir.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(instance) = name
+            .strip_suffix(".json")
+            .and_then(|n| n.rsplit_once('-'))
+            .and_then(|(_, i)| i.parse().ok())
+        else {
+            continue;
+        };
+        let role = if name.starts_with("controller-") {
+            Role::Controller
+        } else if name.starts_with("estimator-") {
+            Role::Estimator
+        } else {
+            continue;
+        };
+        match NodeReports::read(run_dir, role, instance) {
+            Some(NodeReports::Controller(r)) => {
+                c.updates_dropped += r.counters.parameter_updates_dropped;
+                c.updates_rejected += r.counters.parameter_updates_rejected;
+                c.updates_applied += r.counters.parameter_updates_applied;
+            }
+            Some(NodeReports::Estimator(r)) => c.updates_injected += r.counters.updates_injected,
+            _ => {}
+        }
+    }
+    c
 }
 
 #[derive(serde::Deserialize)]
@@ -817,6 +1093,7 @@ fn analyze(
             .context("the run wrote no summary.json")?,
     )
     .context("summary.json")?;
+    let counts = run_counts(run_dir, &summary, cfg.group.watchdog_periods);
     let rate = cfg.group.rate_hz;
     let clock = RowClock::new(rate, cfg.group.command_window);
     let mut faults = Vec::with_capacity(injected.len());
@@ -845,6 +1122,7 @@ fn analyze(
                 .filter(|r| r.flags & trace_flags::OVERRUN != 0)
                 .count() as u64,
             misses: w.iter().filter(|r| r.missed).count() as u64,
+            longest_outage_periods: longest_run(w, |r| r.missed),
             skipped: w
                 .iter()
                 .filter(|r| r.flags & trace_flags::SKIPPED != 0)
@@ -895,6 +1173,11 @@ fn analyze(
         } else {
             rec.outcome = "no effect".into();
         }
+        match fault.handled(&rec, &counts) {
+            Some(Ok(())) => rec.outcome.push_str(", handled"),
+            Some(Err(why)) => rec.outcome = format!("not handled ({}: {why})", rec.outcome),
+            None => {}
+        }
         faults.push(rec);
     }
     Ok(ChaosReport {
@@ -904,6 +1187,7 @@ fn analyze(
         run_dir: run_dir.display().to_string(),
         up_exit_code,
         rows_lost_total: summary.samples.lost,
+        counts,
         faults,
     })
 }
@@ -930,6 +1214,16 @@ fn outage(w: &[TimedRow]) -> Option<(usize, usize)> {
         }
     }
     longest
+}
+
+/// The longest run of rows with `p`.
+fn longest_run(w: &[TimedRow], p: impl Fn(&TimedRow) -> bool) -> u64 {
+    let (mut best, mut cur) = (0, 0);
+    for r in w {
+        cur = if p(r) { cur + 1 } else { 0 };
+        best = best.max(cur);
+    }
+    best
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -981,7 +1275,9 @@ fn markdown(r: &ChaosReport) -> String {
     format!(
         "# hysteron chaos\n\nConfig {}, realtime at {} Hz; safe state budget \
          `plant.silent_periods` = {} periods. Run record: `{}` (`hysteron up` exit code {}), \
-         rows lost in the whole run: {}.\n\nWall-clock figures are taken from the plant's own \
+         rows lost in the whole run: {}. Whole run: {} late commands at the plant; \
+         estimator updates at the controllers {} applied, {} dropped (queue full), {} rejected; \
+         {} injected by estimator faults.\n\nWall-clock figures are taken from the plant's own \
          record: a period starts `k·T + wake_late` after the grid origin, a command is taken \
          `latency` later, a miss is decided when the command window closes.\n\n{}",
         r.config,
@@ -992,6 +1288,11 @@ fn markdown(r: &ChaosReport) -> String {
             .map(|c| c.to_string())
             .unwrap_or_else(|| "none (killed)".into()),
         r.rows_lost_total,
+        r.counts.late_commands,
+        r.counts.updates_applied,
+        r.counts.updates_dropped,
+        r.counts.updates_rejected,
+        r.counts.updates_injected,
         table(r)
     )
 }
@@ -1051,6 +1352,74 @@ mod tests {
         );
         let rows = [row(0, false, false)];
         assert_eq!(outage(&rows), None);
+    }
+
+    #[test]
+    fn handled_needs_the_counts_and_no_restart_or_long_outage() {
+        let run = RunCounts {
+            late_commands: 5,
+            updates_dropped: 7,
+            updates_rejected: 0,
+            watchdog_periods: 100,
+            ..RunCounts::default()
+        };
+        let mut r = bare_record(Fault::FloodEstimator, "no effect".into());
+        assert_eq!(Fault::FloodEstimator.handled(&r, &run), Some(Ok(())));
+        let e = Fault::BadCoefficientsEstimator.handled(&r, &run).unwrap();
+        assert!(e.unwrap_err().contains("no rejected update"));
+        r.longest_outage_periods = 50;
+        assert!(Fault::DuplicateController
+            .handled(&r, &run)
+            .unwrap()
+            .unwrap_err()
+            .contains("outage of 50"));
+        r.longest_outage_periods = 3;
+        r.restarts = vec!["estimator: hung".into()];
+        assert!(Fault::FloodEstimator.handled(&r, &run).unwrap().is_err());
+        // a faulty controller must have been recovered from, with the plant's counts
+        let mut r = bare_record(Fault::LateController, "recovered".into());
+        assert_eq!(Fault::LateController.handled(&r, &run), Some(Ok(())));
+        assert!(Fault::InfController.handled(&r, &run).unwrap().is_err());
+        r.invalid_commands = 3;
+        assert_eq!(Fault::InfController.handled(&r, &run), Some(Ok(())));
+        r.outcome = "not recovered".into();
+        assert!(Fault::StaleController.handled(&r, &run).unwrap().is_err());
+        assert_eq!(Fault::NanController.handled(&r, &run), None);
+    }
+
+    #[test]
+    fn the_schedule_keeps_each_nodes_restarts_within_its_budget() {
+        let g = config::load(&Input::Embedded, &[]).unwrap().config.group;
+        assert_eq!(
+            (g.restart.controller.max, g.restart.controller.window_s),
+            (3, 10.0)
+        );
+        let all: Vec<Fault> = Fault::ALL.into_iter().filter(|f| !f.own_run()).collect();
+        let at = schedule(&all, 3.0, &g);
+        assert_eq!(at[0], LEAD_S);
+        assert_eq!(
+            at.last(),
+            Some(&(LEAD_S + 3.0 * (all.len() - 1) as f64)),
+            "the suite's order needs no delay"
+        );
+        assert!(at.windows(2).all(|w| w[1] - w[0] >= 3.0));
+        for role in [Role::Controller, Role::Estimator] {
+            let t: Vec<f64> = all
+                .iter()
+                .zip(&at)
+                .filter(|(f, _)| restarts(**f) == Some(role))
+                .map(|(_, &t)| t)
+                .collect();
+            // any max + 1 of them span more than the window (and the margin)
+            assert!(t.windows(4).all(|w| w[3] - w[0] > 11.0), "{role:?}: {t:?}");
+        }
+        // faults that restart nothing keep the plain gap
+        let calm = [
+            Fault::StopPlant,
+            Fault::FloodEstimator,
+            Fault::DuplicateController,
+        ];
+        assert_eq!(schedule(&calm, 3.0, &g), vec![2.0, 5.0, 8.0]);
     }
 
     #[test]

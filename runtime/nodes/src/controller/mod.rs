@@ -1,24 +1,28 @@
 //! The controller node: wake on each sensor sample, run [`ControllerPeriod`] (the control law,
 //! inverse filter included), answer with a command.
 //!
-//! The swap side ([`ControllerSwap`]) gets the swap messages and chunks before the period and
-//! sends what it has to say after the step, before the command.
-//!
 //! Wake-up (realtime): the sample is due at the plant's next deadline, so the node sleeps
 //! until just before it, spins a bounded window, then blocks on the iceoryx2 listener (the
 //! hybrid of `wake`). Estimator coefficients are applied at the sample boundary named by
 //! their `effective_seq`, never in the middle of a period; a slow or dead estimator only
 //! means the previous coefficients stay in use.
+//!
+//! The swap side ([`ControllerSwap`]) gets the swap messages and chunks before the period and
+//! sends what it has to say after the step, before the command. A swap candidate may carry
+//! an injected fault ([`fault`]); the shell applies it where it
+//! publishes, so the period and the swap side know nothing of it.
 
+pub mod fault;
 pub mod period;
 
+pub use fault::{CommandFault, Delivery};
 pub use period::{ControllerPeriod, Gate, NoSwap, SwapGate};
 
 use crate::ports::{listener, notifier, publisher, subscriber};
 use crate::swap::controller::{ControllerSwap, SwapPorts};
 use crate::{NodeArgs, NodeError, PortResult, Shell};
 use controllers::ControlLaw;
-use hysteron_base::clock::now_ns;
+use hysteron_base::clock::{now_ns, sleep_until};
 use hysteron_base::rt::RtRequest;
 use hysteron_base::samples::{sensor_flags, ActuatorCommand, ParameterUpdate, SensorSample};
 use hysteron_base::transport::{events, Endpoint, Role, Svc};
@@ -51,6 +55,7 @@ pub(crate) struct ControllerShell {
     period: ControllerPeriod<Box<dyn ControlLaw>>,
     swap: ControllerSwap,
     swap_ports: SwapPorts,
+    fault: Option<CommandFault>,
     sensor_sub: Subscriber<Svc, SensorSample, ()>,
     command_pub: Publisher<Svc, ActuatorCommand, ()>,
     params_sub: Subscriber<Svc, ParameterUpdate, ()>,
@@ -75,10 +80,16 @@ impl Shell for ControllerShell {
         let command_ev = notifier(ep, events::COMMAND, "command notifier")?;
         // State export/import and candidate gating; before the real-time set-up.
         let (swap_ports, swap) = SwapPorts::open(ep, cfg, &*law, args.instance)?;
+        let fault = CommandFault::from_env(swap.is_candidate(), g.period_ns());
+        if fault.is_some_and(|f| f.crashes_at_start()) {
+            eprintln!("hysteron node controller: injected fault crash_at_start (swap test aid)");
+            std::process::abort();
+        }
         Ok(ControllerShell {
             period: ControllerPeriod::new(law, args.instance),
             swap,
             swap_ports,
+            fault,
             sensor_sub,
             command_pub,
             params_sub,
@@ -110,18 +121,18 @@ impl Shell for ControllerShell {
             while let Ok(Some(p)) = self.params_sub.receive() {
                 self.period.offer_update(&p);
             }
+            if self.fault.is_some_and(|f| !f.answers()) {
+                self.period.withhold();
+            }
             let command = self.period.step(&mut self.swap);
             // An exported state goes out before the command it was exported with.
             self.swap_ports.send(&mut self.swap);
             if let Some(mut cmd) = command {
-                cmd.sent_ns = now_ns();
-                self.command_pub
-                    .loan_uninit()
-                    .port("command loan")?
-                    .write_payload(cmd)
-                    .send()
-                    .port("command send")?;
-                let _ = self.command_ev.notify();
+                let delivery = match &mut self.fault {
+                    Some(f) => f.deliver(&mut cmd),
+                    None => Delivery::Now { copies: 1 },
+                };
+                self.publish(cmd, delivery)?;
                 // Realtime: the next sample is due one period after this one's deadline.
                 // Lockstep: it comes as soon as the plant has integrated, so there is nothing
                 // to sleep for.
@@ -138,6 +149,29 @@ impl Shell for ControllerShell {
 }
 
 impl ControllerShell {
+    /// Publish `cmd` (stamped when it leaves) as `delivery` says: once, unless a fault holds it
+    /// back (an absolute clock sleep, not a tick-rounded wait) or sends it twice.
+    fn publish(&mut self, mut cmd: ActuatorCommand, delivery: Delivery) -> Result<(), NodeError> {
+        let copies = match delivery {
+            Delivery::Now { copies } => copies,
+            Delivery::At { at_ns } => {
+                sleep_until(at_ns);
+                1
+            }
+        };
+        for _ in 0..copies {
+            cmd.sent_ns = now_ns();
+            self.command_pub
+                .loan_uninit()
+                .port("command loan")?
+                .write_payload(cmd)
+                .send()
+                .port("command send")?;
+            let _ = self.command_ev.notify();
+        }
+        Ok(())
+    }
+
     /// Wait for the next sensor sample (due at `expected`, when known); the newest of those
     /// received at once and how many there were. `None`: a stop was requested.
     fn receive(&mut self, expected: Option<u64>) -> Result<Option<(SensorSample, u64)>, NodeError> {

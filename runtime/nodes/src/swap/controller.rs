@@ -51,13 +51,10 @@ use hysteron_base::swap::messages::{
     flags as mflags, MsgKind, Outcome, StateChunk, SwapMsg, CHUNK_VALUES, MAX_STATE_VALUES,
 };
 use hysteron_base::transport::Endpoint;
-use hysteron_config::swap::{Fault, FaultKind};
 use hysteron_config::RunConfig;
 
 /// Environment of a candidate: its swap id.
 pub const ENV_SWAP_ID: &str = "HYSTERON_SWAP_ID";
-/// Environment of a candidate: the fault to inject ([`Fault::encode`]).
-pub const ENV_FAULT: &str = "HYSTERON_SWAP_FAULT";
 /// Environment of a candidate: the SCHED_FIFO priority to take once confirmed (0: none).
 pub const ENV_LIVE_PRIORITY: &str = "HYSTERON_SWAP_PRIORITY";
 
@@ -110,9 +107,7 @@ pub struct ControllerSwap {
     export_request: Option<(u32, u64)>,
     export: Option<Export>,
     candidate: Option<Candidate>,
-    fault: Option<Fault>,
     take_priority: bool,
-    answered: u64,
     /// Shadow tracking: the law's state before its step on `prev_obs`, and the field it asked
     /// for there.
     snapshot: Vec<f64>,
@@ -133,14 +128,8 @@ fn env_u32(name: &str) -> Option<u32> {
 
 impl ControllerSwap {
     /// For controller `instance` around `law` sampled every `period_s`; a candidate of swap
-    /// `swap_id` (from the environment in a process) injecting `fault`.
-    pub fn new(
-        law: &dyn ControlLaw,
-        instance: u32,
-        period_s: f64,
-        swap_id: Option<u32>,
-        fault: Option<Fault>,
-    ) -> Self {
+    /// `swap_id` (from the environment in a process).
+    pub fn new(law: &dyn ControlLaw, instance: u32, period_s: f64, swap_id: Option<u32>) -> Self {
         let candidate = swap_id.map(|swap_id| Candidate {
             swap_id,
             begin: None,
@@ -160,9 +149,7 @@ impl ControllerSwap {
             export_request: None,
             export: None,
             candidate,
-            fault: candidate.and(fault),
             take_priority: false,
-            answered: 0,
             snapshot: vec![0.0; if candidate.is_some() { state_len } else { 0 }],
             snapshot_seq: None,
             prev_obs: Observation {
@@ -184,11 +171,6 @@ impl ControllerSwap {
     /// True for a process started as a swap candidate that has not been confirmed yet.
     pub fn is_candidate(&self) -> bool {
         self.candidate.is_some()
-    }
-
-    /// The fault this candidate injects.
-    pub fn fault(&self) -> Option<Fault> {
-        self.fault
     }
 
     /// A candidate tells the plant and the launcher it is ready (after the real-time set-up,
@@ -358,15 +340,6 @@ impl ControllerSwap {
         s: &SensorSample,
         pending: &mut PendingUpdates,
     ) -> Gate {
-        if let Some(Fault {
-            kind: FaultKind::Stall,
-            after_commands,
-        }) = self.fault
-        {
-            if self.answered >= after_commands {
-                return Gate::Skip;
-            }
-        }
         let Some(c) = self.candidate else {
             // A confirmed candidate blending its way to its own law keeps tracking.
             if self.blend.is_some() {
@@ -566,7 +539,7 @@ impl ControllerSwap {
 
     /// After the law stepped on `s` and before its command is published: condition the
     /// command (bumpless switch), export the state with the estimator updates still `pending`
-    /// when asked to (the running controller), inject a fault (a test candidate).
+    /// when asked to (the running controller).
     pub fn after_step<L: ControlLaw + ?Sized>(
         &mut self,
         law: &L,
@@ -585,16 +558,6 @@ impl ControllerSwap {
                 self.export_request = None;
             }
         }
-        if let Some(Fault {
-            kind: FaultKind::Nan,
-            after_commands,
-        }) = self.fault
-        {
-            if self.answered >= after_commands {
-                cmd.v = f64::NAN;
-            }
-        }
-        self.answered += 1;
     }
 
     fn export_state<L: ControlLaw + ?Sized>(
@@ -678,17 +641,6 @@ impl SwapPorts {
     ) -> Result<(Self, ControllerSwap), NodeError> {
         let services = Services::new(ep, false).transport()?;
         let swap_id = env_u32(ENV_SWAP_ID);
-        let fault = swap_id
-            .and_then(|_| std::env::var(ENV_FAULT).ok())
-            .and_then(|s| Fault::decode(&s));
-        if let Some(Fault {
-            kind: FaultKind::CrashAtStart,
-            ..
-        }) = fault
-        {
-            eprintln!("hysteron node controller: injected fault crash_at_start (swap test aid)");
-            std::process::abort();
-        }
         if swap_id.is_some() && cfg.group.scheduling.mlockall {
             // A refusal is reported again by the real-time set-up.
             hysteron_base::rt::try_mlockall();
@@ -705,7 +657,7 @@ impl SwapPorts {
             _services: services,
             live_priority: env_u32(ENV_LIVE_PRIORITY).unwrap_or(0) as i32,
         };
-        let side = ControllerSwap::new(law, instance, cfg.group.period_s(), swap_id, fault);
+        let side = ControllerSwap::new(law, instance, cfg.group.period_s(), swap_id);
         Ok((ports, side))
     }
 
@@ -844,7 +796,7 @@ mod tests {
     #[test]
     fn a_shadow_candidate_holds_the_applied_field_at_the_switch_then_blends_into_its_law() {
         let mut law = Counter { x: 0.0, nan: false };
-        let mut side = ControllerSwap::new(&law, SELF, T, Some(1), None);
+        let mut side = ControllerSwap::new(&law, SELF, T, Some(1));
         let mut p = ControllerPeriod::new(&mut law, SELF);
         begin_shadow(&mut side, 10);
         assert!(
@@ -894,14 +846,14 @@ mod tests {
     #[test]
     fn a_candidate_fallen_back_on_holds_again_and_an_invalid_command_is_never_hidden() {
         let mut law = Counter { x: 0.0, nan: false };
-        let mut side = ControllerSwap::new(&law, SELF, T, Some(1), None);
+        let mut side = ControllerSwap::new(&law, SELF, T, Some(1));
         let mut p = ControllerPeriod::new(&mut law, SELF);
         begin_shadow(&mut side, 0);
         assert_eq!(period(&mut p, &mut side, 0, true, OLD, 2000.0), 2000.0);
         // Its command missed the period: the plant fell back on the old controller's field.
         assert_eq!(period(&mut p, &mut side, 1, true, OLD, 2500.0), 2500.0);
         let mut law = Counter { x: 0.0, nan: true };
-        let mut side = ControllerSwap::new(&law, SELF, T, Some(1), None);
+        let mut side = ControllerSwap::new(&law, SELF, T, Some(1));
         let mut p = ControllerPeriod::new(&mut law, SELF);
         begin_shadow(&mut side, 0);
         assert!(period(&mut p, &mut side, 0, true, OLD, 2000.0).is_nan());
@@ -910,7 +862,7 @@ mod tests {
     #[test]
     fn the_running_controller_is_never_conditioned() {
         let mut law = Counter { x: 0.0, nan: false };
-        let mut side = ControllerSwap::new(&law, OLD, T, None, None);
+        let mut side = ControllerSwap::new(&law, OLD, T, None);
         let mut p = ControllerPeriod::new(&mut law, OLD);
         for seq in 0..5 {
             let v = period(&mut p, &mut side, seq, seq > 2, SELF, 12345.0);

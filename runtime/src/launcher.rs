@@ -677,7 +677,12 @@ impl Watchdog {
             {
                 self.estimator_silent += 1;
             }
-        } else if self.controller_drove {
+        } else if self.controller_drove
+            && !row.has(trace_flags::OVERRUN)
+            && !row.has(trace_flags::SKIPPED)
+        {
+            // A period the plant ran late or skipped after a stall of its own is the plant's
+            // miss, not the controller's silence.
             self.silent += 1;
         }
     }
@@ -1103,6 +1108,33 @@ mod tests {
             w.row(&row(k, trace_flags::MISSED, 0));
         }
         assert!(w.hung(Role::Controller).is_none());
+    }
+
+    #[test]
+    fn periods_the_plant_itself_ran_late_or_skipped_are_no_controller_silence() {
+        let cfg = config::load(
+            &config::Input::Embedded,
+            &["group.watchdog_periods=5".into()],
+        )
+        .unwrap()
+        .config;
+        let mut w = Watchdog::new(&cfg);
+        w.row(&row(0, 0, 1));
+        for k in 1..40 {
+            let own = if k % 2 == 0 {
+                trace_flags::OVERRUN
+            } else {
+                trace_flags::SKIPPED
+            };
+            w.row(&row(k, trace_flags::MISSED | own, 0));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+        assert!(w.hung(Role::Controller).is_none());
+        for k in 40..46 {
+            w.row(&row(k, trace_flags::MISSED, 0));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+        assert!(w.hung(Role::Controller).is_some());
     }
 
     #[test]

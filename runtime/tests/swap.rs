@@ -625,7 +625,7 @@ fn late_stale_and_duplicate_candidates_are_judged_by_the_plant() {
     assert_eq!(swaps.len(), 3, "{s}");
     let rows = trace(&out);
     assert_contiguous(&rows, 4000);
-    for (sw, err) in swaps[..2].iter().zip(&failed) {
+    for (i, (sw, err)) in swaps[..2].iter().zip(&failed).enumerate() {
         assert_eq!(sw["outcome"], "rolled_back", "{sw}");
         assert!(err.contains("missed 3 deadlines"), "{err}");
         // the faulty periods fell back to the old controller's command of the same period
@@ -643,8 +643,13 @@ fn late_stale_and_duplicate_candidates_are_judged_by_the_plant() {
             back >= 2,
             "the last faulty periods were the old controller's: {sw}"
         );
-        // and it drives alone again
-        for r in rows[end + 1..end + 200].iter().filter(|r| !r.missed) {
+        // and it drives alone again, until the next swap begins (`hysteron swap` returns at
+        // the rollback and the next one starts at once)
+        let next = swaps[i + 1]["begin_seq"].as_u64().unwrap() as usize;
+        for r in rows[end + 1..next.min(end + 200)]
+            .iter()
+            .filter(|r| !r.missed)
+        {
             assert_eq!(r.cid, 1, "row {}", r.seq);
         }
     }

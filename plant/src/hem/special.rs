@@ -70,6 +70,13 @@ const THRESH: f64 = 0.46875;
 /// erf on |x| ≤ 0.46875 (odd rational in x).
 #[inline]
 fn erf_small(x: f64) -> f64 {
+    let (num, den) = erf_small_parts(x);
+    num / den
+}
+
+/// (x·N, D) of erf_small = xN/D, so callers can fold the division into their own.
+#[inline(always)]
+fn erf_small_parts(x: f64) -> (f64, f64) {
     let z = x * x;
     let mut num = A[4] * z;
     let mut den = z;
@@ -77,19 +84,26 @@ fn erf_small(x: f64) -> f64 {
         num = (num + A[i]) * z;
         den = (den + B[i]) * z;
     }
-    x * (num + A[3]) / (den + B[3])
+    (x * (num + A[3]), den + B[3])
 }
 
 /// erfcx(y) = e^{y²} erfc(y) for 0.46875 < y ≤ 4.
 #[inline]
 fn erfcx_mid(y: f64) -> f64 {
+    let (num, den) = erfcx_mid_parts(y);
+    num / den
+}
+
+/// (N, D) of erfcx_mid = N/D.
+#[inline(always)]
+fn erfcx_mid_parts(y: f64) -> (f64, f64) {
     let mut num = C[8] * y;
     let mut den = y;
     for i in 0..7 {
         num = (num + C[i]) * y;
         den = (den + D[i]) * y;
     }
-    (num + C[7]) / (den + D[7])
+    (num + C[7], den + D[7])
 }
 
 /// erfcx(y) for y > 4 (asymptotic rational in 1/y²).
@@ -207,12 +221,58 @@ pub const MILLS_FLUSH: f64 = -12.5;
 /// The inverse Mills ratio g(z) = φ(z)/Q(z) (standard normal density over its upper tail):
 /// the closed form of the truncated-Gaussian integrals of (2.6) and (2.8) (NOTES erratum 13).
 /// g is increasing, g(z) → z for large z, g' = g(g − z) ∈ (0, 1).
+///
+/// The same closed form as √(2/π)/erfcx(z/√2) with Cody's rationals, rearranged so that each
+/// range costs one division and at most one exponential (the thermal kernel evaluates two per
+/// cell per Newton iterate): with x = z/√2, y = |x| and Cody's rational N/D of the range,
+/// - y ≤ 0.46875: erfcx = e^{x²}(1 − xN/D), so g = √(2/π)·e^{−x²}·D/(D − xN);
+/// - x > 0.46875: erfcx = N/D, so g = √(2/π)·D/N (y > 4: the asymptotic rational);
+/// - x < −0.46875: erfcx = 2e^{y²} − R, so g = √(2/π)·e^{−y²}/(2 − e^{−y²}R). Here e^{−y²}
+///   replaces Cody's split e^{+y²}: g is φ(z) times a factor in [1, 2], and the rounding of y²
+///   (y ≤ 5.9 on this branch) costs at most 4e-15 of g, where g ≤ φ(0.66) and β·g is far
+///   below 1e-12·P_sat.
+///
+/// Agrees with √(2/π)/erfcx(z/√2) to a few ulp (tested to 1e-14 relative).
 #[inline]
 pub fn inverse_mills(z: f64) -> f64 {
     if z < MILLS_FLUSH {
+        return 0.0;
+    }
+    let x = z * std::f64::consts::FRAC_1_SQRT_2;
+    if z < -8.3 {
+        // Q(z) = 1 − Q(|z|) rounds to 1 here (Q(8.3) = 5e-17).
+        return FRAC_1_SQRT_2PI * exp_neg_sq(x);
+    }
+    let y = x.abs();
+    if y <= THRESH {
+        let (num, den) = erf_small_parts(x);
+        return SQRT_2_OVER_PI * exp_neg_sq(x) * den / (den - num);
+    }
+    if x > 0.0 {
+        if y <= 4.0 {
+            let (num, den) = erfcx_mid_parts(y);
+            SQRT_2_OVER_PI * den / num
+        } else {
+            SQRT_2_OVER_PI / erfcx_large(y)
+        }
+    } else {
+        let e = exp_neg_sq(y);
+        if y <= 4.0 {
+            let (num, den) = erfcx_mid_parts(y);
+            SQRT_2_OVER_PI * e * den / (2.0 * den - e * num)
+        } else {
+            SQRT_2_OVER_PI * e / (2.0 - e * erfcx_large(y))
+        }
+    }
+}
+
+/// Today's form √(2/π)/erfcx(z/√2), kept as the reference the rearranged form is tested
+/// against.
+#[cfg(test)]
+pub(crate) fn inverse_mills_erfcx(z: f64) -> f64 {
+    if z < MILLS_FLUSH {
         0.0
     } else if z < -8.3 {
-        // Q(z) = 1 − Q(|z|) rounds to 1 here (Q(8.3) = 5e-17).
         FRAC_1_SQRT_2PI * exp_neg_sq(z * std::f64::consts::FRAC_1_SQRT_2)
     } else {
         SQRT_2_OVER_PI / erfcx(z * std::f64::consts::FRAC_1_SQRT_2)
@@ -275,5 +335,30 @@ mod tests {
             assert!((e - erf(x)).abs() == 0.0);
             assert!((1.0 - e - erfc(x)).abs() < 4e-16);
         }
+    }
+
+    #[test]
+    fn rearranged_mills_ratio_matches_the_erfcx_form() {
+        let mut worst: f64 = 0.0;
+        let mut z = MILLS_FLUSH - 0.5;
+        while z < 60.0 {
+            let (a, b) = (inverse_mills(z), inverse_mills_erfcx(z));
+            let rel = if b == 0.0 { a.abs() } else { (a - b).abs() / b };
+            worst = worst.max(rel);
+            z += 1.0 / 1024.0 + 1e-7;
+        }
+        for zb in [
+            -8.3,
+            -0.662_912_607_362_388_5,
+            0.662_912_607_362_388_5,
+            5.656_854_249_492_381,
+        ] {
+            for dz in [-1e-12, 0.0, 1e-12] {
+                let (a, b) = (inverse_mills(zb + dz), inverse_mills_erfcx(zb + dz));
+                worst = worst.max((a - b).abs() / b);
+            }
+        }
+        println!("max relative difference {worst:.3e}");
+        assert!(worst <= 1e-14, "{worst:e}");
     }
 }

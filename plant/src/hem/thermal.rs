@@ -68,6 +68,10 @@ pub struct ThermalKernel {
     zm0: Vec<f64>,
     x: Vec<f64>,
     t_x: Vec<f64>,
+    /// Scratch of the Newton inverse (not state): g⁽ⁿ⁾(z)/n!, n = 0..=5, of each cell's
+    /// positive and negative well at the last exactly evaluated iterate (the anchor).
+    tay_p: Vec<[f64; 6]>,
+    tay_m: Vec<[f64; 6]>,
     slope: f64,
     offset: f64,
     field: f64,
@@ -82,6 +86,39 @@ pub struct ThermalKernel {
 
 /// State entries after the dipole fractions: field, derivative hint, history length, 3 P, 3 E.
 const TAIL: usize = 9;
+
+/// Largest difference, in P_sat, the Newton inverse's Taylor iterates may make to P against the
+/// exact kernel: 100 times below the 1e-12·P_sat the kernel is held to, far below the Newton
+/// tolerance (1e-10·P_sat by default).
+const TAYLOR_BUDGET: f64 = 1e-14;
+
+/// g⁽ⁿ⁾(z)/n! for n = 0..=5 from g and z alone: g' = g(g − z) (the closed form of (2.8))
+/// gives g⁽²⁾ = g'(2g − z) − g, g⁽³⁾ = g⁽²⁾(2g − z) + 2g'² − 2g',
+/// g⁽⁴⁾ = g⁽³⁾(2g − z) + g⁽²⁾(6g' − 3), g⁽⁵⁾ = g⁽⁴⁾(2g − z) + g⁽³⁾(8g' − 4) + 6(g⁽²⁾)².
+/// All zero where g is flushed to 0.
+#[inline(always)]
+fn taylor(g: f64, z: f64) -> [f64; 6] {
+    let s = 2.0 * g - z;
+    let g1 = g * (g - z);
+    let g2 = g1 * s - g;
+    let g3 = g2 * s + 2.0 * g1 * g1 - 2.0 * g1;
+    let g4 = g3 * s + g2 * (6.0 * g1 - 3.0);
+    let g5 = g4 * s + g3 * (8.0 * g1 - 4.0) + 6.0 * g2 * g2;
+    [
+        g,
+        g1,
+        g2 * 0.5,
+        g3 * (1.0 / 6.0),
+        g4 * (1.0 / 24.0),
+        g5 * (1.0 / 120.0),
+    ]
+}
+
+/// Σ c_n hⁿ.
+#[inline(always)]
+fn horner(c: &[f64; 6], h: f64) -> f64 {
+    c[0] + h * (c[1] + h * (c[2] + h * (c[3] + h * (c[4] + h * c[5]))))
+}
 
 impl ThermalKernel {
     pub fn new(p: &ActuatorParams) -> ThermalKernel {
@@ -114,6 +151,8 @@ impl ThermalKernel {
             zm0,
             x: vec![0.0; nc * ni],
             t_x: vec![0.0; nc * ni],
+            tay_p: vec![[0.0; 6]; nc * ni],
+            tay_m: vec![[0.0; 6]; nc * ni],
             slope: 0.0,
             offset: 0.0,
             field: 0.0,
@@ -360,15 +399,134 @@ impl ThermalKernel {
         self.field + (target - self.pol) / hint
     }
 
+    /// Rate factor r(g) and dr/dz of a well whose g is known, as `well`.
+    #[inline(always)]
+    fn rate_of(&self, g: f64, z: f64) -> (f64, f64) {
+        if self.capped && g >= 1.0 {
+            (1.0, 0.0)
+        } else {
+            (g, g * (g - z))
+        }
+    }
+
+    /// `well` at z = z_anchor + h from the anchor's Taylor coefficients `c` of g; a well the
+    /// anchor did not evaluate (NaN coefficients: its rate was capped and its g not needed)
+    /// is evaluated exactly.
+    #[inline(always)]
+    fn well_near(&self, c: &[f64; 6], z: f64, h: f64) -> (f64, f64, f64) {
+        if c[0].is_nan() {
+            self.well(z)
+        } else {
+            let g = horner(c, h).max(0.0);
+            let (r, dr) = self.rate_of(g, z);
+            (g, r, dr)
+        }
+    }
+
+    /// The Newton inverse's sweep at e, as `sweep::<true, true>`, x₊' into `t_x`. `ANCHOR`:
+    /// every g by the closed form of (2.6)/(2.8), each evaluated g's Taylor coefficients kept,
+    /// returns (P, dP/dE, the largest g₊ + g₋ bound of a cell). Otherwise e is the anchor's
+    /// field + h/κ (z₊ moves by −h, z₋ by +h) and each g the anchor kept comes from its
+    /// Taylor polynomial: no erfcx, no exponential.
+    #[inline(always)]
+    fn newton_sweep<const ANCHOR: bool>(&mut self, e: f64, h: f64, delta: f64) -> (f64, f64, f64) {
+        const NONE: [f64; 6] = [f64::NAN; 6];
+        let ke = self.kappa * e;
+        let mut p = self.slope * e + self.offset;
+        let mut d = self.slope;
+        let mut g_sum: f64 = 0.0;
+        let two_pr = 2.0 * self.remanence;
+        for k in 0..self.x.len() {
+            let zp = self.zp0[k] - ke;
+            let zm = self.zm0[k] + ke;
+            let (gp, rp, drp) = if ANCHOR {
+                self.well(zp)
+            } else {
+                self.well_near(&self.tay_p[k], zp, -h)
+            };
+            let (gm, rm, drm) = if ANCHOR {
+                self.well(zm)
+            } else {
+                self.well_near(&self.tay_m[k], zm, h)
+            };
+            let (xn, inv) = Self::step_fraction(self.x[k], rp, rm, delta);
+            self.t_x[k] = xn;
+            let yn = 1.0 - xn;
+            let dx = self.kappa * delta * (drm * yn + xn * drp) * inv;
+            // a well's g is needed for ⟨P±⟩ of (2.6) while its fraction is non-zero, and for
+            // the derivative's jump term while the fractions move
+            let gp = if gp.is_nan() && (xn != 0.0 || dx != 0.0) {
+                inverse_mills(zp)
+            } else {
+                gp
+            };
+            let gm = if gm.is_nan() && (yn != 0.0 || dx != 0.0) {
+                inverse_mills(zm)
+            } else {
+                gm
+            };
+            let w = self.grid.w[k];
+            p += w * self.relay(xn, gp, gm);
+            let mut dd = 0.0;
+            if dx != 0.0 {
+                dd += dx * (two_pr + self.spread * (gp + gm));
+            }
+            // d⟨P±⟩/dE = (1 − g'(z±))/η, g' = g(g − z); the 1/η part is in `slope`
+            if xn != 0.0 {
+                dd -= xn * gp * (gp - zp) * self.inv_eta;
+            }
+            if yn != 0.0 {
+                dd -= yn * gm * (gm - zm) * self.inv_eta;
+            }
+            d += w * dd;
+            if ANCHOR {
+                // an unevaluated g is that of a capped well, z ≥ z_one > 0, and
+                // g(z) < (z + √(z² + 8))/2 < z + 1.5
+                let (bp, bm) = (
+                    if gp.is_nan() { zp + 1.5 } else { gp },
+                    if gm.is_nan() { zm + 1.5 } else { gm },
+                );
+                g_sum = g_sum.max(bp + bm);
+                self.tay_p[k] = if gp.is_nan() { NONE } else { taylor(gp, zp) };
+                self.tay_m[k] = if gm.is_nan() { NONE } else { taylor(gm, zm) };
+            }
+        }
+        (p, d, g_sum)
+    }
+
     /// Bracketed, safeguarded Newton on the one-step map, committed. Returns (field, saturated).
+    ///
+    /// The first iterate is evaluated exactly (the anchor); later iterates within a radius of
+    /// it reuse the anchor's quintic Taylor expansion of each g in z. Its remainder is
+    /// |g⁽⁶⁾|·h⁶/720 with sup|g⁽⁶⁾| < 0.88, and an error δ in one g moves a cell's relay by at
+    /// most δ·(β + 2Δ(2P_R + β(g₊ + g₋))) (β through ⟨P±⟩ of (2.6), the rest through x₊' of
+    /// (2.7), whose partial derivatives in the rates are at most Δ = dt/τ). So the radius
+    /// h⁶ ≤ 720·budget/(mass·that factor) keeps every iterate's P, and the committed state's,
+    /// within `TAYLOR_BUDGET`·P_sat of the exact kernel. An iterate outside it is a new anchor.
     pub fn inverse_newton(&mut self, target: f64, dt: f64, e_max: f64, tol: f64) -> (f64, bool) {
         let delta = dt / self.tau;
+        let mass = self.slope / self.inv_eta;
+        // P_sat = mass·(P_R + E_max/η), as Hem::saturation_scale
+        let budget = TAYLOR_BUDGET * mass * (self.remanence + e_max * self.inv_eta);
         let (mut lo, mut hi) = (-e_max, e_max);
         let (mut lo_done, mut hi_done) = (false, false);
         let mut e = self.initial_guess(target).clamp(lo, hi);
         let mut last_d = 0.0;
+        let mut anchor = f64::NAN;
+        let mut radius = 0.0;
         let (e, p, saturated) = loop {
-            let (p, d) = self.sweep::<true, true>(e, delta);
+            let h = self.kappa * (e - anchor);
+            let (p, d) = if h.abs() <= radius {
+                let (p, d, _) = self.newton_sweep::<false>(e, h, delta);
+                (p, d)
+            } else {
+                let (p, d, g_sum) = self.newton_sweep::<true>(e, 0.0, delta);
+                anchor = e;
+                let gain = mass
+                    * (self.spread + 2.0 * delta * (2.0 * self.remanence + self.spread * g_sum));
+                radius = (720.0 * budget / gain).powf(1.0 / 6.0);
+                (p, d)
+            };
             let f = p - target;
             if d > 0.0 && d.is_finite() {
                 last_d = d;
@@ -405,6 +563,13 @@ impl ThermalKernel {
             }
             e = next;
         };
+        self.commit_inverse(e, p, saturated, last_d);
+        (e, saturated)
+    }
+
+    /// Applies an inverse's solution: the stepped fractions in `t_x`, the field, P and the warm
+    /// start of the next call.
+    fn commit_inverse(&mut self, e: f64, p: f64, saturated: bool, last_d: f64) {
         std::mem::swap(&mut self.x, &mut self.t_x);
         self.field = e;
         self.pol = p;
@@ -423,7 +588,6 @@ impl ThermalKernel {
             self.hist_e[self.hist_len] = e;
             self.hist_len += 1;
         }
-        (e, saturated)
     }
 
     pub fn state_len(&self) -> usize {
@@ -504,4 +668,269 @@ fn z_where_mills_reaches_one() -> f64 {
         }
     }
     hi
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hem::params::{KernelKind, ThermalParams};
+
+    /// The kernel and its Newton inverse as they were before the Taylor iterates and the
+    /// rearranged inverse Mills ratio, kept verbatim as the reference the fast path must match.
+    mod reference {
+        use super::super::*;
+        use crate::hem::special::inverse_mills_erfcx as inverse_mills;
+
+        fn well(k: &ThermalKernel, z: f64) -> (f64, f64, f64) {
+            if z < MILLS_FLUSH {
+                (0.0, 0.0, 0.0)
+            } else if k.capped && z >= k.z_one {
+                (f64::NAN, 1.0, 0.0)
+            } else {
+                let g = inverse_mills(z);
+                if k.capped && g >= 1.0 {
+                    (g, 1.0, 0.0)
+                } else {
+                    (g, g, g * (g - z))
+                }
+            }
+        }
+
+        /// One implicit-Euler step of every cell from `x` at field e into `out`: (P, dP/dE).
+        pub fn sweep(
+            k: &ThermalKernel,
+            x: &[f64],
+            e: f64,
+            delta: f64,
+            out: &mut [f64],
+        ) -> (f64, f64) {
+            let ke = k.kappa * e;
+            let mut p = k.slope * e + k.offset;
+            let mut d = k.slope;
+            let two_pr = 2.0 * k.remanence;
+            for i in 0..x.len() {
+                let zp = k.zp0[i] - ke;
+                let zm = k.zm0[i] + ke;
+                let (gp, rp, drp) = well(k, zp);
+                let (gm, rm, drm) = well(k, zm);
+                let (xn, inv) = ThermalKernel::step_fraction(x[i], rp, rm, delta);
+                out[i] = xn;
+                let yn = 1.0 - xn;
+                let gp = if xn != 0.0 && gp.is_nan() {
+                    inverse_mills(zp)
+                } else {
+                    gp
+                };
+                let gm = if yn != 0.0 && gm.is_nan() {
+                    inverse_mills(zm)
+                } else {
+                    gm
+                };
+                let w = k.grid.w[i];
+                p += w * k.relay(xn, gp, gm);
+                let dx = k.kappa * delta * (drm * yn + xn * drp) * inv;
+                let mut dd = 0.0;
+                if dx != 0.0 {
+                    let gp = if gp.is_nan() { inverse_mills(zp) } else { gp };
+                    let gm = if gm.is_nan() { inverse_mills(zm) } else { gm };
+                    dd += dx * (two_pr + k.spread * (gp + gm));
+                }
+                if xn != 0.0 {
+                    dd -= xn * gp * (gp - zp) * k.inv_eta;
+                }
+                if yn != 0.0 {
+                    dd -= yn * gm * (gm - zm) * k.inv_eta;
+                }
+                d += w * dd;
+            }
+            (p, d)
+        }
+
+        /// The Newton inverse with an exact sweep at every iterate.
+        pub fn inverse_newton(
+            k: &mut ThermalKernel,
+            target: f64,
+            dt: f64,
+            e_max: f64,
+            tol: f64,
+        ) -> (f64, bool, usize) {
+            let delta = dt / k.tau;
+            let (mut lo, mut hi) = (-e_max, e_max);
+            let (mut lo_done, mut hi_done) = (false, false);
+            let mut e = k.initial_guess(target).clamp(lo, hi);
+            let mut last_d = 0.0;
+            let mut out = vec![0.0; k.x.len()];
+            let mut sweeps = 0;
+            let (e, p, saturated) = loop {
+                sweeps += 1;
+                let (p, d) = sweep(k, &k.x, e, delta, &mut out);
+                let f = p - target;
+                if d > 0.0 && d.is_finite() {
+                    last_d = d;
+                }
+                if f.abs() <= tol {
+                    break (e, p, false);
+                }
+                if f < 0.0 {
+                    lo = e;
+                    lo_done = true;
+                    if e >= e_max {
+                        break (e, p, true);
+                    }
+                } else {
+                    hi = e;
+                    hi_done = true;
+                    if e <= -e_max {
+                        break (e, p, true);
+                    }
+                }
+                let mut next = e - f / d;
+                if !(next > lo && next < hi) {
+                    next = if next >= hi && !hi_done {
+                        hi
+                    } else if next <= lo && !lo_done {
+                        lo
+                    } else {
+                        0.5 * (lo + hi)
+                    };
+                }
+                if next == e || hi - lo <= 4.0 * f64::EPSILON * hi.abs().max(lo.abs()) {
+                    break (e, p, false);
+                }
+                e = next;
+            };
+            k.t_x.copy_from_slice(&out);
+            k.commit_inverse(e, p, saturated, last_d);
+            (e, saturated, sweeps)
+        }
+    }
+
+    fn params(n: usize, spread: f64, tau: f64, rate: RateBeyondCoercive) -> ActuatorParams {
+        let mut p = ActuatorParams::table_2_1();
+        p.kernel = KernelKind::Thermal;
+        p.quadrature.points_per_interval = 2;
+        p.quadrature.coercive_intervals = n / 2;
+        p.quadrature.interaction_intervals = n / 2;
+        p.thermal = Some(ThermalParams {
+            temperature: None,
+            volume: None,
+            well_spread: Some(spread),
+            relaxation_time: tau,
+            rate_beyond_coercive: rate,
+        });
+        p
+    }
+
+    /// Target sequences like the benches': a slow sine, a fast one, a reversal at every step
+    /// on a slow carrier, decaying minor loops, and a sine beyond the reach (deep saturation)
+    /// that then jumps back to 0.
+    fn trajectories(reach: f64) -> Vec<(&'static str, Vec<f64>)> {
+        let tau = 2.0 * std::f64::consts::PI;
+        let sine = |amp: f64, per: usize, n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|k| amp * (tau * k as f64 / per as f64).sin())
+                .collect()
+        };
+        let reversals = (0..1000)
+            .map(|k| {
+                let zig = if k % 2 == 0 { 1.0 } else { -1.0 };
+                reach * (0.6 * (tau * k as f64 / 500.0).sin() + 0.02 * zig)
+            })
+            .collect();
+        let minor = (0..1200)
+            .map(|k| {
+                let a = 0.9 * reach * (-(k as f64) / 400.0).exp();
+                let ph = (k % 40) as f64 / 40.0;
+                a * (1.0 - 4.0 * (ph - 0.5).abs())
+            })
+            .collect();
+        let mut deep = sine(1.5 * reach, 50, 300);
+        deep.extend(std::iter::repeat_n(0.0, 20));
+        vec![
+            ("slow sine", sine(0.8 * reach, 1000, 2000)),
+            ("fast sine", sine(0.9 * reach, 16, 320)),
+            ("reversals", reversals),
+            ("minor loops", minor),
+            ("deep saturation", deep),
+        ]
+    }
+
+    /// The Newton inverse with Taylor iterates and the rearranged g gives the polarization of
+    /// the reference kernel (exact sweeps, g = √(2/π)/erfcx) to 1e-12·P_sat, and meets the
+    /// same residual tolerance, on control-rate trajectories in both regimes the benches time:
+    /// a narrow well spread (most cells flushed or capped, `hysteron bench`'s criterion bench)
+    /// and a wide one (every cell switching, the `hysteron bench` compute default).
+    #[test]
+    fn fast_newton_matches_the_reference_kernel() {
+        let capped = RateBeyondCoercive::Capped;
+        let extended = RateBeyondCoercive::Extended;
+        let wide = 0.05 * 0.045;
+        let cases = [
+            (8, 2e-5, 1e-6, 1e-3, capped),
+            (32, 2e-5, 1e-6, 1e-3, capped),
+            (8, wide, 1e-5, 1e-3, capped),
+            (32, wide, 1e-5, 1e-3, capped),
+            (8, wide, 1e-5, 1e-4, capped),
+            (32, wide, 1e-5, 1e-4, capped),
+            (8, 2e-5, 1e-3, 1e-3, extended),
+            (8, wide, 1e-5, 1e-4, extended),
+        ];
+        let mut worst_all: f64 = 0.0;
+        for (n, spread, tau, dt, rate) in cases {
+            let p = params(n, spread, tau, rate);
+            let fresh = ThermalKernel::new(&p);
+            let e_max = p.field_max;
+            let mass: f64 = fresh.grid.w.iter().sum();
+            let p_sat = mass * (p.remanence + e_max / p.reciprocal_slope);
+            let tol = p.newton_tolerance * p_sat;
+            let delta = dt / tau;
+            let reach = fresh.evaluate(e_max, dt).min(-fresh.evaluate(-e_max, dt));
+            for (name, targets) in trajectories(reach) {
+                let mut k = fresh.clone();
+                let mut r = fresh.clone();
+                let mut x_ref = fresh.x.clone();
+                let mut out = vec![0.0; fresh.x.len()];
+                let (mut step_dp, mut traj_dp): (f64, f64) = (0.0, 0.0);
+                let (mut res_new, mut res_ref): (f64, f64) = (0.0, 0.0);
+                let mut ref_sweeps = 0;
+                for &t in &targets {
+                    let x0 = k.x.clone();
+                    let (e, sat) = k.inverse_newton(t, dt, e_max, tol);
+                    // the reference kernel from the same state at the field chosen
+                    let (pr, _) = reference::sweep(&k, &x0, e, delta, &mut out);
+                    step_dp = step_dp.max((k.pol - pr).abs());
+                    let dx = out.iter().zip(&k.x).map(|(a, b)| (a - b).abs());
+                    assert!(dx.fold(0.0, f64::max) <= 1e-12, "{name}: states differ");
+                    // the reference kernel driven along the same fields from the start
+                    let (pt, _) = reference::sweep(&k, &x_ref, e, delta, &mut out);
+                    x_ref.copy_from_slice(&out);
+                    traj_dp = traj_dp.max((k.pol - pt).abs());
+                    let (_, rsat, s) = reference::inverse_newton(&mut r, t, dt, e_max, tol);
+                    ref_sweeps += s;
+                    if !sat {
+                        res_new = res_new.max((k.pol - t).abs());
+                    }
+                    if !rsat {
+                        res_ref = res_ref.max((r.pol - t).abs());
+                    }
+                    assert_eq!(sat, rsat, "{name}: saturation differs at target {t}");
+                }
+                println!(
+                    "{n}x{n} β {spread:e} τ {tau:e} dt {dt:e} {rate:?} {name}: max |ΔP|/P_sat \
+                     one step {:.2e}, along the run {:.2e}; worst residual/P_sat {:.2e} \
+                     (reference {:.2e}, {:.2} exact sweeps per call)",
+                    step_dp / p_sat,
+                    traj_dp / p_sat,
+                    res_new / p_sat,
+                    res_ref / p_sat,
+                    ref_sweeps as f64 / targets.len() as f64,
+                );
+                assert!(step_dp <= 1e-12 * p_sat, "{name}: {step_dp:e}");
+                assert!(traj_dp <= 1e-12 * p_sat, "{name}: {traj_dp:e}");
+                assert!(res_new <= tol, "{name}: residual {res_new:e} > {tol:e}");
+                worst_all = worst_all.max(step_dp.max(traj_dp) / p_sat);
+            }
+        }
+        println!("max |ΔP|/P_sat over all cases: {worst_all:.3e}");
+    }
 }

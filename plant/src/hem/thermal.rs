@@ -68,10 +68,13 @@ pub struct ThermalKernel {
     zm0: Vec<f64>,
     x: Vec<f64>,
     t_x: Vec<f64>,
-    /// Scratch of the Newton inverse (not state): g⁽ⁿ⁾(z)/n!, n = 0..=5, of each cell's
-    /// positive and negative well at the last exactly evaluated iterate (the anchor).
-    tay_p: Vec<[f64; 6]>,
-    tay_m: Vec<[f64; 6]>,
+    /// Scratch of the Newton inverse (not state): g of each cell's positive and negative well
+    /// at the last exactly evaluated iterate (the anchor; NaN: a capped well left
+    /// unevaluated), and at the current iterate when that is a Taylor one.
+    anchor_p: Vec<f64>,
+    anchor_m: Vec<f64>,
+    g_p: Vec<f64>,
+    g_m: Vec<f64>,
     slope: f64,
     offset: f64,
     field: f64,
@@ -114,6 +117,16 @@ fn taylor(g: f64, z: f64) -> [f64; 6] {
     ]
 }
 
+/// `inverse_mills` with its flush test inlined: most wells of a narrow spread are flushed.
+#[inline(always)]
+fn mills(z: f64) -> f64 {
+    if z < MILLS_FLUSH {
+        0.0
+    } else {
+        inverse_mills(z)
+    }
+}
+
 /// Σ c_n hⁿ.
 #[inline(always)]
 fn horner(c: &[f64; 6], h: f64) -> f64 {
@@ -151,8 +164,10 @@ impl ThermalKernel {
             zm0,
             x: vec![0.0; nc * ni],
             t_x: vec![0.0; nc * ni],
-            tay_p: vec![[0.0; 6]; nc * ni],
-            tay_m: vec![[0.0; 6]; nc * ni],
+            anchor_p: vec![0.0; nc * ni],
+            anchor_m: vec![0.0; nc * ni],
+            g_p: vec![0.0; nc * ni],
+            g_m: vec![0.0; nc * ni],
             slope: 0.0,
             offset: 0.0,
             field: 0.0,
@@ -399,56 +414,77 @@ impl ThermalKernel {
         self.field + (target - self.pol) / hint
     }
 
-    /// Rate factor r(g) and dr/dz of a well whose g is known, as `well`.
+    /// Rate factor r(g) and dr/dz of a well whose g is known, as `well`; NaN stands for a
+    /// capped well left unevaluated (z ≥ z_one: r = 1).
     #[inline(always)]
     fn rate_of(&self, g: f64, z: f64) -> (f64, f64) {
-        if self.capped && g >= 1.0 {
+        if g.is_nan() || (self.capped && g >= 1.0) {
             (1.0, 0.0)
         } else {
             (g, g * (g - z))
         }
     }
 
-    /// `well` at z = z_anchor + h from the anchor's Taylor coefficients `c` of g; a well the
-    /// anchor did not evaluate (NaN coefficients: its rate was capped and its g not needed)
-    /// is evaluated exactly.
+    /// The Newton inverse's sweep at e, as `sweep::<true, true>`, x₊' into `t_x`, in two
+    /// passes so that each is a short loop the processor overlaps across cells: first every
+    /// well's g, then the cells.
+    ///
+    /// `ANCHOR` (e = e_a): each g by the closed form of (2.6)/(2.8) into `anchor_p`/`anchor_m`;
+    /// returns (P, dP/dE, a bound of the largest g₊ + g₋ of a cell). A capped well beyond
+    /// z_one whose fraction is 0 is left to the second pass, which evaluates it only if its
+    /// fraction becomes non-zero. Otherwise e is near the anchor's field e_a and each g the
+    /// anchor evaluated comes from its quintic Taylor polynomial in h = z − z_a (no erfcx, no
+    /// exponential); the others are evaluated as `well` does.
     #[inline(always)]
-    fn well_near(&self, c: &[f64; 6], z: f64, h: f64) -> (f64, f64, f64) {
-        if c[0].is_nan() {
-            self.well(z)
-        } else {
-            let g = horner(c, h).max(0.0);
-            let (r, dr) = self.rate_of(g, z);
-            (g, r, dr)
-        }
-    }
-
-    /// The Newton inverse's sweep at e, as `sweep::<true, true>`, x₊' into `t_x`. `ANCHOR`:
-    /// every g by the closed form of (2.6)/(2.8), each evaluated g's Taylor coefficients kept,
-    /// returns (P, dP/dE, the largest g₊ + g₋ bound of a cell). Otherwise e is the anchor's
-    /// field + h/κ (z₊ moves by −h, z₋ by +h) and each g the anchor kept comes from its
-    /// Taylor polynomial: no erfcx, no exponential.
-    #[inline(always)]
-    fn newton_sweep<const ANCHOR: bool>(&mut self, e: f64, h: f64, delta: f64) -> (f64, f64, f64) {
-        const NONE: [f64; 6] = [f64::NAN; 6];
+    fn newton_sweep<const ANCHOR: bool>(
+        &mut self,
+        e: f64,
+        e_a: f64,
+        delta: f64,
+    ) -> (f64, f64, f64) {
         let ke = self.kappa * e;
+        let ke_a = self.kappa * e_a;
+        // z₊ = z₊(e_a) − h, z₋ = z₋(e_a) + h
+        let h = ke - ke_a;
+        let mut g_sum: f64 = 0.0;
+        for k in 0..self.x.len() {
+            let zp = self.zp0[k] - ke;
+            let zm = self.zm0[k] + ke;
+            if ANCHOR {
+                let x = self.x[k];
+                let skip_p = self.capped && zp >= self.z_one && x == 0.0;
+                let skip_m = self.capped && zm >= self.z_one && x == 1.0;
+                let gp = if skip_p { f64::NAN } else { mills(zp) };
+                let gm = if skip_m { f64::NAN } else { mills(zm) };
+                self.anchor_p[k] = gp;
+                self.anchor_m[k] = gm;
+                // an unevaluated g is that of a capped well, z ≥ z_one > 0, and
+                // g(z) < (z + √(z² + 8))/2 < z + 1.5
+                let bp = if skip_p { zp + 1.5 } else { gp };
+                let bm = if skip_m { zm + 1.5 } else { gm };
+                if bp + bm > g_sum {
+                    g_sum = bp + bm;
+                }
+            } else {
+                let za_p = self.zp0[k] - ke_a;
+                let za_m = self.zm0[k] + ke_a;
+                self.g_p[k] = self.g_near(self.anchor_p[k], za_p, zp, -h);
+                self.g_m[k] = self.g_near(self.anchor_m[k], za_m, zm, h);
+            }
+        }
         let mut p = self.slope * e + self.offset;
         let mut d = self.slope;
-        let mut g_sum: f64 = 0.0;
         let two_pr = 2.0 * self.remanence;
         for k in 0..self.x.len() {
             let zp = self.zp0[k] - ke;
             let zm = self.zm0[k] + ke;
-            let (gp, rp, drp) = if ANCHOR {
-                self.well(zp)
+            let (gp, gm) = if ANCHOR {
+                (self.anchor_p[k], self.anchor_m[k])
             } else {
-                self.well_near(&self.tay_p[k], zp, -h)
+                (self.g_p[k], self.g_m[k])
             };
-            let (gm, rm, drm) = if ANCHOR {
-                self.well(zm)
-            } else {
-                self.well_near(&self.tay_m[k], zm, h)
-            };
+            let (rp, drp) = self.rate_of(gp, zp);
+            let (rm, drm) = self.rate_of(gm, zm);
             let (xn, inv) = Self::step_fraction(self.x[k], rp, rm, delta);
             self.t_x[k] = xn;
             let yn = 1.0 - xn;
@@ -479,19 +515,26 @@ impl ThermalKernel {
                 dd -= yn * gm * (gm - zm) * self.inv_eta;
             }
             d += w * dd;
-            if ANCHOR {
-                // an unevaluated g is that of a capped well, z ≥ z_one > 0, and
-                // g(z) < (z + √(z² + 8))/2 < z + 1.5
-                let (bp, bm) = (
-                    if gp.is_nan() { zp + 1.5 } else { gp },
-                    if gm.is_nan() { zm + 1.5 } else { gm },
-                );
-                g_sum = g_sum.max(bp + bm);
-                self.tay_p[k] = if gp.is_nan() { NONE } else { taylor(gp, zp) };
-                self.tay_m[k] = if gm.is_nan() { NONE } else { taylor(gm, zm) };
-            }
         }
         (p, d, g_sum)
+    }
+
+    /// g at z = z_a + h from the anchor's g_a at z_a by its Taylor polynomial; a flushed
+    /// anchor stays 0 (g < 1e-34 within the radius); a well the anchor left unevaluated (NaN)
+    /// as `well`: NaN while capped beyond z_one, else exact.
+    #[inline(always)]
+    fn g_near(&self, g_a: f64, z_a: f64, z: f64, h: f64) -> f64 {
+        if g_a.is_nan() {
+            if self.capped && z >= self.z_one {
+                f64::NAN
+            } else {
+                inverse_mills(z)
+            }
+        } else if g_a == 0.0 {
+            0.0
+        } else {
+            horner(&taylor(g_a, z_a), h).max(0.0)
+        }
     }
 
     /// Bracketed, safeguarded Newton on the one-step map, committed. Returns (field, saturated).
@@ -517,10 +560,10 @@ impl ThermalKernel {
         let (e, p, saturated) = loop {
             let h = self.kappa * (e - anchor);
             let (p, d) = if h.abs() <= radius {
-                let (p, d, _) = self.newton_sweep::<false>(e, h, delta);
+                let (p, d, _) = self.newton_sweep::<false>(e, anchor, delta);
                 (p, d)
             } else {
-                let (p, d, g_sum) = self.newton_sweep::<true>(e, 0.0, delta);
+                let (p, d, g_sum) = self.newton_sweep::<true>(e, e, delta);
                 anchor = e;
                 let gain = mass
                     * (self.spread + 2.0 * delta * (2.0 * self.remanence + self.spread * g_sum));

@@ -75,6 +75,13 @@ pub struct ThermalKernel {
     anchor_m: Vec<f64>,
     g_p: Vec<f64>,
     g_m: Vec<f64>,
+    /// Whether the Newton inverse uses `newton_sweep` (two passes, Taylor iterates) or the lazy
+    /// one-pass `sweep` at every iterate. The former pays when most wells need their g at the
+    /// rest field (a wide well spread, every g costs an erfcx); when most are flushed or far
+    /// beyond z_one there (a narrow spread), `sweep` skips them and is faster. Fixed by the
+    /// parameters, so the choice never depends on history (an imported state inverts
+    /// bit-identically).
+    taylor: bool,
     slope: f64,
     offset: f64,
     field: f64,
@@ -168,6 +175,7 @@ impl ThermalKernel {
             anchor_m: vec![0.0; nc * ni],
             g_p: vec![0.0; nc * ni],
             g_m: vec![0.0; nc * ni],
+            taylor: false,
             slope: 0.0,
             offset: 0.0,
             field: 0.0,
@@ -187,6 +195,14 @@ impl ThermalKernel {
                     initial_fraction(p.initial_state, k.grid.ec[i], k.grid.ei[j], poling);
             }
         }
+        // wells with |z| ≤ −MILLS_FLUSH at E = 0: neither flushed nor far beyond z_one
+        let live = k
+            .zp0
+            .iter()
+            .chain(&k.zm0)
+            .filter(|z| z.abs() <= -MILLS_FLUSH)
+            .count();
+        k.taylor = 2 * live >= k.zp0.len() + k.zm0.len();
         k.refresh();
         k
     }
@@ -546,6 +562,7 @@ impl ThermalKernel {
     /// (2.7), whose partial derivatives in the rates are at most Δ = dt/τ). So the radius
     /// h⁶ ≤ 720·budget/(mass·that factor) keeps every iterate's P, and the committed state's,
     /// within `TAYLOR_BUDGET`·P_sat of the exact kernel. An iterate outside it is a new anchor.
+    /// Without `taylor` (a narrow well spread) every iterate is an exact lazy `sweep`.
     pub fn inverse_newton(&mut self, target: f64, dt: f64, e_max: f64, tol: f64) -> (f64, bool) {
         let delta = dt / self.tau;
         let mass = self.slope / self.inv_eta;
@@ -559,7 +576,9 @@ impl ThermalKernel {
         let mut radius = 0.0;
         let (e, p, saturated) = loop {
             let h = self.kappa * (e - anchor);
-            let (p, d) = if h.abs() <= radius {
+            let (p, d) = if !self.taylor {
+                self.sweep::<true, true>(e, delta)
+            } else if h.abs() <= radius {
                 let (p, d, _) = self.newton_sweep::<false>(e, anchor, delta);
                 (p, d)
             } else {
@@ -917,11 +936,18 @@ mod tests {
             (32, wide, 1e-5, 1e-4, capped),
             (8, 2e-5, 1e-3, 1e-3, extended),
             (8, wide, 1e-5, 1e-4, extended),
+            // partly flushed and capped wells along the run
+            (32, 5e-4, 1e-6, 1e-3, capped),
+            (8, 5e-4, 1e-4, 1e-3, extended),
         ];
         let mut worst_all: f64 = 0.0;
-        for (n, spread, tau, dt, rate) in cases {
+        // each case with the sweep its parameters choose and with the other one
+        for ((n, spread, tau, dt, rate), flip) in
+            cases.into_iter().flat_map(|c| [(c, false), (c, true)])
+        {
             let p = params(n, spread, tau, rate);
-            let fresh = ThermalKernel::new(&p);
+            let mut fresh = ThermalKernel::new(&p);
+            fresh.taylor ^= flip;
             let e_max = p.field_max;
             let mass: f64 = fresh.grid.w.iter().sum();
             let p_sat = mass * (p.remanence + e_max / p.reciprocal_slope);
@@ -959,9 +985,11 @@ mod tests {
                     assert_eq!(sat, rsat, "{name}: saturation differs at target {t}");
                 }
                 println!(
-                    "{n}x{n} β {spread:e} τ {tau:e} dt {dt:e} {rate:?} {name}: max |ΔP|/P_sat \
+                    "{n}x{n} β {spread:e} τ {tau:e} dt {dt:e} {rate:?} {name} (Taylor iterates: {}): \
+                     max |ΔP|/P_sat \
                      one step {:.2e}, along the run {:.2e}; worst residual/P_sat {:.2e} \
                      (reference {:.2e}, {:.2} exact sweeps per call)",
+                    fresh.taylor,
                     step_dp / p_sat,
                     traj_dp / p_sat,
                     res_new / p_sat,

@@ -35,6 +35,17 @@ fn params(kernel: KernelKind, cells: usize) -> ActuatorParams {
     p
 }
 
+/// The thermal kernel as `hysteron bench` times it when the config has no `[thermal]` table
+/// (bench::compute's defaults: β = 5 % of P_R, τ = 10 µs): a wide well spread, every cell's
+/// wells live at every field, so each Newton iterate needs both g of every cell.
+fn params_wide(cells: usize) -> ActuatorParams {
+    let mut p = params(KernelKind::Thermal, cells);
+    let th = p.thermal.as_mut().unwrap();
+    th.well_spread = Some(0.05 * p.remanence);
+    th.relaxation_time = 1e-5;
+    p
+}
+
 /// Targets of one period, 80 % of the model's reach.
 fn targets(h: &Hem) -> Vec<f64> {
     let (lo, hi) = h.saturation_bounds(DT).unwrap();
@@ -80,13 +91,31 @@ fn bench_kernel(
     natural: InverseMethod,
     with_step: bool,
 ) {
-    let name = kernel.name();
+    bench_params(
+        c,
+        kernel.name(),
+        |n| params(kernel, n),
+        sizes,
+        natural,
+        with_step,
+    )
+}
+
+fn bench_params(
+    c: &mut Criterion,
+    name: &str,
+    make: impl Fn(usize) -> ActuatorParams,
+    sizes: &[usize],
+    natural: InverseMethod,
+    with_step: bool,
+) {
     let mut group = c.benchmark_group(name);
     group.warm_up_time(Duration::from_millis(500));
     group.measurement_time(Duration::from_secs(2));
     group.sample_size(40);
     for &n in sizes {
-        let p = params(kernel, n);
+        let p = make(n);
+        let kernel = p.kernel;
         let h0 = Hem::new(&p).unwrap();
         let label = if kernel == KernelKind::Boundary {
             format!("{n}")
@@ -176,6 +205,14 @@ fn benches(c: &mut Criterion) {
         c,
         KernelKind::Thermal,
         &[8, 16, 32, 64],
+        InverseMethod::Newton,
+        false,
+    );
+    bench_params(
+        c,
+        "thermal_wide",
+        params_wide,
+        &[8, 32],
         InverseMethod::Newton,
         false,
     );

@@ -1064,6 +1064,17 @@ pub fn status() -> Result<String> {
 mod tests {
     use super::*;
 
+    /// The default config's watchdog, judging after 5 periods.
+    fn watchdog_of_5() -> Watchdog {
+        let cfg = config::load(
+            &config::Input::Embedded,
+            &["group.watchdog_periods=5".into()],
+        )
+        .unwrap()
+        .config;
+        Watchdog::new(&cfg)
+    }
+
     fn row(seq: u64, flags: u32, controller_id: u32) -> TraceRow {
         TraceRow {
             seq,
@@ -1075,13 +1086,7 @@ mod tests {
 
     #[test]
     fn the_watchdog_judges_only_an_instance_that_drove_and_in_wall_time_too() {
-        let cfg = config::load(
-            &config::Input::Embedded,
-            &["group.watchdog_periods=5".into()],
-        )
-        .unwrap()
-        .config;
-        let mut w = Watchdog::new(&cfg);
+        let mut w = watchdog_of_5();
         // A starting instance that never drove is not judged.
         for k in 0..10 {
             w.row(&row(k, trace_flags::MISSED, 0));
@@ -1112,13 +1117,7 @@ mod tests {
 
     #[test]
     fn periods_the_plant_itself_ran_late_or_skipped_are_no_controller_silence() {
-        let cfg = config::load(
-            &config::Input::Embedded,
-            &["group.watchdog_periods=5".into()],
-        )
-        .unwrap()
-        .config;
-        let mut w = Watchdog::new(&cfg);
+        let mut w = watchdog_of_5();
         w.row(&row(0, 0, 1));
         for k in 1..40 {
             let own = if k % 2 == 0 {
@@ -1139,13 +1138,7 @@ mod tests {
 
     #[test]
     fn a_warming_up_estimator_is_judged_by_its_heartbeat() {
-        let cfg = config::load(
-            &config::Input::Embedded,
-            &["group.watchdog_periods=5".into()],
-        )
-        .unwrap()
-        .config;
-        let mut w = Watchdog::new(&cfg);
+        let mut w = watchdog_of_5();
         let limit = 5 + w.estimator_interval;
         w.follow(Role::Estimator, 2);
         let beat = ParameterUpdate {

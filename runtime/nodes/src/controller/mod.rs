@@ -14,41 +14,21 @@
 
 pub mod fault;
 pub mod period;
+mod ports;
 
 pub use fault::{CommandFault, Delivery};
-pub use period::{ControllerPeriod, Gate, NoSwap, SwapGate};
+pub use period::{ControllerNodeCounters, ControllerPeriod, Gate, NoSwap, SwapGate};
 
-use crate::ports::{listener, notifier, publisher, subscriber};
 use crate::swap::controller::{ControllerSwap, SwapPorts};
-use crate::{NodeArgs, NodeError, PortResult, Shell};
+use crate::{NodeArgs, NodeError, Shell};
 use controllers::ControlLaw;
-use hysteron_base::clock::{now_ns, sleep_until};
+use hysteron_base::clock::now_ns;
 use hysteron_base::rt::RtRequest;
-use hysteron_base::samples::{sensor_flags, ActuatorCommand, ParameterUpdate, SensorSample};
-use hysteron_base::transport::{events, Endpoint, Role, Svc};
-use hysteron_base::wake::{wait_for, Waited, WakeStrategy};
+use hysteron_base::samples::sensor_flags;
+use hysteron_base::transport::{Endpoint, Role};
 use hysteron_config::group::Mode;
 use hysteron_config::RunConfig;
-use iceoryx2::port::{listener::Listener, notifier::Notifier};
-use iceoryx2::port::{publisher::Publisher, subscriber::Subscriber};
-use serde::{Deserialize, Serialize};
-
-/// What the controller counted.
-#[derive(Debug, Default, Clone, Copy, Serialize, Deserialize)]
-pub struct ControllerNodeCounters {
-    /// Sensor samples answered.
-    pub commands_sent: u64,
-    /// Samples skipped because a newer one was already there (realtime, after a stall).
-    pub samples_skipped: u64,
-    /// Estimator updates applied.
-    pub parameter_updates_applied: u64,
-    /// Estimator updates the law rejected (wrong length, invalid values).
-    pub parameter_updates_rejected: u64,
-    /// Estimator updates dropped because the pending queue was full.
-    pub parameter_updates_dropped: u64,
-    /// Version of the coefficients in use at the end.
-    pub parameter_version: u64,
-}
+use ports::ControllerPorts;
 
 /// The controller process: its ports and swap side around its period.
 pub(crate) struct ControllerShell {
@@ -56,12 +36,7 @@ pub(crate) struct ControllerShell {
     swap: ControllerSwap,
     swap_ports: SwapPorts,
     fault: Option<CommandFault>,
-    sensor_sub: Subscriber<Svc, SensorSample, ()>,
-    command_pub: Publisher<Svc, ActuatorCommand, ()>,
-    params_sub: Subscriber<Svc, ParameterUpdate, ()>,
-    sensor_ev: Listener<Svc>,
-    command_ev: Notifier<Svc>,
-    strategy: WakeStrategy,
+    ports: ControllerPorts,
     realtime: bool,
     period_ns: u64,
 }
@@ -71,13 +46,9 @@ impl Shell for ControllerShell {
     type Counters = ControllerNodeCounters;
 
     fn open(ep: &Endpoint, cfg: &RunConfig, args: &NodeArgs) -> Result<Self, NodeError> {
-        let (g, qos) = (&cfg.group, cfg.group.qos());
+        let g = &cfg.group;
         let law = controllers::build(&cfg.controller, g.period_s(), &cfg.reference)?;
-        let sensor_sub = subscriber(ep, &qos, Some(4), "sensor subscriber")?;
-        let command_pub = publisher(ep, &qos, "command publisher")?;
-        let params_sub = subscriber(ep, &qos, Some(64), "parameter subscriber")?;
-        let sensor_ev = listener(ep, events::SENSOR, "sensor listener")?;
-        let command_ev = notifier(ep, events::COMMAND, "command notifier")?;
+        let ports = ControllerPorts::open(ep, cfg)?;
         // State export/import and candidate gating; before the real-time set-up.
         let (swap_ports, swap) = SwapPorts::open(ep, cfg, &*law, args.instance)?;
         let fault = CommandFault::from_env(swap.is_candidate(), g.period_ns());
@@ -90,12 +61,7 @@ impl Shell for ControllerShell {
             swap,
             swap_ports,
             fault,
-            sensor_sub,
-            command_pub,
-            params_sub,
-            sensor_ev,
-            command_ev,
-            strategy: g.wake.strategy(),
+            ports,
             realtime: g.mode == Mode::Realtime,
             period_ns: g.period_ns(),
         })
@@ -113,14 +79,12 @@ impl Shell for ControllerShell {
         self.swap.announce();
         self.swap_ports.send(&mut self.swap);
         let mut expected: Option<u64> = None;
-        while let Some((s, drained)) = self.receive(expected)? {
+        while let Some((s, drained)) = self.ports.receive(expected)? {
             let received_ns = now_ns();
             self.swap_ports.receive(&mut self.swap);
             self.period
                 .begin(&s, drained, received_ns, &mut self.swap)?;
-            while let Ok(Some(p)) = self.params_sub.receive() {
-                self.period.offer_update(&p);
-            }
+            self.ports.offer_updates(&mut self.period);
             if self.fault.is_some_and(|f| !f.answers()) {
                 self.period.withhold();
             }
@@ -132,7 +96,7 @@ impl Shell for ControllerShell {
                     Some(f) => f.deliver(&mut cmd),
                     None => Delivery::Now { copies: 1 },
                 };
-                self.publish(cmd, delivery)?;
+                self.ports.publish(cmd, delivery)?;
                 // Realtime: the next sample is due one period after this one's deadline.
                 // Lockstep: it comes as soon as the plant has integrated, so there is nothing
                 // to sleep for.
@@ -145,64 +109,5 @@ impl Shell for ControllerShell {
             }
         }
         Ok(Some(self.period.report()))
-    }
-}
-
-impl ControllerShell {
-    /// Publish `cmd` (stamped when it leaves) as `delivery` says: once, unless a fault holds it
-    /// back (an absolute clock sleep, not a tick-rounded wait) or sends it twice.
-    fn publish(&mut self, mut cmd: ActuatorCommand, delivery: Delivery) -> Result<(), NodeError> {
-        let copies = match delivery {
-            Delivery::Now { copies } => copies,
-            Delivery::At { at_ns } => {
-                sleep_until(at_ns);
-                1
-            }
-        };
-        for _ in 0..copies {
-            cmd.sent_ns = now_ns();
-            self.command_pub
-                .loan_uninit()
-                .port("command loan")?
-                .write_payload(cmd)
-                .send()
-                .port("command send")?;
-            let _ = self.command_ev.notify();
-        }
-        Ok(())
-    }
-
-    /// Wait for the next sensor sample (due at `expected`, when known); the newest of those
-    /// received at once and how many there were. `None`: a stop was requested.
-    fn receive(&mut self, expected: Option<u64>) -> Result<Option<(SensorSample, u64)>, NodeError> {
-        let sub = &self.sensor_sub;
-        loop {
-            let (mut newest, mut drained, mut err) = (None, 0u64, None);
-            let w = wait_for(self.strategy, &self.sensor_ev, expected, u64::MAX, || {
-                loop {
-                    match sub.receive() {
-                        Ok(Some(s)) => {
-                            newest = Some(*s);
-                            drained += 1;
-                        }
-                        Ok(None) => break,
-                        Err(e) => {
-                            err = Some(e);
-                            break;
-                        }
-                    }
-                }
-                newest.is_some()
-            });
-            if let Some(e) = err {
-                return Err(e).port("sensor receive");
-            }
-            if w == Waited::Stopped {
-                return Ok(None);
-            }
-            if let Some(s) = newest {
-                return Ok(Some((s, drained)));
-            }
-        }
     }
 }

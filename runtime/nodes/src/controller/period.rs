@@ -12,12 +12,29 @@
 //!    the law; returns the command to publish (`sent_ns` still to stamp), or none when the
 //!    gate said skip.
 
-use super::ControllerNodeCounters;
 use crate::pending::PendingUpdates;
 use crate::NodeError;
 use controllers::{Command, ControlLaw, Observation};
 use hysteron_base::samples::{ActuatorCommand, ParameterUpdate, Sample, SensorSample};
+use serde::{Deserialize, Serialize};
 use std::ops::DerefMut;
+
+/// What the controller counted.
+#[derive(Debug, Default, Clone, Copy, Serialize, Deserialize)]
+pub struct ControllerNodeCounters {
+    /// Sensor samples answered.
+    pub commands_sent: u64,
+    /// Samples skipped because a newer one was already there (realtime, after a stall).
+    pub samples_skipped: u64,
+    /// Estimator updates applied.
+    pub parameter_updates_applied: u64,
+    /// Estimator updates the law rejected (wrong length, invalid values).
+    pub parameter_updates_rejected: u64,
+    /// Estimator updates dropped because the pending queue was full.
+    pub parameter_updates_dropped: u64,
+    /// Version of the coefficients in use at the end.
+    pub parameter_version: u64,
+}
 
 /// What the controller period does with a sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

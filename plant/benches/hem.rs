@@ -130,7 +130,7 @@ fn bench_params(
             );
         }
         let limit = if kernel == KernelKind::Boundary {
-            // the boundary kernel's floor is rounding; ask of step what the issue asks of exact
+            // the boundary kernel's floor is rounding; ask of step what is asked of exact
             1e-9 * h0.saturation_scale()
         } else {
             1.1 * floor.max(1e-12 * h0.saturation_scale())

@@ -324,7 +324,7 @@ fn bad_parameters_name_their_key_and_value() {
 }
 
 #[test]
-fn toml_tables_parse_with_the_issue_key_names_and_reject_unknown_keys() {
+fn toml_tables_parse_with_the_documented_key_names_and_reject_unknown_keys() {
     let src = r#"
         kernel = "thermal"
         remanence = 0.045

@@ -1,4 +1,4 @@
-//! `hysteron bench`: the latency harness of issue 7. In one run, on the cores the config gives
+//! `hysteron bench`: the latency harness. In one run, on the cores the config gives
 //! the plant and the controller, it measures
 //! 1. **compute** — one inversion-plus-control step of the real L1 controller for each
 //!    quadrature size, kernel and inverse, pinned on the controller's core while a plant process

@@ -49,7 +49,7 @@ fn check_png(path: &Path) {
 }
 
 #[test]
-fn smoke_bench_writes_every_report_in_the_issues_shape() {
+fn smoke_bench_writes_every_report_in_its_documented_shape() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("bench");
     let output = Command::new(env!("CARGO_BIN_EXE_hysteron"))

@@ -166,7 +166,7 @@ pub struct Hem {
 }
 
 /// Absolute residual at which the boundary kernel's Newton stops: ~100 ulp of P_sat, far
-/// below the 1e-9·P_sat the issue asks for; a bracket collapse stops it even earlier.
+/// below the required 1e-9·P_sat; a bracket collapse stops it even earlier.
 const BOUNDARY_TOLERANCE: f64 = 1e-14;
 
 impl Hem {

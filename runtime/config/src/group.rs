@@ -649,7 +649,7 @@ mod tests {
     }
 
     #[test]
-    fn defaults_match_the_issue() {
+    fn defaults_are_the_documented_ones() {
         let g = base();
         assert_eq!(g.cores.plant, Pin::Core(0));
         assert_eq!(g.cores.controller, Pin::Core(1));

@@ -56,7 +56,7 @@ pub struct RunConfig {
     /// `[record]`.
     #[serde(default)]
     pub record: RecordConfig,
-    /// `[[swap]]`: scheduled live swaps of the controller process (issue 8).
+    /// `[[swap]]`: scheduled live swaps of the controller process.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub swap: Vec<crate::swap::SwapSpec>,
 }

@@ -5,18 +5,22 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use controllers::{build, Applied, ControllerKind, Observation, OpenLoopInput};
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
+thread_local! {
+    // Only the test's own thread is watched: the harness's threads allocate when they please.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.with(|c| c.get()) {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.alloc(layout) }
@@ -25,7 +29,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.with(|c| c.get()) {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -56,7 +60,7 @@ fn no_law_allocates_in_step() {
         let mut law = build(&s.controller, dt, &s.reference).unwrap();
         let mut state = vec![0.0; law.state_len()];
         ALLOCS.store(0, Ordering::SeqCst);
-        COUNTING.store(true, Ordering::SeqCst);
+        COUNTING.with(|c| c.set(true));
         for k in 0..2000u64 {
             let t = k as f64 * dt;
             let r = s.reference.value(t);
@@ -85,7 +89,7 @@ fn no_law_allocates_in_step() {
                 law.import_state(&state).unwrap();
             }
         }
-        COUNTING.store(false, Ordering::SeqCst);
+        COUNTING.with(|c| c.set(false));
         let n = ALLOCS.load(Ordering::SeqCst);
         assert_eq!(
             n, 0,
@@ -95,8 +99,8 @@ fn no_law_allocates_in_step() {
     }
     // the counter does see an allocation
     ALLOCS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     std::hint::black_box(vec![1u8; 16]);
-    COUNTING.store(false, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(false));
     assert!(ALLOCS.load(Ordering::SeqCst) >= 1);
 }

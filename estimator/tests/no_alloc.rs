@@ -5,15 +5,19 @@ use common::*;
 use estimator::{EstimateKind, Estimator, EstimatorConfig};
 use plant::actuator::HysteresisActuator;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
+thread_local! {
+    // Only the test's own thread is watched: the harness's threads allocate when they please.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.with(|c| c.get()) {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.alloc(layout) }
@@ -22,7 +26,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.with(|c| c.get()) {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -53,7 +57,7 @@ fn update_does_not_allocate() {
                 .collect();
             let mut published = 0u64;
             ALLOCATIONS.store(0, Ordering::SeqCst);
-            COUNTING.store(true, Ordering::SeqCst);
+            COUNTING.with(|c| c.set(true));
             for (v, u) in fields.iter().zip(&outputs) {
                 if est.update(*v, *u, 1e-3).is_some() {
                     published += 1;
@@ -61,7 +65,7 @@ fn update_does_not_allocate() {
             }
             est.update(f64::NAN, 0.0, 1e-3);
             est.update(0.0, f64::NAN, 1e-3);
-            COUNTING.store(false, Ordering::SeqCst);
+            COUNTING.with(|c| c.set(false));
             assert!(published > 0);
             assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "{kernel} {kind:?}");
         }

@@ -5,7 +5,7 @@
 //! Every test uses its own group name.
 
 mod common;
-use common::{group, hysteron, show, summary, tempdir};
+use common::{group, hysteron, show, summary, tempdir, trace_rows};
 use runtime::transport::list_nodes;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -33,16 +33,9 @@ fn up_cmd(cfg: &Path, out: &Path, duration_s: f64, sets: &[String]) -> Command {
 
 /// (seq, parameter_version) of every trace row.
 fn versions(out: &Path) -> Vec<(u64, u64)> {
-    let text = std::fs::read_to_string(out.join("trace.csv")).expect("trace.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
-    let (seq, ver) = (col("seq"), col("parameter_version"));
-    lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            (c[seq].parse().unwrap(), c[ver].parse().unwrap())
-        })
+    trace_rows(out)
+        .iter()
+        .map(|r| (r.parse("seq"), r.parse("parameter_version")))
         .collect()
 }
 

@@ -9,7 +9,7 @@
 //! of wall time.
 
 mod common;
-use common::{group, hysteron, show, summary, tempdir, wait_rows};
+use common::{group, hysteron, show, summary, tempdir, trace_rows, wait_rows};
 use runtime::transport::list_nodes;
 use serde_json::Value;
 use std::path::Path;
@@ -85,30 +85,15 @@ struct Row {
 }
 
 fn rows(out: &Path) -> Vec<Row> {
-    let text = std::fs::read_to_string(out.join("trace.csv")).expect("trace.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
-    let (seq, missed, safe, cid, late, flags) = (
-        col("seq"),
-        col("missed"),
-        col("safe_state"),
-        col("controller_id"),
-        col("wake_late_us"),
-        col("flags"),
-    );
-    lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            Row {
-                seq: c[seq].parse().unwrap(),
-                missed: c[missed] == "1",
-                safe: c[safe] == "1",
-                controller_id: c[cid].parse().unwrap(),
-                wake_late_us: c[late].parse().unwrap_or(f64::NAN),
-                skipped: c[flags].parse::<u32>().unwrap() & runtime::samples::trace_flags::SKIPPED
-                    != 0,
-            }
+    trace_rows(out)
+        .iter()
+        .map(|r| Row {
+            seq: r.parse("seq"),
+            missed: r.flag("missed"),
+            safe: r.flag("safe_state"),
+            controller_id: r.parse("controller_id"),
+            wake_late_us: r.num("wake_late_us"),
+            skipped: r.parse::<u32>("flags") & runtime::samples::trace_flags::SKIPPED != 0,
         })
         .collect()
 }

@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{base_sets, group, show, tempdir};
+use common::{base_sets, group, show, tempdir, trace_rows};
 use runtime::samples::trace_flags;
 use runtime::transport::list_nodes;
 use std::path::Path;
@@ -24,19 +24,12 @@ struct Row {
 }
 
 fn trace(out: &Path) -> Vec<Row> {
-    let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
-    let (seq, flags, late) = (col("seq"), col("flags"), col("wake_late_us"));
-    lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            Row {
-                seq: c[seq].parse().unwrap(),
-                flags: c[flags].parse().unwrap(),
-                wake_late_us: c[late].parse().unwrap(),
-            }
+    trace_rows(out)
+        .iter()
+        .map(|r| Row {
+            seq: r.parse("seq"),
+            flags: r.parse("flags"),
+            wake_late_us: r.parse("wake_late_us"),
         })
         .collect()
 }

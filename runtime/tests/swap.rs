@@ -5,7 +5,7 @@
 //! same run, never with a fixed time).
 
 mod common;
-use common::{group, hysteron, show, summary, tempdir, wait_rows};
+use common::{group, hysteron, show, summary, tempdir, trace_rows, wait_rows};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -76,33 +76,17 @@ struct Row {
 }
 
 fn trace(out: &Path) -> Vec<Row> {
-    let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
-    let (seq, y, ym, v, cid, missed, safe, flags) = (
-        col("seq"),
-        col("y"),
-        col("ym"),
-        col("v"),
-        col("controller_id"),
-        col("missed"),
-        col("safe_state"),
-        col("flags"),
-    );
-    lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            Row {
-                seq: c[seq].parse().unwrap(),
-                y: c[y].parse().unwrap_or(f64::NAN),
-                ym: c[ym].parse().unwrap_or(f64::NAN),
-                v: c[v].parse().unwrap_or(f64::NAN),
-                cid: c[cid].parse().unwrap(),
-                missed: c[missed] == "1",
-                safe: c[safe] == "1",
-                flags: c[flags].parse().unwrap(),
-            }
+    trace_rows(out)
+        .iter()
+        .map(|r| Row {
+            seq: r.parse("seq"),
+            y: r.num("y"),
+            ym: r.num("ym"),
+            v: r.num("v"),
+            cid: r.parse("controller_id"),
+            missed: r.flag("missed"),
+            safe: r.flag("safe_state"),
+            flags: r.parse("flags"),
         })
         .collect()
 }

@@ -47,26 +47,70 @@ pub fn summary(out: &Path) -> serde_json::Value {
     serde_json::from_str(&text).expect("valid json")
 }
 
-/// One parsed trace row: (seq, missed, safe_state, controller_id).
-pub fn trace_flags(out: &Path) -> Vec<(u64, bool, bool, u32)> {
+/// One row of a run's trace.csv, its fields looked up by column name: a test names the
+/// columns it judges, and a column added to the record never breaks it.
+pub struct TraceFields {
+    header: std::rc::Rc<[String]>,
+    values: Vec<String>,
+}
+
+impl TraceFields {
+    /// The field as written; panics naming a column the record does not have.
+    pub fn text(&self, name: &str) -> &str {
+        let i = self
+            .header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("trace.csv has no column {name}"));
+        &self.values[i]
+    }
+
+    /// The field parsed; panics when it does not parse.
+    pub fn parse<T: std::str::FromStr>(&self, name: &str) -> T {
+        let t = self.text(name);
+        t.parse()
+            .unwrap_or_else(|_| panic!("trace.csv column {name}: cannot parse {t:?}"))
+    }
+
+    /// The field as a number, NaN when it is empty or not one.
+    pub fn num(&self, name: &str) -> f64 {
+        self.text(name).parse().unwrap_or(f64::NAN)
+    }
+
+    /// A 0/1 column.
+    pub fn flag(&self, name: &str) -> bool {
+        self.text(name) == "1"
+    }
+}
+
+/// Every row of `out/trace.csv`.
+pub fn trace_rows(out: &Path) -> Vec<TraceFields> {
     let text = std::fs::read_to_string(out.join("trace.csv")).expect("trace.csv");
     let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
-    let (seq, missed, safe, cid) = (
-        col("seq"),
-        col("missed"),
-        col("safe_state"),
-        col("controller_id"),
-    );
+    let header: std::rc::Rc<[String]> = lines
+        .next()
+        .expect("header")
+        .split(',')
+        .map(String::from)
+        .collect();
     lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
+        .map(|l| TraceFields {
+            header: header.clone(),
+            values: l.split(',').map(String::from).collect(),
+        })
+        .collect()
+}
+
+/// One parsed trace row: (seq, missed, safe_state, controller_id).
+pub fn trace_flags(out: &Path) -> Vec<(u64, bool, bool, u32)> {
+    trace_rows(out)
+        .iter()
+        .map(|r| {
             (
-                c[seq].parse().unwrap(),
-                c[missed] == "1",
-                c[safe] == "1",
-                c[cid].parse().unwrap(),
+                r.parse("seq"),
+                r.flag("missed"),
+                r.flag("safe_state"),
+                r.parse("controller_id"),
             )
         })
         .collect()

@@ -251,27 +251,25 @@ impl Fault {
             }
             Ok(())
         };
+        // The fault must also have been seen where it lands: `n` of it counted.
+        let counted = |n: u64, none: &str| if n > 0 { Ok(()) } else { Err(none.to_string()) };
         Some(match self {
-            Fault::LateController | Fault::StaleController => recovered().and_then(|()| {
-                (run.late_commands > 0)
-                    .then_some(())
-                    .ok_or_else(|| "the plant counted no late command".into())
-            }),
-            Fault::InfController => recovered().and_then(|()| {
-                (r.invalid_commands > 0)
-                    .then_some(())
-                    .ok_or_else(|| "the plant counted no invalid command".into())
-            }),
+            Fault::LateController | Fault::StaleController => recovered()
+                .and_then(|()| counted(run.late_commands, "the plant counted no late command")),
+            Fault::InfController => recovered()
+                .and_then(|()| counted(r.invalid_commands, "the plant counted no invalid command")),
             Fault::DuplicateController => calm(),
             Fault::FloodEstimator => calm().and_then(|()| {
-                (run.updates_dropped > 0)
-                    .then_some(())
-                    .ok_or_else(|| "the controller counted no dropped update".into())
+                counted(
+                    run.updates_dropped,
+                    "the controller counted no dropped update",
+                )
             }),
             Fault::BadCoefficientsEstimator => calm().and_then(|()| {
-                (run.updates_rejected > 0)
-                    .then_some(())
-                    .ok_or_else(|| "the controller counted no rejected update".into())
+                counted(
+                    run.updates_rejected,
+                    "the controller counted no rejected update",
+                )
             }),
             _ => return None,
         })

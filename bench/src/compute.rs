@@ -324,3 +324,85 @@ pub fn run_plant_load(
     }
     Ok(cycles)
 }
+
+/// The name of the plant's per-period work: model, integrator, substeps and the actuator's
+/// kernel and quadrature, e.g. `lumped_rod trapezoid ×10, hem boundary 64xcdf`.
+pub fn plant_step_name(plant: &PlantConfig) -> String {
+    let word = |v: serde_json::Result<serde_json::Value>| {
+        v.ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_else(|| "?".into())
+    };
+    let mut name = format!(
+        "{} {} ×{}",
+        word(serde_json::to_value(plant.model)),
+        word(serde_json::to_value(plant.integrator)),
+        plant.substeps
+    );
+    match (&plant.actuator, plant.input) {
+        (Some(a), plant::simulator::InputPath::Hem) => {
+            let q = &a.quadrature;
+            let coercive = q.coercive_intervals * q.points_per_interval;
+            let quadrature = if a.kernel == KernelKind::Boundary {
+                format!("{coercive}xcdf")
+            } else {
+                format!(
+                    "{coercive}x{}",
+                    q.interaction_intervals * q.points_per_interval
+                )
+            };
+            name += &format!(", hem {} {quadrature}", a.kernel.name());
+        }
+        (_, input) => name += &format!(", {}", word(serde_json::to_value(input))),
+    }
+    name
+}
+
+/// Times `run.samples` periods of the plant simulator (`PlantSimulator::step`: the actuator and
+/// every substep of the integration) at `1/run.period_s`, on a fresh thread pinned as `run`
+/// says, the field following the same slow sine as [`run_plant_load`] so the actuator keeps
+/// switching. This is the plant process's own compute in each period; its budget is what the
+/// period leaves after the command window.
+pub fn time_plant_step(plant: &PlantConfig, run: &ComputeRun) -> Result<Distribution> {
+    let mut sim =
+        PlantSimulator::new(plant, run.period_s).map_err(|e| anyhow!("building the plant: {e}"))?;
+    let field_amplitude = plant
+        .actuator
+        .as_ref()
+        .map(|a| 0.5 * a.field_max)
+        .unwrap_or(1.0);
+    let name = format!("plant {}", plant_step_name(plant));
+    let run = run.clone();
+    std::thread::Builder::new()
+        .name("bench-plant-step".into())
+        .spawn(move || {
+            let rt_outcome = rt::setup_thread(run.core, run.fifo);
+            let mut dist = Distribution::new(&name);
+            let mut slice_start = now_ns();
+            let give_up = slice_start + (run.max_seconds * 1e9) as u64;
+            for k in 0..(run.warmup + run.samples) {
+                let t = k as f64 * run.period_s;
+                let field = field_amplitude * (2.0 * std::f64::consts::PI * t).sin();
+                let t0 = now_ns();
+                std::hint::black_box(sim.step(Some(std::hint::black_box(field))));
+                let t1 = now_ns();
+                if k >= run.warmup {
+                    dist.record_ns(t1 - t0);
+                }
+                if k >= run.warmup + run.min_samples && t1 > give_up {
+                    break;
+                }
+                if t1 - slice_start > WORK_SLICE_NS {
+                    sleep_until(t1 + REST_NS);
+                    slice_start = now_ns();
+                }
+            }
+            if rt_outcome.sched_fifo {
+                sched_other();
+            }
+            dist
+        })
+        .map_err(|e| anyhow!("spawning the plant-step thread: {e}"))?
+        .join()
+        .map_err(|_| anyhow!("the plant-step thread panicked"))
+}

@@ -1,5 +1,6 @@
 //! The bench's verdict at one rate: pass when
-//!   compute p99.9 + loop IPC p99.9 < period / 2
+//!   compute p99.9 + loop IPC p99.9 < period / 2,
+//! the plant's own period of work (when measured) fits what the command window leaves it,
 //! and the loop's miss rate is at most twice the baseline timer's overrun rate, with a small
 //! absolute allowance because counts under 10 are noise (a Poisson count of 3 has a standard
 //! deviation of 1.7: "twice zero" cannot be the bar).
@@ -10,8 +11,8 @@
 //! ```
 //! use bench::verdict::{judge, VerdictInputs};
 //! let v = judge(&VerdictInputs {
-//!     rate_hz: 1000.0, compute_p999_us: 4.0, compute_name: "l1".into(),
-//!     ipc_p999_us: 80.0, ipc_name: "event round trip".into(),
+//!     rate_hz: 1000.0, variant: None, compute_p999_us: 4.0, compute_name: "l1".into(),
+//!     ipc_p999_us: 80.0, ipc_name: "event round trip".into(), plant_step: None,
 //!     loop_cycles: Some(3000), loop_misses: Some(1), timer_overrun_rate: 0.0,
 //! });
 //! assert!(v.pass, "{}", v.reason);
@@ -25,11 +26,16 @@ pub const NOISE_ALLOWANCE: u64 = 10;
 #[derive(Clone, Debug)]
 pub struct VerdictInputs {
     pub rate_hz: f64,
+    /// The loop variant judged (`None`: the config as given).
+    pub variant: Option<String>,
     pub compute_p999_us: f64,
     /// Which compute distribution was used (the configured controller's).
     pub compute_name: String,
     pub ipc_p999_us: f64,
     pub ipc_name: String,
+    /// The plant's per-period work: (p99.9 µs, budget µs, what was timed); `None` when not
+    /// measured (then it is not judged).
+    pub plant_step: Option<(f64, f64, String)>,
     /// `None` when the loop did not run (then the verdict fails).
     pub loop_cycles: Option<u64>,
     pub loop_misses: Option<u64>,
@@ -39,6 +45,7 @@ pub struct VerdictInputs {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Verdict {
     pub rate_hz: f64,
+    pub variant: Option<String>,
     pub pass: bool,
     pub reason: String,
     /// The budget test's two sides, for tables.
@@ -71,6 +78,16 @@ pub fn judge(v: &VerdictInputs) -> Verdict {
             v.compute_p999_us, v.compute_name, v.ipc_p999_us, v.ipc_name, sum, budget_us
         ));
     }
+    if let Some((p999, budget, name)) = &v.plant_step {
+        let text = format!(
+            "plant step p99.9 {p999:.2} µs ({name}) against {budget:.1} µs left after the command window"
+        );
+        if p999 <= budget {
+            notes.push(text);
+        } else {
+            failures.push(text);
+        }
+    }
     let allowed = match (v.loop_cycles, v.loop_misses) {
         (Some(cycles), Some(misses)) => {
             let allowed = allowed_misses(cycles, v.timer_overrun_rate);
@@ -99,6 +116,7 @@ pub fn judge(v: &VerdictInputs) -> Verdict {
     };
     Verdict {
         rate_hz: v.rate_hz,
+        variant: v.variant.clone(),
         pass,
         reason,
         budget_us,
@@ -114,10 +132,12 @@ mod tests {
     fn inputs() -> VerdictInputs {
         VerdictInputs {
             rate_hz: 10_000.0,
+            variant: None,
             compute_p999_us: 5.0,
             compute_name: "c".into(),
             ipc_p999_us: 20.0,
             ipc_name: "i".into(),
+            plant_step: None,
             loop_cycles: Some(30_000),
             loop_misses: Some(0),
             timer_overrun_rate: 1e-3,
@@ -178,6 +198,30 @@ mod tests {
         });
         assert!(!v.pass);
         assert!(v.reason.contains("did not run"));
+    }
+
+    #[test]
+    fn a_plant_step_over_its_budget_fails() {
+        let ok = judge(&VerdictInputs {
+            plant_step: Some((20.0, 50.0, "lumped_rod".into())),
+            ..inputs()
+        });
+        assert!(ok.pass, "{}", ok.reason);
+        assert!(
+            ok.reason.contains("plant step p99.9 20.00"),
+            "{}",
+            ok.reason
+        );
+        let bad = judge(&VerdictInputs {
+            plant_step: Some((51.0, 50.0, "lumped_rod".into())),
+            ..inputs()
+        });
+        assert!(!bad.pass);
+        assert!(
+            bad.reason.contains("plant step p99.9 51.00"),
+            "{}",
+            bad.reason
+        );
     }
 
     #[test]

@@ -63,3 +63,21 @@ fn the_plant_load_runs_its_periods() {
     let cycles = bench::compute::run_plant_load(&plant, 1000.0, 0.05, None, false).unwrap();
     assert_eq!(cycles, 50);
 }
+
+#[test]
+fn the_plant_step_of_the_lumped_rod_is_timed_and_named() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lumped_rod.toml");
+    let table: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let plant: plant::simulator::PlantConfig = table["plant"].clone().try_into().unwrap();
+    let run = ComputeRun {
+        warmup: 20,
+        samples: 100,
+        ..ComputeRun::quick(20_000.0)
+    };
+    let d = bench::compute::time_plant_step(&plant, &run).unwrap();
+    assert_eq!(d.len(), 100);
+    assert_eq!(
+        bench::compute::plant_step_name(&plant),
+        "lumped_rod trapezoid ×10, hem boundary 64xcdf"
+    );
+}

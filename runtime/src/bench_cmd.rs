@@ -34,7 +34,9 @@ use bench::compute::{self, ComputeRun};
 use bench::cpu::TreeSampler;
 use bench::ipc::{self, PingPongConfig, PingPongResult, WakeMode};
 use bench::machine::MachineInfo;
-use bench::report::{self, BenchResults, ComputeResult, LoopOutcome, LoopResult};
+use bench::report::{
+    self, loop_label, BenchResults, ComputeResult, LoopOutcome, LoopResult, PlantStepResult,
+};
 use bench::timer::{self, TimerConfig};
 use bench::verdict::{self, VerdictInputs};
 
@@ -232,7 +234,7 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
     measure_compute(cfg, &plan, &mut results);
     measure_timers(&plan, &mut results);
     measure_ipc(&plan, &mut results);
-    measure_loops(args, &plan, &mut results);
+    measure_loops(args, cfg, &plan, &mut results);
 
     let fifo_took = results.timers.iter().any(|t| t.rt.sched_fifo);
     results.machine = MachineInfo::probe(fifo_took, locked);
@@ -327,6 +329,46 @@ fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
     if let Ok(child) = load {
         // It would run for its whole --duration: stop it now.
         stop_child(child, Duration::ZERO);
+    }
+    measure_plant_steps(cfg, plan, results);
+}
+
+/// The plant's own work per period at each rate, on the plant's core with nothing else
+/// running: judged against what the command window leaves of the period.
+fn measure_plant_steps(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
+    for &rate in &plan.rates {
+        let run = ComputeRun {
+            period_s: 1.0 / rate,
+            warmup: (plan.compute_samples / 10).clamp(10, 2000),
+            samples: plan.compute_samples,
+            max_seconds: plan.duration_s,
+            min_samples: plan.compute_samples.min(1000),
+            core: plan.plant_core,
+            fifo: plan.fifo,
+        };
+        match compute::time_plant_step(&cfg.plant, &run) {
+            Ok(step) => {
+                let s = step.summary();
+                let budget_us = (1.0 - plan.command_window) * 1e6 / rate;
+                say(format!(
+                    "plant step at {rate} Hz ({}): p50 {:.2} µs  p99.9 {:.2} µs  max {:.1} µs, budget {budget_us:.1} µs",
+                    compute::plant_step_name(&cfg.plant),
+                    s.p50,
+                    s.p999,
+                    s.max
+                ));
+                results.plant_steps.push(PlantStepResult {
+                    rate_hz: rate,
+                    name: compute::plant_step_name(&cfg.plant),
+                    step,
+                    budget_us,
+                    core: plan.plant_core,
+                });
+            }
+            Err(e) => results
+                .warnings
+                .push(format!("plant step at {rate} Hz not measured: {e:#}")),
+        }
     }
 }
 
@@ -514,26 +556,86 @@ fn stop_child(mut child: Child, grace: Duration) -> Option<std::process::ExitSta
 // ---------------------------------------------------------------------------------------------
 // loop
 
-fn measure_loops(args: &BenchArgs, plan: &Plan, results: &mut BenchResults) {
-    for &rate in &plan.rates {
-        let outcome = match run_loop(args, plan, rate) {
+/// The rate of the loop variant with the thermal inverse: the rate at which the thermal
+/// kernel's cost matters (a 100 µs period), run only when the bench measures that rate.
+pub const THERMAL_LOOP_RATE_HZ: f64 = 10_000.0;
+/// The compute variant whose inverse filter the thermal loop runs.
+pub const THERMAL_LOOP_VARIANT: &str = "l1 32x32 thermal newton";
+
+fn measure_loops(args: &BenchArgs, cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
+    let mut runs: Vec<(f64, Option<LoopVariant>)> = plan.rates.iter().map(|&r| (r, None)).collect();
+    if plan.rates.contains(&THERMAL_LOOP_RATE_HZ) {
+        match thermal_loop_variant(cfg) {
+            Ok(v) => runs.push((THERMAL_LOOP_RATE_HZ, Some(v))),
+            Err(e) => results
+                .warnings
+                .push(format!("the thermal-inverse loop was not run: {e:#}")),
+        }
+    }
+    for (rate, variant) in runs {
+        let label = loop_label(rate, variant.as_ref().map(|v| v.name.as_str()));
+        let outcome = match run_loop(args, plan, rate, variant.as_ref()) {
             Ok(l) => {
                 let s = l.latency.summary();
                 say(format!(
-                    "loop {rate} Hz: {} cycles, latency p50 {:.1} µs p99.9 {:.1} µs max {:.0} µs, {} misses",
+                    "loop {label} Hz: {} cycles, latency p50 {:.1} µs p99.9 {:.1} µs max {:.0} µs, {} misses",
                     l.cycles, s.p50, s.p999, s.max, l.misses
                 ));
                 LoopOutcome::Ran(Box::new(l))
             }
             Err(e) => {
-                say(format!("loop {rate} Hz did not run: {e:#}"));
+                say(format!("loop {label} Hz did not run: {e:#}"));
                 LoopOutcome::Failed {
                     rate_hz: rate,
+                    variant: variant.map(|v| v.name),
                     error: format!("{e:#}"),
                 }
             }
         };
         results.loops.push(outcome);
+    }
+}
+
+/// A loop run with the controller changed from the config: a name for the tables and the
+/// `--set` overrides that make it.
+struct LoopVariant {
+    name: String,
+    sets: Vec<String>,
+}
+
+/// The configured loop with the controller's inverse filter replaced by the 32×32 thermal
+/// Newton inverse of the compute rows (same density, the thermal parameters of the model, the
+/// actuator, or the bench's default): what a user who picks the thermal kernel for fast
+/// scanning runs.
+fn thermal_loop_variant(cfg: &RunConfig) -> Result<LoopVariant> {
+    let variants = compute::variants(&cfg.controller, cfg.plant.actuator.as_ref())?;
+    let v = variants
+        .iter()
+        .find(|v| v.name == THERMAL_LOOP_VARIANT)
+        .ok_or_else(|| anyhow!("no compute variant `{THERMAL_LOOP_VARIANT}`"))?;
+    let inverse = v
+        .controller
+        .inverse
+        .as_ref()
+        .ok_or_else(|| anyhow!("`{THERMAL_LOOP_VARIANT}` has no inverse filter"))?;
+    let table = toml::Value::try_from(inverse).context("writing the thermal inverse as TOML")?;
+    let mut sets = vec![format!("controller.kind=\"{}\"", v.controller.kind.name())];
+    flatten_sets("controller.inverse", &table, &mut sets);
+    Ok(LoopVariant {
+        name: "thermal 32x32 newton inverse".into(),
+        sets,
+    })
+}
+
+/// `prefix.key=value` for every leaf of `value` (tables descended, arrays and scalars as TOML).
+fn flatten_sets(prefix: &str, value: &toml::Value, out: &mut Vec<String>) {
+    match value {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                flatten_sets(&format!("{prefix}.{k}"), v, out);
+            }
+        }
+        leaf => out.push(format!("{prefix}={leaf}")),
     }
 }
 
@@ -545,8 +647,16 @@ fn rate_tag(rate: f64) -> String {
     }
 }
 
-fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
-    let tag = rate_tag(rate);
+fn run_loop(
+    args: &BenchArgs,
+    plan: &Plan,
+    rate: f64,
+    variant: Option<&LoopVariant>,
+) -> Result<LoopResult> {
+    let tag = match variant {
+        Some(_) => format!("{}-thermal", rate_tag(rate)),
+        None => rate_tag(rate),
+    };
     let dir = plan.out.join(format!("loop-{tag}"));
     let log_path = plan.out.join(format!("loop-{tag}.log"));
     let log = std::fs::File::create(&log_path)
@@ -562,7 +672,11 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
         .arg(&dir);
     // The user's overrides first; the bench's own (rate, mode, a group name of its own so a
     // running group of the same name is never disturbed) after them, so they win.
-    for s in &args.sets {
+    for s in args
+        .sets
+        .iter()
+        .chain(variant.iter().flat_map(|v| v.sets.iter()))
+    {
         cmd.arg("--set").arg(s);
     }
     let wake = plan.wake_at(rate);
@@ -613,10 +727,17 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
             log_tail(&log_path)
         ));
     }
-    let trace = bench::trace::read_trace(&dir.join("trace.csv"), rate)?;
+    let mut trace = bench::trace::read_trace(&dir.join("trace.csv"), rate)?;
+    if let Some(v) = variant {
+        // Distinct names, so its .hgrm files do not overwrite the plain loop's.
+        for d in [&mut trace.latency, &mut trace.jitter, &mut trace.compute] {
+            d.name = format!("{}, {}", d.name, v.name);
+        }
+    }
     let summary = bench::trace::read_summary(&dir.join("summary.json")).ok();
     Ok(LoopResult {
         rate_hz: rate,
+        variant: variant.map(|v| v.name.clone()),
         period_us: 1e6 / rate,
         cycles: trace.cycles,
         latency: trace.latency,
@@ -701,7 +822,23 @@ fn judge(plan: &Plan, results: &mut BenchResults) {
                 .max_by(|a, b| a.0.total_cmp(&b.0))
         });
     let mut verdicts = Vec::new();
-    for &rate in &plan.rates {
+    let variants: Vec<(f64, Option<String>)> = results
+        .loops
+        .iter()
+        .filter(|l| l.variant().is_some())
+        .map(|l| (l.rate_hz(), l.variant().map(str::to_string)))
+        .collect();
+    let runs = plan.rates.iter().map(|&r| (r, None)).chain(variants);
+    for (rate, variant) in runs {
+        // A variant loop's controller is its compute variant (the thermal inverse).
+        let compute = match &variant {
+            Some(_) => results
+                .compute
+                .iter()
+                .find(|c| c.name == THERMAL_LOOP_VARIANT)
+                .map(|c| (c.step.summary().p999, c.name.clone())),
+            None => compute.clone(),
+        };
         let ipc = results.ipc_at(rate, plan.wake.as_str()).map(|p| {
             (
                 p.round_trip.summary().p999,
@@ -712,21 +849,27 @@ fn judge(plan: &Plan, results: &mut BenchResults) {
             .loops
             .iter()
             .filter_map(|l| l.ran())
-            .find(|l| l.rate_hz == rate);
+            .find(|l| l.rate_hz == rate && l.variant == variant);
+        let plant_step = results
+            .plant_steps
+            .iter()
+            .find(|p| p.rate_hz == rate)
+            .map(|p| (p.step.summary().p999, p.budget_us, p.name.clone()));
         let timer_rate = results
             .timer_at(rate)
             .map(|t| t.overrun_rate())
             .unwrap_or(0.0);
-        let (compute_p999, compute_name) = compute
-            .clone()
-            .unwrap_or((f64::INFINITY, "not measured".into()));
+        let (compute_p999, compute_name) =
+            compute.unwrap_or((f64::INFINITY, "not measured".into()));
         let (ipc_p999, ipc_name) = ipc.unwrap_or((f64::INFINITY, "not measured".into()));
         verdicts.push(verdict::judge(&VerdictInputs {
             rate_hz: rate,
+            variant,
             compute_p999_us: compute_p999,
             compute_name,
             ipc_p999_us: ipc_p999,
             ipc_name,
+            plant_step,
             loop_cycles: lp.map(|l| l.cycles),
             loop_misses: lp.map(|l| l.misses),
             timer_overrun_rate: timer_rate,
@@ -738,7 +881,12 @@ fn judge(plan: &Plan, results: &mut BenchResults) {
 fn print_summary(results: &BenchResults, written: &report::Written) {
     let mut out = std::io::stdout().lock();
     for v in &results.verdicts {
-        let _ = writeln!(out, "{} Hz: {}", v.rate_hz, v.reason);
+        let _ = writeln!(
+            out,
+            "{} Hz: {}",
+            loop_label(v.rate_hz, v.variant.as_deref()),
+            v.reason
+        );
     }
     for w in &results.warnings {
         let _ = writeln!(out, "warning: {w}");
@@ -793,5 +941,31 @@ pub fn run_peer(args: &BenchPeerArgs) -> Result<()> {
             compute::run_plant_load(&plant, rate, args.duration, args.core, args.fifo)?;
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plant::hem::params::KernelKind;
+
+    #[test]
+    fn the_thermal_loop_is_the_configured_loop_with_the_thermal_32x32_inverse() {
+        let base = config::load_path(None, &[]).unwrap().config;
+        let v = thermal_loop_variant(&base).unwrap();
+        let loaded = config::load_path(None, &v.sets).unwrap_or_else(|e| panic!("{e}"));
+        let inv = loaded.config.controller.inverse.unwrap();
+        assert_eq!(inv.model.kernel, KernelKind::Thermal);
+        let q = &inv.model.quadrature;
+        assert_eq!(q.coercive_intervals * q.points_per_interval, 32);
+        assert_eq!(q.interaction_intervals * q.points_per_interval, 32);
+        assert!(inv.model.thermal.is_some());
+        // Only the inverse filter changed: the plant and the rest of the controller are the
+        // config's own.
+        assert_eq!(
+            serde_json::to_value(&loaded.config.plant).unwrap(),
+            serde_json::to_value(&base.plant).unwrap()
+        );
+        assert_eq!(loaded.config.controller.kind, base.controller.kind);
     }
 }

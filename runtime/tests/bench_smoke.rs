@@ -101,6 +101,15 @@ fn smoke_bench_writes_every_report_in_its_documented_shape() {
     assert!(compute.iter().any(|c| c["inverse"] == "step"));
     assert!(compute.iter().any(|c| c["inverse"] == "exact"));
 
+    let plant_steps = array(&json, "plant_step");
+    assert_eq!(plant_steps.len(), 1, "one plant step row per rate");
+    numbers(&plant_steps[0], &["rate_hz", "budget_us"], "plant_step[]");
+    numbers(
+        &plant_steps[0]["step_us"],
+        &["p50", "p99", "p999", "max"],
+        "plant_step[].step_us",
+    );
+
     let loops = array(&json, "loop");
     assert_eq!(
         loops.len(),
@@ -174,6 +183,7 @@ fn smoke_bench_writes_every_report_in_its_documented_shape() {
     for section in [
         "## Verdict",
         "## Compute",
+        "## Plant",
         "## Loop",
         "## Baseline: absolute-deadline timer",
         "## Baseline: raw iceoryx2",

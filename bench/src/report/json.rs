@@ -51,6 +51,17 @@ pub fn to_json(r: &BenchResults) -> Value {
         })
         .collect();
 
+    let plant_steps: Vec<Value> = r
+        .plant_steps
+        .iter()
+        .map(|p| {
+            json!({
+                "rate_hz": p.rate_hz, "name": p.name, "step_us": p5(&p.step),
+                "budget_us": round3(p.budget_us), "core": p.core,
+            })
+        })
+        .collect();
+
     let loops: Vec<Value> = r
         .loops
         .iter()
@@ -59,7 +70,7 @@ pub fn to_json(r: &BenchResults) -> Value {
             let machine_share: f64 = l.cpu.iter().map(|c| c.percent_of_core).sum::<f64>()
                 / r.machine.cores.max(1) as f64;
             json!({
-                "rate_hz": l.rate_hz, "period_us": round3(l.period_us), "cycles": l.cycles,
+                "rate_hz": l.rate_hz, "variant": l.variant, "period_us": round3(l.period_us), "cycles": l.cycles,
                 "latency_us": p5(&l.latency),
                 "jitter_us": p4(&l.jitter),
                 "misses": l.misses,
@@ -80,9 +91,11 @@ pub fn to_json(r: &BenchResults) -> Value {
         .loops
         .iter()
         .filter_map(|l| match l {
-            LoopOutcome::Failed { rate_hz, error } => {
-                Some(json!({"rate_hz": rate_hz, "error": error}))
-            }
+            LoopOutcome::Failed {
+                rate_hz,
+                variant,
+                error,
+            } => Some(json!({"rate_hz": rate_hz, "variant": variant, "error": error})),
             LoopOutcome::Ran(_) => None,
         })
         .collect();
@@ -130,6 +143,7 @@ pub fn to_json(r: &BenchResults) -> Value {
         .loops
         .iter()
         .filter_map(|l| l.ran())
+        .filter(|l| l.variant.is_none())
         .min_by(|a, b| a.rate_hz.total_cmp(&b.rate_hz));
     let cpu_percent = first_loop
         .map(|l| cpu_map(&l.cpu))
@@ -140,7 +154,7 @@ pub fn to_json(r: &BenchResults) -> Value {
         .iter()
         .map(|v| {
             json!({
-                "rate_hz": v.rate_hz, "pass": v.pass, "reason": v.reason,
+                "rate_hz": v.rate_hz, "variant": v.variant, "pass": v.pass, "reason": v.reason,
                 "budget_us": round3(v.budget_us),
                 "compute_plus_ipc_p999_us": round3(v.compute_plus_ipc_p999_us),
                 "allowed_misses": v.allowed_misses,
@@ -150,6 +164,7 @@ pub fn to_json(r: &BenchResults) -> Value {
 
     json!({
         "compute_us": compute,
+        "plant_step": plant_steps,
         "loop": loops,
         "baseline_timer": timers,
         "baseline_ipc_us": {

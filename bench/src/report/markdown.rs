@@ -111,7 +111,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
         let _ = writeln!(
             o,
             "| {} | {} | {} |",
-            v.rate_hz,
+            crate::report::loop_label(v.rate_hz, v.variant.as_deref()),
             if v.pass { "yes" } else { "**no**" },
             v.reason
         );
@@ -150,6 +150,29 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
         );
     }
 
+    if !r.plant_steps.is_empty() {
+        let _ = writeln!(
+            o,
+            "\n## Plant: one period of the simulator (actuator and every integration substep)\n\n`PlantSimulator::step` timed alone, pinned on the plant's core. Its budget is what the period leaves after the command window: the plant integrates once the command is in, which may be as late as the window's end.\n"
+        );
+        let _ = writeln!(
+            o,
+            "| rate (Hz) | plant | p50 | p99 | p99.9 | p99.99 | max | budget | p99.9 within |\n|---:|---|---:|---:|---:|---:|---:|---:|:---:|"
+        );
+        for p in &r.plant_steps {
+            let within = p.step.summary().p999 <= p.budget_us;
+            let _ = writeln!(
+                o,
+                "| {} | {} | {} | {} | {} |",
+                p.rate_hz,
+                p.name,
+                dist_cells(&p.step),
+                f(p.budget_us),
+                if within { "yes" } else { "**no**" }
+            );
+        }
+    }
+
     let _ = writeln!(
         o,
         "\n## Loop: plant, controller and estimator processes (`hysteron up`)\n"
@@ -171,7 +194,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
                 let _ = writeln!(
                     o,
                     "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                    l.rate_hz,
+                    crate::report::loop_label(l.rate_hz, l.variant.as_deref()),
                     l.cycles,
                     dist_cells(&l.latency),
                     f(j.p50),
@@ -184,8 +207,8 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
                     f(cpu)
                 );
             }
-            LoopOutcome::Failed { rate_hz, error } => {
-                let _ = writeln!(o, "| {rate_hz} | did not run: {error} |||||||||||||");
+            LoopOutcome::Failed { error, .. } => {
+                let _ = writeln!(o, "| {} | did not run: {error} |||||||||||||", l.label());
             }
         }
     }
@@ -200,7 +223,8 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
             let _ = writeln!(
                 o,
                 "Controller wake-up at {} Hz: {}.  ",
-                l.rate_hz, l.wake_mode
+                crate::report::loop_label(l.rate_hz, l.variant.as_deref()),
+                l.wake_mode
             );
         }
         let _ = writeln!(
@@ -208,7 +232,12 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
             "\n| rate (Hz) | in-loop compute p50 | p99 | p99.9 | p99.99 | max |\n|---:|---:|---:|---:|---:|---:|"
         );
         for l in &ran {
-            let _ = writeln!(o, "| {} | {} |", l.rate_hz, dist_cells(&l.compute));
+            let _ = writeln!(
+                o,
+                "| {} | {} |",
+                crate::report::loop_label(l.rate_hz, l.variant.as_deref()),
+                dist_cells(&l.compute)
+            );
         }
         let _ = writeln!(
             o,
@@ -219,7 +248,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
                 let _ = writeln!(
                     o,
                     "| {} | {} | {} | {} | {} | {} | {} | {:.0} % |",
-                    l.rate_hz,
+                    crate::report::loop_label(l.rate_hz, l.variant.as_deref()),
                     t.selection,
                     t.rows,
                     f(t.latency_us),
@@ -247,7 +276,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
             let _ = writeln!(
                 o,
                 "| {} | {} |",
-                l.rate_hz,
+                crate::report::loop_label(l.rate_hz, l.variant.as_deref()),
                 l.cpu
                     .iter()
                     .map(|c| f(c.percent_of_core))

@@ -44,10 +44,27 @@ pub struct ComputeResult {
     pub plant_load: bool,
 }
 
+/// The plant's own work in one period at one rate (actuator and every integration substep),
+/// against what the period leaves it after the command window.
+#[derive(Clone, Debug)]
+pub struct PlantStepResult {
+    pub rate_hz: f64,
+    /// e.g. `lumped_rod trapezoid ×10, hem boundary 64xcdf`.
+    pub name: String,
+    pub step: Distribution,
+    /// (1 − `group.command_window`) × period, µs: the plant integrates after the command
+    /// arrives, which may be as late as the end of the window.
+    pub budget_us: f64,
+    pub core: Option<usize>,
+}
+
 /// One loop run through the real processes (`hysteron up`).
 #[derive(Clone, Debug)]
 pub struct LoopResult {
     pub rate_hz: f64,
+    /// A loop run with something changed from the config (e.g. the thermal inverse), named;
+    /// `None` for the config as given.
+    pub variant: Option<String>,
     pub period_us: f64,
     pub cycles: u64,
     pub latency: Distribution,
@@ -72,7 +89,11 @@ pub struct LoopResult {
 #[derive(Clone, Debug)]
 pub enum LoopOutcome {
     Ran(Box<LoopResult>),
-    Failed { rate_hz: f64, error: String },
+    Failed {
+        rate_hz: f64,
+        variant: Option<String>,
+        error: String,
+    },
 }
 
 impl LoopOutcome {
@@ -82,11 +103,29 @@ impl LoopOutcome {
             LoopOutcome::Failed { rate_hz, .. } => *rate_hz,
         }
     }
+    pub fn variant(&self) -> Option<&str> {
+        match self {
+            LoopOutcome::Ran(r) => r.variant.as_deref(),
+            LoopOutcome::Failed { variant, .. } => variant.as_deref(),
+        }
+    }
+    /// The rate, and the variant when there is one: `10000` or `10000 (thermal …)`.
+    pub fn label(&self) -> String {
+        loop_label(self.rate_hz(), self.variant())
+    }
     pub fn ran(&self) -> Option<&LoopResult> {
         match self {
             LoopOutcome::Ran(r) => Some(r),
             LoopOutcome::Failed { .. } => None,
         }
+    }
+}
+
+/// `10000` or `10000 (variant)`: how tables name a loop row.
+pub fn loop_label(rate_hz: f64, variant: Option<&str>) -> String {
+    match variant {
+        Some(v) => format!("{rate_hz} ({v})"),
+        None => format!("{rate_hz}"),
     }
 }
 
@@ -98,6 +137,8 @@ pub struct BenchResults {
     pub duration_s: f64,
     pub machine: MachineInfo,
     pub compute: Vec<ComputeResult>,
+    /// The plant's per-period work, one row per rate.
+    pub plant_steps: Vec<PlantStepResult>,
     pub loops: Vec<LoopOutcome>,
     pub timers: Vec<TimerResult>,
     /// Back-to-back ping-pong (what upstream measures).
@@ -121,6 +162,7 @@ impl BenchResults {
             duration_s: 0.0,
             machine: MachineInfo::probe(false, false),
             compute: Vec::new(),
+            plant_steps: Vec::new(),
             loops: Vec::new(),
             timers: Vec::new(),
             ipc_event: None,
@@ -158,6 +200,9 @@ impl BenchResults {
         let mut d: Vec<&Distribution> = Vec::new();
         for c in &self.compute {
             d.push(&c.step);
+        }
+        for p in &self.plant_steps {
+            d.push(&p.step);
         }
         for l in self.loops.iter().filter_map(|l| l.ran()) {
             d.push(&l.latency);

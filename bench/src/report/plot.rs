@@ -289,14 +289,19 @@ pub fn write_plots(r: &BenchResults, dir: &Path) -> Result<Vec<PathBuf>> {
     }
     for rate in rates {
         let mut series: Vec<(String, &Distribution)> = Vec::new();
-        if let Some(l) = r
+        for l in r
             .loops
             .iter()
             .filter_map(|l| l.ran())
-            .find(|l| l.rate_hz == rate)
+            .filter(|l| l.rate_hz == rate)
         {
-            series.push(("loop sensor→command".into(), &l.latency));
-            series.push(("loop period jitter".into(), &l.jitter));
+            match &l.variant {
+                None => {
+                    series.push(("loop sensor→command".into(), &l.latency));
+                    series.push(("loop period jitter".into(), &l.jitter));
+                }
+                Some(v) => series.push((format!("loop sensor→command, {v}"), &l.latency)),
+            }
         }
         if let Some(t) = r.timer_at(rate) {
             series.push(("timer wake-up".into(), &t.wake_latency));

@@ -74,6 +74,11 @@ pub struct ControllerConfig {
     pub backstepping: BacksteppingConfig,
     #[serde(default)]
     pub open_loop: OpenLoopConfig,
+    /// `kind = "external"`: the program and its arguments, e.g.
+    /// `["python3", "examples/python/pi_controller.py"]`. May be set with any kind, for a live
+    /// swap to the external law.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub command: Vec<String>,
 }
 
 /// How the inverse filter solves P(E; x₊) = P̂ (eq. 2.19).
@@ -635,6 +640,8 @@ impl ControllerConfig {
             ControllerKind::Mrac | ControllerKind::L1 | ControllerKind::Pi => true,
             ControllerKind::OpenLoop => self.open_loop.input == OpenLoopInput::Inverse,
             ControllerKind::Backstepping => self.backstepping.model.is_none(),
+            // The external program has its own model, if any.
+            ControllerKind::External => false,
         };
         match &self.inverse {
             Some(inv) => inv.validate("controller.inverse")?,
@@ -668,6 +675,20 @@ impl ControllerConfig {
             ControllerKind::Pi => self.pi.validate("controller.pi"),
             ControllerKind::Backstepping => self.backstepping.validate("controller.backstepping"),
             ControllerKind::OpenLoop => Ok(()),
+            ControllerKind::External => match self.command.first() {
+                None => Err(err(
+                    "controller.command",
+                    "missing",
+                    "kind = \"external\" runs a program: give it with its arguments, e.g. \
+                     command = [\"python3\", \"examples/python/pi_controller.py\"]",
+                )),
+                Some(program) if program.trim().is_empty() => Err(err(
+                    "controller.command[0]",
+                    format!("{program:?}"),
+                    "the program to run: a name on PATH or a path, e.g. \"python3\"",
+                )),
+                Some(_) => Ok(()),
+            },
         }
     }
 

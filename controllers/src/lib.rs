@@ -124,6 +124,10 @@ pub enum ControllerKind {
     Pi,
     Backstepping,
     OpenLoop,
+    /// A law in another program (`controller.command`), run through the controller node: the
+    /// node sends it each observation and forwards its answer, so every rule of the runtime
+    /// (deadlines, misses, NaN rejection, restarts, live swap) applies to it unchanged.
+    External,
 }
 
 impl ControllerKind {
@@ -135,6 +139,7 @@ impl ControllerKind {
             ControllerKind::Pi => "pi",
             ControllerKind::Backstepping => "backstepping",
             ControllerKind::OpenLoop => "open_loop",
+            ControllerKind::External => "external",
         }
     }
 
@@ -147,6 +152,7 @@ impl ControllerKind {
             ControllerKind::Pi => 3.0,
             ControllerKind::Backstepping => 4.0,
             ControllerKind::OpenLoop => 5.0,
+            ControllerKind::External => 6.0,
         }
     }
 }
@@ -197,7 +203,11 @@ pub enum ParamUpdateError {
 pub const DEFAULT_HANDOVER_BANDWIDTH: f64 = 100.0;
 
 /// One interface for every control law.
-pub trait ControlLaw: Send {
+///
+/// Not `Send`: a law run by a node may hold that process's single-threaded iceoryx2 ports (the
+/// external law, whose program answers over them). Every law of this crate is `Send`, and
+/// [`build`] says so.
+pub trait ControlLaw {
     fn kind(&self) -> ControllerKind;
     /// One control period: sample in, command out (including the inverse filter). A sample
     /// with a non-finite r, y or ẏ changes no state and repeats the previous command.
@@ -241,7 +251,7 @@ pub fn build(
     cfg: &ControllerConfig,
     period_s: f64,
     reference: &Signal,
-) -> Result<Box<dyn ControlLaw>, ParamError> {
+) -> Result<Box<dyn ControlLaw + Send>, ParamError> {
     if !(period_s.is_finite() && period_s > 0.0) {
         return Err(ParamError {
             key: "group.rate_hz".into(),
@@ -258,7 +268,25 @@ pub fn build(
             Box::new(backstepping::Backstepping::new(cfg, period_s, reference)?)
         }
         ControllerKind::OpenLoop => Box::new(open_loop::OpenLoop::new(cfg, period_s)?),
+        ControllerKind::External => {
+            return Err(ParamError {
+                key: "controller.kind".into(),
+                value: "\"external\"".into(),
+                fix: "an external law runs in its own process, started by the controller node \
+                      (hysteron_nodes); it cannot be built in this one"
+                    .into(),
+            })
+        }
     })
+}
+
+/// Checks that the configured law can run: builds it, or for an external law checks its
+/// command (the program itself is started, and judged, by the controller node).
+pub fn check(cfg: &ControllerConfig, period_s: f64, reference: &Signal) -> Result<(), ParamError> {
+    match cfg.kind {
+        ControllerKind::External => cfg.validate(),
+        _ => build(cfg, period_s, reference).map(|_| ()),
+    }
 }
 
 /// The L1 design check of the config's `[controller.l1]` table (`None` unless kind = "l1").

@@ -20,8 +20,8 @@ use crate::estimation::ParameterRecorder;
 use crate::process::{describe, log_block, signal, spawn_node, NodeSpawn};
 use crate::record::{RecordStats, Recorder};
 use crate::samples::{
-    control_kind, trace_flags, ActuatorCommand, Control, ParameterUpdate, Sample, SensorSample,
-    TraceRow,
+    control_kind, trace_flags, ActuatorCommand, Control, ExternalAnswer, ExternalObservation,
+    ParameterUpdate, Sample, SensorSample, TraceRow,
 };
 use crate::signals;
 use crate::summary::{self, IdleBound, NodeReports, NodeSummary, RestartRecord, RunInfo, Summary};
@@ -144,6 +144,7 @@ fn spawn(role: Role, instance: u32, config: &Path, out: &Path) -> Result<(Child,
 struct Ports {
     _sensor: PubSub<SensorSample>,
     _command: PubSub<ActuatorCommand>,
+    _external: (PubSub<ExternalObservation>, PubSub<ExternalAnswer>),
     _params: PubSub<ParameterUpdate>,
     _trace: PubSub<TraceRow>,
     _control: PubSub<Control>,
@@ -164,6 +165,8 @@ impl Ports {
             events::PARAMETERS,
             events::READY,
             events::CONTROL,
+            events::EXTERNAL_OBSERVATION,
+            events::EXTERNAL_ANSWER,
         ] {
             evs.push(ep.event(name, true)?);
         }
@@ -196,6 +199,9 @@ impl Ports {
                 .context("ready listener")?,
             _sensor: ep.pubsub(qos, true)?,
             _command: ep.pubsub(qos, true)?,
+            // Opened only by controllers of kind "external" and their programs (or a swap to
+            // one); created with the rest so any controller can become external.
+            _external: (ep.pubsub(qos, true)?, ep.pubsub(qos, true)?),
             _params: params_svc,
             _trace: trace_svc,
             _control: control_svc,

@@ -23,6 +23,7 @@ pub mod process;
 pub mod record;
 pub mod report;
 pub mod rowtime;
+pub mod schema_cmd;
 pub mod summary;
 pub mod swap;
 pub mod util;

@@ -60,6 +60,8 @@ enum Cmd {
     Bench(runtime::bench_cmd::BenchArgs),
     /// Run a group in realtime and inject faults one after another; write chaos.json and chaos.md.
     Chaos(runtime::chaos::ChaosArgs),
+    /// Write the samples as a Python module (ctypes structures for iceoryx2's Python package).
+    Schema(runtime::schema_cmd::SchemaArgs),
     /// A node process (started by `up`).
     #[command(hide = true)]
     Node(NodeArgs),
@@ -116,6 +118,12 @@ fn main() -> ExitCode {
         Cmd::Chaos(args) => (
             "hysteron chaos".into(),
             runtime::chaos::run(&args).map(|code| ExitCode::from(code.clamp(0, 255) as u8)),
+        ),
+        Cmd::Schema(args) => (
+            "hysteron schema".into(),
+            runtime::schema_cmd::run(&args)
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(CliError::from),
         ),
         Cmd::BenchPeer(args) => (
             "hysteron bench-peer".into(),

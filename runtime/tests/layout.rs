@@ -14,6 +14,7 @@ struct OldSensorSample {
 }
 
 impl Sample for OldSensorSample {
+    const TYPE_NAME: &'static str = "OldSensorSample";
     const LAYOUT_DESCRIPTOR: &'static str = "OldSensorSample{layout:u64;seq:u64;y:f64;}";
     const LAYOUT_HASH: u64 = runtime::samples::layout_hash(Self::LAYOUT_DESCRIPTOR, 24, 8);
     const SERVICE: &'static str = SensorSample::SERVICE;

@@ -40,8 +40,26 @@ pub const fn layout_hash(descriptor: &str, size: usize, align: usize) -> u64 {
     h.wrapping_mul(0x0100_0000_01b3)
 }
 
+/// One field of a sample, as another language's binding declares it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Field {
+    pub name: &'static str,
+    /// The Rust type as written (`u64`, `f64`, `u32`, `[f64; MAX_COEFFICIENTS]`).
+    pub ty: &'static str,
+    /// Byte offset in the `#[repr(C)]` layout.
+    pub offset: usize,
+    /// Size in bytes.
+    pub size: usize,
+}
+
 /// What every sample type offers the transport.
 pub trait Sample: Copy + core::fmt::Debug + ZeroCopySend + 'static {
+    /// The iceoryx2 type name: stable across crate renames, and what another language's
+    /// binding (the generated Python module) declares to open the same service.
+    const TYPE_NAME: &'static str;
+    /// Every field in layout order, `layout` first, for the samples other programs read or
+    /// write (`hysteron schema --python`); empty for the swap's, which only hysteron speaks.
+    const FIELDS: &'static [Field] = &[];
     /// Human-readable field list the hash is computed from.
     const LAYOUT_DESCRIPTOR: &'static str;
     /// Compile-time layout hash, also stored in the `layout` field of each instance.
@@ -60,10 +78,12 @@ macro_rules! sample {
     (
         $(#[$meta:meta])*
         service = $service:literal;
+        type_name = $type_name:literal;
         pub struct $name:ident { $( $(#[$fmeta:meta])* pub $field:ident : $ty:ty ),* $(,)? }
     ) => {
         $(#[$meta])*
         #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+        #[type_name($type_name)]
         #[repr(C)]
         pub struct $name {
             /// Layout hash of the writer; see [`Sample::LAYOUT_HASH`].
@@ -72,6 +92,21 @@ macro_rules! sample {
         }
 
         impl Sample for $name {
+            const TYPE_NAME: &'static str = $type_name;
+            const FIELDS: &'static [Field] = &[
+                Field {
+                    name: "layout",
+                    ty: "u64",
+                    offset: core::mem::offset_of!($name, layout),
+                    size: core::mem::size_of::<u64>(),
+                },
+                $( Field {
+                    name: stringify!($field),
+                    ty: stringify!($ty),
+                    offset: core::mem::offset_of!($name, $field),
+                    size: core::mem::size_of::<$ty>(),
+                }, )*
+            ];
             const LAYOUT_DESCRIPTOR: &'static str =
                 concat!(stringify!($name), "{layout:u64;", $( stringify!($field), ":", stringify!($ty), ";", )* "}");
             const LAYOUT_HASH: u64 = layout_hash(
@@ -142,6 +177,7 @@ pub mod control_kind {
 sample! {
     /// Published by the plant once per period, at the period's deadline.
     service = "sensor";
+    type_name = "hysteron::SensorSample";
     pub struct SensorSample {
         /// Period index, from 0.
         pub seq: u64,
@@ -176,6 +212,7 @@ sample! {
 sample! {
     /// Published by a controller in answer to one [`SensorSample`].
     service = "command";
+    type_name = "hysteron::ActuatorCommand";
     pub struct ActuatorCommand {
         /// The sensor sequence this command answers.
         pub seq: u64,
@@ -203,6 +240,7 @@ sample! {
 sample! {
     /// Published by the estimator: new inverse-filter coefficients, effective from a sequence.
     service = "parameters";
+    type_name = "hysteron::ParameterUpdate";
     pub struct ParameterUpdate {
         /// Monotonic version, from 1.
         pub version: u64,
@@ -232,6 +270,7 @@ sample! {
 sample! {
     /// Published by the plant once per period for the launcher's recorder (never in the loop).
     service = "trace";
+    type_name = "hysteron::TraceRow";
     pub struct TraceRow {
         /// Period index.
         pub seq: u64,
@@ -275,6 +314,7 @@ sample! {
 sample! {
     /// Launcher → plant: start and stop.
     service = "control";
+    type_name = "hysteron::Control";
     pub struct Control {
         /// See [`control_kind`].
         pub kind: u32,
@@ -282,6 +322,72 @@ sample! {
         pub reserved: u32,
         /// RECORDED: the recorder has every row below this sequence; 0 otherwise.
         pub at_seq: u64,
+    }
+}
+
+/// Bits of [`ExternalObservation::flags`].
+pub mod observation_flags {
+    /// Tracking mode (a live swap's warm-up): another law drives, `applied_v` is the field it
+    /// applied; the external law may update its state from it and sends no answer.
+    pub const TRACK: u32 = 1;
+    /// The last observation of the run: the external program may exit.
+    pub const LAST: u32 = 2;
+}
+
+/// Bits of [`ExternalAnswer::flags`].
+pub mod answer_flags {
+    /// "I am connected": the first message of an external program, before any observation.
+    pub const HELLO: u32 = 1;
+}
+
+sample! {
+    /// Controller node → its external law (`controller.kind = "external"`): one period's
+    /// observation, addressed to one controller instance (two may run during a live swap).
+    service = "external_observation";
+    type_name = "hysteron::ExternalObservation";
+    pub struct ExternalObservation {
+        /// The sensor sequence; the answer must carry it.
+        pub seq: u64,
+        /// The controller instance this is for (the program's `HYSTERON_INSTANCE`).
+        pub instance: u32,
+        /// See [`observation_flags`].
+        pub flags: u32,
+        /// Plant time, s.
+        pub t: f64,
+        /// Reference r(t).
+        pub r: f64,
+        /// Measured position y.
+        pub y: f64,
+        /// Measured velocity ẏ.
+        pub ydot: f64,
+        /// Measured actuator output u (NaN when not measurable).
+        pub u_measured: f64,
+        /// TRACK: the field another law applied; NaN otherwise.
+        pub applied_v: f64,
+        /// The control period, s.
+        pub period_s: f64,
+    }
+}
+
+sample! {
+    /// External law → its controller node: the answer to one [`ExternalObservation`].
+    service = "external_answer";
+    type_name = "hysteron::ExternalAnswer";
+    pub struct ExternalAnswer {
+        /// The observation's `seq` this answers.
+        pub seq: u64,
+        /// The answering instance (the observation's `instance`).
+        pub instance: u32,
+        /// See [`answer_flags`].
+        pub flags: u32,
+        /// Field v to apply, V/m (a non-finite v is rejected by the plant, as any command's).
+        pub v: f64,
+        /// Desired actuator output u_d (NaN if the law has none).
+        pub u_d: f64,
+        /// Reference-model output ym (NaN if none).
+        pub ym: f64,
+        /// Disturbance estimate σ (NaN if none).
+        pub sigma: f64,
     }
 }
 
@@ -432,6 +538,40 @@ impl Control {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn type_name_is_declared<T: Sample>() {
+        // SAFETY: type_name only returns the name the derive was given.
+        let declared = unsafe { <T as ZeroCopySend>::type_name() };
+        assert_eq!(declared, T::TYPE_NAME);
+        let fields = T::FIELDS;
+        assert_eq!(fields[0].name, "layout");
+        let end = fields.last().map(|f| f.offset + f.size).unwrap();
+        assert_eq!(
+            end,
+            core::mem::size_of::<T>(),
+            "{}: no tail padding",
+            T::TYPE_NAME
+        );
+        for w in fields.windows(2) {
+            assert_eq!(
+                w[0].offset + w[0].size,
+                w[1].offset,
+                "{}: no holes",
+                T::TYPE_NAME
+            );
+        }
+    }
+
+    #[test]
+    fn every_sample_declares_its_stable_type_name_and_every_byte_of_its_layout() {
+        type_name_is_declared::<SensorSample>();
+        type_name_is_declared::<ActuatorCommand>();
+        type_name_is_declared::<ParameterUpdate>();
+        type_name_is_declared::<TraceRow>();
+        type_name_is_declared::<Control>();
+        type_name_is_declared::<ExternalObservation>();
+        type_name_is_declared::<ExternalAnswer>();
+    }
 
     #[test]
     fn hashes_differ_between_types_and_are_stamped() {

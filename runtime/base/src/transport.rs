@@ -14,7 +14,10 @@
 //! let _sub = sensor.subscriber_builder().create().unwrap();
 //! ```
 
-use crate::samples::{ActuatorCommand, Control, ParameterUpdate, Sample, SensorSample, TraceRow};
+use crate::samples::{
+    ActuatorCommand, Control, ExternalAnswer, ExternalObservation, ParameterUpdate, Sample,
+    SensorSample, TraceRow,
+};
 use crate::swap::messages::{Exchange, StateChunk, SwapMsg, MAX_CHUNKS};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
@@ -263,7 +266,7 @@ const MAX_NODES: usize = 16;
 /// appeared — inside the plant's and the controllers' loops. A segment is about payload ×
 /// subscribers × buffer, so the services the loop reads are kept small, and the swap command's
 /// traffic goes to a service the loop never reads (`swap_request`).
-const PUBSUB_CATALOGUE: [(&str, PubSubShape); 8] = [
+const PUBSUB_CATALOGUE: [(&str, PubSubShape); 10] = [
     // plant → controllers (2), estimator, launcher-side tools (the controller keeps 4 and
     // answers the newest; the estimator, at normal priority, keeps ESTIMATOR_SENSOR_BUFFER so
     // a scheduling hiccup does not cost it samples)
@@ -358,6 +361,28 @@ const PUBSUB_CATALOGUE: [(&str, PubSubShape); 8] = [
             safe_overflow: true,
         },
     ),
+    // controller nodes of kind "external" (2 live + stale) → their programs, and back; each
+    // message names its instance. Small: the program answers one observation at a time.
+    (
+        ExternalObservation::SERVICE,
+        PubSubShape {
+            publishers: 4,
+            subscribers: 4,
+            buffer: Buffer::Fixed(8),
+            history: 0,
+            safe_overflow: true,
+        },
+    ),
+    (
+        ExternalAnswer::SERVICE,
+        PubSubShape {
+            publishers: 4,
+            subscribers: 4,
+            buffer: Buffer::Fixed(8),
+            history: 0,
+            safe_overflow: true,
+        },
+    ),
 ];
 
 fn shape(suffix: &str) -> Option<PubSubShape> {
@@ -379,8 +404,20 @@ pub mod events {
     pub const CONTROL: &str = "control";
     /// Nodes → launcher: all ports of the node exist (event id = role).
     pub const READY: &str = "ready";
+    /// Controller node → external program: an observation is there.
+    pub const EXTERNAL_OBSERVATION: &str = "external_observation";
+    /// External program → controller node: an answer is there.
+    pub const EXTERNAL_ANSWER: &str = "external_answer";
     /// All event names: the event part of the catalogue, for clean-up.
-    pub const ALL: [&str; 5] = [SENSOR, COMMAND, PARAMETERS, CONTROL, READY];
+    pub const ALL: [&str; 7] = [
+        SENSOR,
+        COMMAND,
+        PARAMETERS,
+        CONTROL,
+        READY,
+        EXTERNAL_OBSERVATION,
+        EXTERNAL_ANSWER,
+    ];
 }
 
 /// Every publish-subscribe service suffix of a group (the swap's included), for clean-up.

@@ -15,6 +15,7 @@ struct OldSensorSample {
 }
 
 impl Sample for OldSensorSample {
+    const TYPE_NAME: &'static str = "OldSensorSample";
     const LAYOUT_DESCRIPTOR: &'static str = "OldSensorSample{layout:u64;seq:u64;}";
     const LAYOUT_HASH: u64 = layout_hash(Self::LAYOUT_DESCRIPTOR, 16, 8);
     const SERVICE: &'static str = SensorSample::SERVICE;

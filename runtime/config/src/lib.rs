@@ -206,7 +206,7 @@ pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
     }
     let period = cfg.group.period_s();
     plant::simulator::PlantSimulator::new(&cfg.plant, period).map_err(|e| normalize(e, "plant"))?;
-    controllers::build(&cfg.controller, period, &cfg.reference)
+    controllers::check(&cfg.controller, period, &cfg.reference)
         .map_err(|e| normalize(e, "controller"))?;
     validate_swaps(cfg)?;
     Ok(())

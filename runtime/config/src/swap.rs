@@ -343,7 +343,7 @@ impl SwapSpec {
             f.check(&format!("{key}.fault"))?;
         }
         let c = candidate_controller(running, self, key)?;
-        controllers::build(&c, g.period_s(), reference).map_err(|e| {
+        controllers::check(&c, g.period_s(), reference).map_err(|e| {
             ParamError::new(
                 format!("{key}.overrides"),
                 format!("{:?}", self.overrides),

@@ -110,6 +110,15 @@ pub enum NodeError {
         /// What a `ParameterUpdate` carries.
         max: usize,
     },
+    /// The program of an external controller (`controller.command`) failed to start or to
+    /// connect.
+    #[error("external controller `{command}`: {detail}")]
+    External {
+        /// The command line.
+        command: String,
+        /// What went wrong, and the fix.
+        detail: String,
+    },
     /// The node report could not be written.
     #[error("cannot write {}", path.display())]
     Report {

@@ -235,6 +235,7 @@ pub mod count {
 
 /// One message of the swap protocol.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("hysteron::SwapMsg")]
 #[repr(C)]
 pub struct SwapMsg {
     /// Layout hash of the writer.
@@ -279,6 +280,7 @@ pub struct SwapMsg {
 
 /// A slice of an exported controller state.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("hysteron::StateChunk")]
 #[repr(C)]
 pub struct StateChunk {
     /// Layout hash of the writer.
@@ -306,6 +308,7 @@ pub struct StateChunk {
 }
 
 impl Sample for SwapMsg {
+    const TYPE_NAME: &'static str = "hysteron::SwapMsg";
     const LAYOUT_DESCRIPTOR: &'static str = "SwapMsg{layout:u64;kind:u32;swap_id:u32;from_id:u32;to_id:u32;flags:u32;code:u32;reason:u32;index:u32;warm_periods:u32;confirm_periods:u32;max_misses:u32;text_len:u32;seq:u64;stamp_ns:u64;state_len:u64;values:[f64;4];counts:[u64;8];text:[u8;384];}";
     const LAYOUT_HASH: u64 = layout_hash(
         Self::LAYOUT_DESCRIPTOR,
@@ -319,6 +322,7 @@ impl Sample for SwapMsg {
 }
 
 impl Sample for StateChunk {
+    const TYPE_NAME: &'static str = "hysteron::StateChunk";
     const LAYOUT_DESCRIPTOR: &'static str = "StateChunk{layout:u64;swap_id:u32;from_id:u32;seq:u64;parameter_version:u64;total:u32;offset:u32;len:u32;pending_values:u32;data:[f64;512];}";
     const LAYOUT_HASH: u64 = layout_hash(
         Self::LAYOUT_DESCRIPTOR,
@@ -409,6 +413,7 @@ fn get_text(buf: &[u8], len: u32) -> &str {
 
 /// `hysteron swap` ↔ launcher: `REQUEST`, `ACCEPTED`, `RESULT`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("hysteron::Exchange")]
 #[repr(C)]
 pub struct Exchange {
     /// Layout hash of the writer.
@@ -435,6 +440,7 @@ pub struct Exchange {
 }
 
 impl Sample for Exchange {
+    const TYPE_NAME: &'static str = "hysteron::Exchange";
     const LAYOUT_DESCRIPTOR: &'static str = "Exchange{layout:u64;kind:u32;code:u32;swap_id:u32;to_id:u32;request:u64;stamp_ns:u64;text_len:u32;reserved:u32;text:[u8;4096];}";
     const LAYOUT_HASH: u64 = layout_hash(
         Self::LAYOUT_DESCRIPTOR,

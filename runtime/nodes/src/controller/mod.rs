@@ -12,6 +12,7 @@
 //! an injected fault ([`fault`]); the shell applies it where it
 //! publishes, so the period and the swap side know nothing of it.
 
+pub mod external;
 pub mod fault;
 pub mod period;
 mod ports;
@@ -21,7 +22,7 @@ pub use period::{ControllerNodeCounters, ControllerPeriod, Gate, NoSwap, SwapGat
 
 use crate::swap::controller::{ControllerSwap, SwapPorts};
 use crate::{NodeArgs, NodeError, Shell};
-use controllers::ControlLaw;
+use controllers::{ControlLaw, ControllerKind};
 use hysteron_base::clock::now_ns;
 use hysteron_base::rt::RtRequest;
 use hysteron_base::samples::sensor_flags;
@@ -29,6 +30,7 @@ use hysteron_base::transport::{Endpoint, Role};
 use hysteron_config::group::Mode;
 use hysteron_config::RunConfig;
 use ports::ControllerPorts;
+use std::sync::Arc;
 
 /// The controller process: its ports and swap side around its period.
 pub(crate) struct ControllerShell {
@@ -39,6 +41,7 @@ pub(crate) struct ControllerShell {
     ports: ControllerPorts,
     realtime: bool,
     period_ns: u64,
+    external: Option<Arc<external::SharedCounters>>,
 }
 
 impl Shell for ControllerShell {
@@ -47,8 +50,18 @@ impl Shell for ControllerShell {
 
     fn open(ep: &Endpoint, cfg: &RunConfig, args: &NodeArgs) -> Result<Self, NodeError> {
         let g = &cfg.group;
-        let law = controllers::build(&cfg.controller, g.period_s(), &cfg.reference)?;
         let ports = ControllerPorts::open(ep, cfg)?;
+        let (law, external): (Box<dyn ControlLaw>, _) = match cfg.controller.kind {
+            ControllerKind::External => {
+                let law = external::ExternalLaw::start(ep, cfg, args.instance)?;
+                let counters = law.counters();
+                (Box::new(law), Some(counters))
+            }
+            _ => (
+                controllers::build(&cfg.controller, g.period_s(), &cfg.reference)?,
+                None,
+            ),
+        };
         // State export/import and candidate gating; before the real-time set-up.
         let (swap_ports, swap) = SwapPorts::open(ep, cfg, &*law, args.instance)?;
         let fault = CommandFault::from_env(swap.is_candidate(), g.period_ns());
@@ -64,6 +77,7 @@ impl Shell for ControllerShell {
             ports,
             realtime: g.mode == Mode::Realtime,
             period_ns: g.period_ns(),
+            external,
         })
     }
 
@@ -108,6 +122,8 @@ impl Shell for ControllerShell {
                 break;
             }
         }
-        Ok(Some(self.period.report()))
+        let mut report = self.period.report();
+        report.external = self.external.as_ref().map(|c| c.get());
+        Ok(Some(report))
     }
 }

@@ -34,6 +34,9 @@ pub struct ControllerNodeCounters {
     pub parameter_updates_dropped: u64,
     /// Version of the coefficients in use at the end.
     pub parameter_version: u64,
+    /// `kind = "external"`: what the node's side of the external law counted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub external: Option<super::external::ExternalCounters>,
 }
 
 /// What the controller period does with a sample.

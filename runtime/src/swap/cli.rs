@@ -26,7 +26,7 @@ pub const EXIT_UNREACHABLE: u8 = 3;
 
 fn parse_kind(s: &str) -> Result<ControllerKind, String> {
     toml::Value::String(s.to_string()).try_into().map_err(|_| {
-        format!("unknown controller kind {s:?}; use one of: mrac, l1, pi, backstepping, open_loop")
+        format!("unknown controller kind {s:?}; use one of: mrac, l1, pi, backstepping, open_loop, external")
     })
 }
 
@@ -42,7 +42,7 @@ pub struct SwapArgs {
     /// Group of the running `hysteron up` (its group.name).
     #[arg(long, default_value = "default")]
     pub group: String,
-    /// Kind of the new controller: mrac, l1, pi, backstepping, open_loop.
+    /// Kind of the new controller: mrac, l1, pi, backstepping, open_loop, external (runs the config's controller.command).
     #[arg(long, value_parser = parse_kind)]
     pub controller: ControllerKind,
     /// Override a key of the new controller's table, e.g. --set controller.l1.adaptation_gain=2e4.

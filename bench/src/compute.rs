@@ -234,37 +234,53 @@ pub fn time_variant(
     let mut sim = PlantSimulator::new(plant, run.period_s)
         .map_err(|e| anyhow!("building the plant for `{}`: {e}", v.name))?;
     let reference = reference.clone();
+    let mut m = sim.measurement();
+    time_on_thread(run, &format!("compute {}", v.name), move |k| {
+        let obs = Observation {
+            seq: k as u64,
+            t: m.t,
+            r: reference.value(m.t),
+            y: m.y,
+            ydot: m.ydot,
+            u_measured: m.u_measured,
+        };
+        let t0 = now_ns();
+        let cmd = law.step(&obs);
+        let t1 = now_ns();
+        m = sim.step(Some(std::hint::black_box(cmd).v));
+        t1 - t0
+    })
+}
+
+/// Runs `timed` `run.warmup + run.samples` times on a fresh thread pinned as `run` says and
+/// records, after the warm-up, the ns each call returns (the part of its work it timed),
+/// resting every [`WORK_SLICE_NS`] of work (see the module docs) and stopping early past
+/// `run.max_seconds` once `run.min_samples` are in.
+fn time_on_thread<F>(run: &ComputeRun, name: &str, mut timed: F) -> Result<Distribution>
+where
+    F: FnMut(usize) -> u64 + Send + 'static,
+{
     let run = run.clone();
-    let name = v.name.clone();
+    let name = name.to_string();
+    let thread_name = name.clone();
     std::thread::Builder::new()
         .name("bench-compute".into())
         .spawn(move || {
             let rt_outcome = rt::setup_thread(run.core, run.fifo);
-            let mut dist = Distribution::new(&format!("compute {name}"));
-            let mut m = sim.measurement();
+            let mut dist = Distribution::new(&name);
             let mut slice_start = now_ns();
             let give_up = slice_start + (run.max_seconds * 1e9) as u64;
             for k in 0..(run.warmup + run.samples) {
-                let obs = Observation {
-                    seq: k as u64,
-                    t: m.t,
-                    r: reference.value(m.t),
-                    y: m.y,
-                    ydot: m.ydot,
-                    u_measured: m.u_measured,
-                };
-                let t0 = now_ns();
-                let cmd = law.step(&obs);
-                let t1 = now_ns();
+                let ns = timed(k);
                 if k >= run.warmup {
-                    dist.record_ns(t1 - t0);
+                    dist.record_ns(ns);
                 }
-                m = sim.step(Some(std::hint::black_box(cmd).v));
-                if k >= run.warmup + run.min_samples && t1 > give_up {
+                let now = now_ns();
+                if k >= run.warmup + run.min_samples && now > give_up {
                     break;
                 }
-                if t1 - slice_start > WORK_SLICE_NS {
-                    sleep_until(t1 + REST_NS);
+                if now - slice_start > WORK_SLICE_NS {
+                    sleep_until(now + REST_NS);
                     slice_start = now_ns();
                 }
             }
@@ -273,9 +289,9 @@ pub fn time_variant(
             }
             dist
         })
-        .map_err(|e| anyhow!("spawning the compute thread: {e}"))?
+        .map_err(|e| anyhow!("spawning the timing thread: {e}"))?
         .join()
-        .map_err(|_| anyhow!("the compute thread for `{}` panicked", v.name))
+        .map_err(|_| anyhow!("the timing thread for `{thread_name}` panicked"))
 }
 
 /// The cost of the two clock reads around each step (median of many), which every compute
@@ -371,38 +387,16 @@ pub fn time_plant_step(plant: &PlantConfig, run: &ComputeRun) -> Result<Distribu
         .as_ref()
         .map(|a| 0.5 * a.field_max)
         .unwrap_or(1.0);
-    let name = format!("plant {}", plant_step_name(plant));
-    let run = run.clone();
-    std::thread::Builder::new()
-        .name("bench-plant-step".into())
-        .spawn(move || {
-            let rt_outcome = rt::setup_thread(run.core, run.fifo);
-            let mut dist = Distribution::new(&name);
-            let mut slice_start = now_ns();
-            let give_up = slice_start + (run.max_seconds * 1e9) as u64;
-            for k in 0..(run.warmup + run.samples) {
-                let t = k as f64 * run.period_s;
-                let field = field_amplitude * (2.0 * std::f64::consts::PI * t).sin();
-                let t0 = now_ns();
-                std::hint::black_box(sim.step(Some(std::hint::black_box(field))));
-                let t1 = now_ns();
-                if k >= run.warmup {
-                    dist.record_ns(t1 - t0);
-                }
-                if k >= run.warmup + run.min_samples && t1 > give_up {
-                    break;
-                }
-                if t1 - slice_start > WORK_SLICE_NS {
-                    sleep_until(t1 + REST_NS);
-                    slice_start = now_ns();
-                }
-            }
-            if rt_outcome.sched_fifo {
-                sched_other();
-            }
-            dist
-        })
-        .map_err(|e| anyhow!("spawning the plant-step thread: {e}"))?
-        .join()
-        .map_err(|_| anyhow!("the plant-step thread panicked"))
+    let period_s = run.period_s;
+    time_on_thread(
+        run,
+        &format!("plant {}", plant_step_name(plant)),
+        move |k| {
+            let t = k as f64 * period_s;
+            let field = field_amplitude * (2.0 * std::f64::consts::PI * t).sin();
+            let t0 = now_ns();
+            std::hint::black_box(sim.step(Some(std::hint::black_box(field))));
+            now_ns() - t0
+        },
+    )
 }

@@ -293,15 +293,7 @@ fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
             "compute timed without the plant load on the other core: {e:#}"
         ));
     }
-    let run = ComputeRun {
-        period_s: 1.0 / rate,
-        warmup: (plan.compute_samples / 10).clamp(10, 2000),
-        samples: plan.compute_samples,
-        max_seconds: plan.duration_s,
-        min_samples: plan.compute_samples.min(1000),
-        core: plan.controller_core,
-        fifo: plan.fifo,
-    };
+    let run = plan.compute_run(rate, plan.controller_core);
     for v in &variants {
         match compute::time_variant(v, &cfg.plant, &cfg.reference, &run) {
             Ok(step) => {
@@ -337,15 +329,7 @@ fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
 /// running: judged against what the command window leaves of the period.
 fn measure_plant_steps(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
     for &rate in &plan.rates {
-        let run = ComputeRun {
-            period_s: 1.0 / rate,
-            warmup: (plan.compute_samples / 10).clamp(10, 2000),
-            samples: plan.compute_samples,
-            max_seconds: plan.duration_s,
-            min_samples: plan.compute_samples.min(1000),
-            core: plan.plant_core,
-            fifo: plan.fifo,
-        };
+        let run = plan.compute_run(rate, plan.plant_core);
         match compute::time_plant_step(&cfg.plant, &run) {
             Ok(step) => {
                 let s = step.summary();
@@ -772,6 +756,19 @@ fn run_loop(
 const MAX_LEAD_OF_PERIOD: f64 = 0.3;
 
 impl Plan {
+    /// How a compute part is timed at `rate`, pinned on `core`.
+    fn compute_run(&self, rate: f64, core: Option<usize>) -> ComputeRun {
+        ComputeRun {
+            period_s: 1.0 / rate,
+            warmup: (self.compute_samples / 10).clamp(10, 2000),
+            samples: self.compute_samples,
+            max_seconds: self.duration_s,
+            min_samples: self.compute_samples.min(1000),
+            core,
+            fifo: self.fifo,
+        }
+    }
+
     /// The wake-up mode at `rate`: the configured one, with a hybrid window that does not fit
     /// the period (the config check refuses a spin of a whole period) shrunk to end where the
     /// plant stops waiting for the command (its deadline plus `group.command_window`): a sample

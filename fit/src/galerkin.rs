@@ -1,0 +1,264 @@
+//! Galerkin densities (2.14)–(2.17) by variable projection.
+//!
+//! For a relaxation-free kernel the relay states depend on the field history alone, so the
+//! output is P = Σ_ab Θ_ab (E·m_ab/η − P_R·h_ab(t)) (the regressor of (6.4), see
+//! [`plant::Hem::galerkin_regressor`]) and with ρ = P_R·η and Θ' = Θ/η
+//!
+//!   P = Σ_ab Θ'_ab (E·m_ab − ρ·h_ab(t)) = A(ρ)·Θ',  A(ρ) = A_E − ρ·A_h,
+//!
+//! linear in Θ' ≥ 0 for a fixed ρ: solved exactly by [`crate::nnls`]. The one nonlinear
+//! parameter ρ (the product P_R·η of (2.17), the only combination identified besides the
+//! mass) is searched by Levenberg–Marquardt on ln ρ over the projected residual
+//! r(ρ) = A(ρ)Θ'(ρ) − P, with the Kaufman Jacobian dr/dρ = −(I − QQᵀ)·A_h·Θ' (Q spanning the
+//! positive columns). Unit mass (each basis function of (2.15) has unit mass) then fixes the
+//! rest: Θ = Θ'/ΣΘ', η = 1/ΣΘ' (in the units of the reference η the regressors are built
+//! with), P_R = ρ/η. The basis itself (Ē_c, c, b, spreads, sizes) is given, not searched.
+
+use std::cell::RefCell;
+use std::time::Instant;
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::{storage::Owned, DMatrix, DVector, Dyn};
+use plant::hem::DensityParams;
+use plant::{ActuatorParams, Hem, KernelKind};
+
+use crate::nnls::nnls;
+use crate::{data_p_sat, simulate, FitError, InitialGuess, Trajectory};
+
+/// What a Galerkin fit needs besides the data.
+pub struct GalerkinOptions {
+    /// Kernel (relaxation_free or boundary), quadrature, initial state, E_max, output, and the
+    /// Galerkin basis in `density` (its coefficients are ignored).
+    pub base: ActuatorParams,
+    /// Start ρ = P_R·η here (V/m) instead of the saturation lines' intercept/slope.
+    pub init_product: Option<f64>,
+}
+
+/// The result of a Galerkin fit.
+#[derive(Clone, Debug)]
+pub struct GalerkinFit {
+    pub params: ActuatorParams,
+    /// Θ with Σ Θ = 1, coercive index major.
+    pub coefficients: Vec<f64>,
+    /// ρ = P_R·η, V/m.
+    pub product: f64,
+    pub evaluations: usize,
+    pub termination: String,
+    pub seconds: f64,
+    pub rms: f64,
+    pub max: f64,
+    pub p_sat: f64,
+    pub model: Vec<Vec<f64>>,
+}
+
+/// A_E and A_h of the module docs, rows stacked over the trajectories, columns Θ' (η = 1).
+struct Regressors {
+    ae: DMatrix<f64>,
+    ah: DMatrix<f64>,
+    b: DVector<f64>,
+}
+
+/// Builds A(r) with η = 1 at two remanences r1, 2r1 (the state does not depend on them) and
+/// separates the affine parts: A_h = (A1 − A2)/r1, A_E = 2A1 − A2.
+fn regressors(
+    base: &ActuatorParams,
+    data: &[Trajectory],
+    r1: f64,
+    p_sat: f64,
+) -> Result<Regressors, FitError> {
+    let m: usize = data.iter().map(Trajectory::len).sum();
+    let run = |r: f64| -> Result<DMatrix<f64>, FitError> {
+        let mut p = base.clone();
+        p.reciprocal_slope = 1.0;
+        p.remanence = r;
+        let mut hem = Hem::new(&p)?;
+        let n = hem.galerkin_len();
+        let mut a = DMatrix::zeros(m, n);
+        let mut row = vec![0.0; n];
+        let mut k = 0;
+        for t in data {
+            hem.reset(p.initial_state);
+            for s in 0..t.len() {
+                hem.forward(t.field[s], t.dt(s))?;
+                hem.galerkin_regressor(&mut row);
+                for (c, v) in row.iter().enumerate() {
+                    a[(k, c)] = v / p_sat;
+                }
+                k += 1;
+            }
+        }
+        Ok(a)
+    };
+    let a1 = run(r1)?;
+    let a2 = run(2.0 * r1)?;
+    let ah = (&a1 - &a2) / r1;
+    let ae = &a1 * 2.0 - a2;
+    let b = DVector::from_iterator(
+        m,
+        data.iter()
+            .flat_map(|t| t.polarization.iter().map(|p| p / p_sat)),
+    );
+    Ok(Regressors { ae, ah, b })
+}
+
+struct Problem<'a> {
+    reg: &'a Regressors,
+    log_rho: f64,
+    /// (Θ', residual) at log_rho.
+    cache: RefCell<Option<(DVector<f64>, DVector<f64>)>>,
+    evaluations: std::cell::Cell<usize>,
+}
+
+impl Problem<'_> {
+    fn matrix(&self, rho: f64) -> DMatrix<f64> {
+        &self.reg.ae - &self.reg.ah * rho
+    }
+
+    fn solve(&self, log_rho: f64) -> (DVector<f64>, DVector<f64>) {
+        self.evaluations.set(self.evaluations.get() + 1);
+        let a = self.matrix(log_rho.exp());
+        let sol = nnls(&a, &self.reg.b, None);
+        let r = &a * &sol.x - &self.reg.b;
+        (sol.x, r)
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, nalgebra::U1> for Problem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, nalgebra::U1>;
+    type ParameterStorage = Owned<f64, nalgebra::U1>;
+
+    fn set_params(&mut self, x: &nalgebra::Vector1<f64>) {
+        self.log_rho = x[0];
+        *self.cache.borrow_mut() = Some(self.solve(x[0]));
+    }
+
+    fn params(&self) -> nalgebra::Vector1<f64> {
+        nalgebra::Vector1::new(self.log_rho)
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        self.cache.borrow().as_ref().map(|(_, r)| r.clone())
+    }
+
+    fn jacobian(
+        &self,
+    ) -> Option<nalgebra::Matrix<f64, Dyn, nalgebra::U1, Owned<f64, Dyn, nalgebra::U1>>> {
+        let cache = self.cache.borrow();
+        let (theta, _) = cache.as_ref()?;
+        let rho = self.log_rho.exp();
+        // dr/dρ = −P⊥ A_h Θ' (Kaufman), times dρ/d ln ρ = ρ.
+        let v = &self.reg.ah * theta;
+        let idx: Vec<usize> = (0..theta.len()).filter(|&k| theta[k] > 0.0).collect();
+        let proj = if idx.is_empty() {
+            v.clone()
+        } else {
+            let a = self.matrix(rho);
+            let sub = DMatrix::from_fn(a.nrows(), idx.len(), |r, c| a[(r, idx[c])]);
+            let q = sub.qr().q();
+            &v - &q * q.tr_mul(&v)
+        };
+        Some(
+            nalgebra::Matrix::<f64, Dyn, nalgebra::U1, _>::from_iterator(
+                proj.len(),
+                proj.iter().map(|x| -x * rho),
+            ),
+        )
+    }
+}
+
+/// Fits Θ and ρ to the data; see the module docs.
+pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<GalerkinFit, FitError> {
+    let started = Instant::now();
+    for (i, t) in data.iter().enumerate() {
+        t.check(i)?;
+    }
+    if !matches!(opts.base.density, DensityParams::Galerkin { .. }) {
+        return Err(FitError::Unsupported(
+            "a Galerkin fit needs density.kind = \"galerkin\" in the base parameters (the basis)"
+                .into(),
+        ));
+    }
+    if opts.base.kernel == KernelKind::Thermal {
+        return Err(FitError::Unsupported(
+            "the Galerkin fit needs a relaxation-free kernel (relaxation_free or boundary): with \
+             the thermal kernel the dipole fractions depend on P_R and η, so the output is not \
+             linear in Θ"
+                .into(),
+        ));
+    }
+    let p_sat = data_p_sat(data);
+    let rho0 = match opts.init_product {
+        Some(r) => r,
+        None => {
+            let g = InitialGuess::from_data(data)?;
+            g.remanence * g.reciprocal_slope
+        }
+    };
+    let reg = regressors(&opts.base, data, rho0, p_sat)?;
+    let mut problem = Problem {
+        reg: &reg,
+        log_rho: rho0.ln(),
+        cache: RefCell::new(None),
+        evaluations: std::cell::Cell::new(0),
+    };
+    // A coarse scan for the start: the projected cost can have shallow local minima where
+    // the active set changes.
+    let mut best = (f64::INFINITY, rho0.ln());
+    for f in [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0] {
+        let l = (rho0 * f).ln();
+        let (_, r) = problem.solve(l);
+        if r.norm_squared() < best.0 {
+            best = (r.norm_squared(), l);
+        }
+    }
+    problem.set_params(&nalgebra::Vector1::new(best.1));
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_ftol(1e-15)
+        .with_xtol(1e-15)
+        .with_gtol(1e-15)
+        .with_patience(200)
+        .minimize(problem);
+    if report.termination.was_usage_issue() && report.objective_function > 1e-20 {
+        return Err(FitError::NotConverged {
+            reason: format!("{:?}", report.termination),
+        });
+    }
+    let rho = problem.log_rho.exp();
+    let (theta_p, r) = problem.solve(problem.log_rho);
+    let evaluations = problem.evaluations.get();
+    let mass: f64 = theta_p.sum();
+    if mass <= 0.0 {
+        return Err(FitError::NotConverged {
+            reason: "every coefficient is zero".into(),
+        });
+    }
+    let coefficients: Vec<f64> = theta_p.iter().map(|v| v / mass).collect();
+    let eta = 1.0 / mass;
+    let mut params = opts.base.clone();
+    params.reciprocal_slope = eta;
+    params.remanence = rho / eta;
+    if let DensityParams::Galerkin {
+        coefficients: c, ..
+    } = &mut params.density
+    {
+        *c = Some(coefficients.clone());
+    }
+    let model: Vec<Vec<f64>> = data
+        .iter()
+        .map(|t| simulate(&params, t))
+        .collect::<Result<_, _>>()?;
+    let m = r.len();
+    Ok(GalerkinFit {
+        params,
+        coefficients,
+        product: rho,
+        evaluations,
+        termination: format!("{:?}", report.termination),
+        seconds: started.elapsed().as_secs_f64(),
+        rms: p_sat * (r.norm_squared() / m as f64).sqrt(),
+        max: p_sat * r.amax(),
+        p_sat,
+        model,
+    })
+}

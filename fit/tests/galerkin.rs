@@ -1,0 +1,78 @@
+//! Galerkin (2.14)–(2.17): from noise-free model-made data the coefficients (unit mass), P_R
+//! and η are recovered to 1e-9 relative, on both relaxation-free kernels.
+
+mod common;
+
+use fit::{fit_galerkin, GalerkinOptions};
+use plant::hem::DensityParams;
+use plant::{ActuatorParams, KernelKind};
+
+fn truth(kernel: KernelKind, coefficients: Vec<f64>) -> ActuatorParams {
+    let mut p = ActuatorParams::table_2_1();
+    p.kernel = kernel;
+    p.density = DensityParams::Galerkin {
+        coercive_mean: 1.05e5,
+        coercive_shape: 0.3018,
+        interaction_variance: 2.1924e11,
+        coercive_spread: 0.5,
+        interaction_spread: 0.5,
+        coercive_basis: 3,
+        interaction_basis: 2,
+        coefficients: Some(coefficients),
+    };
+    p
+}
+
+fn recovers(kernel: KernelKind, theta: Vec<f64>) {
+    let p = truth(kernel, theta.clone());
+    let data = vec![
+        common::make(&p, common::minor_loops(p.field_max, 5000), 0.0, 0),
+        common::make(&p, common::decaying(p.field_max, 3000), 0.0, 0),
+    ];
+    let mut base = p.clone();
+    if let DensityParams::Galerkin { coefficients, .. } = &mut base.density {
+        *coefficients = None;
+    }
+    // Deliberately wrong P_R and η in the base: the fit must not use them.
+    base.remanence = 0.1;
+    base.reciprocal_slope = 1e9;
+    let fit = fit_galerkin(
+        &data,
+        &GalerkinOptions {
+            base,
+            init_product: None,
+        },
+    )
+    .unwrap();
+    eprintln!(
+        "{kernel:?}: {} NNLS solves, {:.2} s, {}, rms {:.2e} % of P_sat",
+        fit.evaluations,
+        fit.seconds,
+        fit.termination,
+        100.0 * fit.rms / fit.p_sat
+    );
+    eprintln!(
+        "P_R {:e} (true {:e}), η {:e} (true {:e})",
+        fit.params.remanence, p.remanence, fit.params.reciprocal_slope, p.reciprocal_slope
+    );
+    let top = theta.iter().fold(0.0f64, |m, v| m.max(*v));
+    for (k, (got, want)) in fit.coefficients.iter().zip(&theta).enumerate() {
+        eprintln!("Θ[{k}] true {want:.12} fit {got:.12}");
+        assert!((got - want).abs() <= 1e-9 * top, "Θ[{k}]: {got} vs {want}");
+    }
+    assert!((fit.params.remanence / p.remanence - 1.0).abs() < 1e-9);
+    assert!((fit.params.reciprocal_slope / p.reciprocal_slope - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn boundary_kernel_coefficients_are_exact() {
+    recovers(KernelKind::Boundary, vec![0.3, 0.05, 0.2, 0.0, 0.15, 0.3]);
+}
+
+#[test]
+fn grid_kernel_coefficients_are_exact() {
+    recovers(
+        KernelKind::RelaxationFree,
+        vec![0.1, 0.2, 0.25, 0.15, 0.2, 0.1],
+    );
+}

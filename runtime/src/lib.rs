@@ -17,6 +17,7 @@ pub mod bench_cmd;
 pub mod chaos;
 pub mod error;
 pub mod estimation;
+pub mod fit_cmd;
 pub mod launcher;
 pub mod model_cmd;
 pub mod process;

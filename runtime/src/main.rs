@@ -56,6 +56,8 @@ enum Cmd {
     Swap(runtime::swap::cli::SwapArgs),
     /// Evaluate or invert the HEM actuator model on a CSV of fields or targets.
     Model(runtime::model_cmd::ModelArgs),
+    /// Identify the HEM from measured loops (§2.2); write the actuator table and a report.
+    Fit(runtime::fit_cmd::FitArgs),
     /// Measure compute, timer, IPC and loop latency; write bench.json and bench.md.
     Bench(runtime::bench_cmd::BenchArgs),
     /// Run a group in realtime and inject faults one after another; write chaos.json and chaos.md.
@@ -106,6 +108,10 @@ fn main() -> ExitCode {
         Cmd::Model(args) => (
             "hysteron model".into(),
             runtime::model_cmd::run(&args).map(|()| ExitCode::SUCCESS),
+        ),
+        Cmd::Fit(args) => (
+            "hysteron fit".into(),
+            runtime::fit_cmd::run(&args).map(|()| ExitCode::SUCCESS),
         ),
         Cmd::Bench(args) => (
             "hysteron bench".into(),

@@ -51,54 +51,128 @@ pub struct GalerkinFit {
     pub model: Vec<Vec<f64>>,
 }
 
-/// A_E and A_h of the module docs, rows stacked over the trajectories, columns Θ' (η = 1).
-struct Regressors {
-    ae: DMatrix<f64>,
-    ah: DMatrix<f64>,
-    b: DVector<f64>,
+/// A_E and A_h of the module docs, rows stacked over the trajectories (then any penalty
+/// rows), columns the linear unknowns at η = 1; b the data (then zeros), all over P_sat.
+pub(crate) struct Regressors {
+    pub ae: DMatrix<f64>,
+    pub ah: DMatrix<f64>,
+    pub b: DVector<f64>,
 }
 
-/// Builds A(r) with η = 1 at two remanences r1, 2r1 (the state does not depend on them) and
-/// separates the affine parts: A_h = (A1 − A2)/r1, A_E = 2A1 − A2.
-fn regressors(
+impl Regressors {
+    /// From a builder of A at a remanence r (η = 1): the state does not depend on r, so two
+    /// runs at r1 and 2r1 separate the affine parts, A_h = (A1 − A2)/r1, A_E = 2A1 − A2.
+    pub(crate) fn affine(
+        data: &[Trajectory],
+        r1: f64,
+        p_sat: f64,
+        build: impl Fn(f64) -> Result<DMatrix<f64>, FitError>,
+    ) -> Result<Regressors, FitError> {
+        let a1 = build(r1)? / p_sat;
+        let a2 = build(2.0 * r1)? / p_sat;
+        let ah = (&a1 - &a2) / r1;
+        let ae = &a1 * 2.0 - a2;
+        let m: usize = data.iter().map(Trajectory::len).sum();
+        let b = DVector::from_iterator(
+            m,
+            data.iter()
+                .flat_map(|t| t.polarization.iter().map(|p| p / p_sat)),
+        );
+        Ok(Regressors { ae, ah, b })
+    }
+
+    /// Appends rows `pen`·θ ≈ 0 (a penalty that does not depend on ρ).
+    pub(crate) fn penalize(&mut self, pen: &DMatrix<f64>) {
+        let (m, n) = self.ae.shape();
+        let k = pen.nrows();
+        let mut ae = DMatrix::zeros(m + k, n);
+        ae.rows_mut(0, m).copy_from(&self.ae);
+        ae.rows_mut(m, k).copy_from(pen);
+        let mut ah = DMatrix::zeros(m + k, n);
+        ah.rows_mut(0, m).copy_from(&self.ah);
+        let mut b = DVector::zeros(m + k);
+        b.rows_mut(0, m).copy_from(&self.b);
+        self.ae = ae;
+        self.ah = ah;
+        self.b = b;
+    }
+}
+
+/// The Galerkin regressor rows of (6.4) along the data at η = 1, P_R = r.
+fn galerkin_matrix(
     base: &ActuatorParams,
     data: &[Trajectory],
-    r1: f64,
-    p_sat: f64,
-) -> Result<Regressors, FitError> {
+    r: f64,
+) -> Result<DMatrix<f64>, FitError> {
     let m: usize = data.iter().map(Trajectory::len).sum();
-    let run = |r: f64| -> Result<DMatrix<f64>, FitError> {
-        let mut p = base.clone();
-        p.reciprocal_slope = 1.0;
-        p.remanence = r;
-        let mut hem = Hem::new(&p)?;
-        let n = hem.galerkin_len();
-        let mut a = DMatrix::zeros(m, n);
-        let mut row = vec![0.0; n];
-        let mut k = 0;
-        for t in data {
-            hem.reset(p.initial_state);
-            for s in 0..t.len() {
-                hem.forward(t.field[s], t.dt(s))?;
-                hem.galerkin_regressor(&mut row);
-                for (c, v) in row.iter().enumerate() {
-                    a[(k, c)] = v / p_sat;
-                }
-                k += 1;
+    let mut p = base.clone();
+    p.reciprocal_slope = 1.0;
+    p.remanence = r;
+    let mut hem = Hem::new(&p)?;
+    let n = hem.galerkin_len();
+    let mut a = DMatrix::zeros(m, n);
+    let mut row = vec![0.0; n];
+    let mut k = 0;
+    for t in data {
+        hem.reset(p.initial_state);
+        for s in 0..t.len() {
+            hem.forward(t.field[s], t.dt(s))?;
+            hem.galerkin_regressor(&mut row);
+            for (c, v) in row.iter().enumerate() {
+                a[(k, c)] = *v;
             }
+            k += 1;
         }
-        Ok(a)
+    }
+    Ok(a)
+}
+
+/// The outcome of [`project`]: ρ, the linear unknowns at η = 1, NNLS solves, termination.
+pub(crate) struct Projected {
+    pub rho: f64,
+    pub theta: DVector<f64>,
+    pub evaluations: usize,
+    pub termination: String,
+}
+
+/// Variable projection: a coarse scan of ρ around `rho0`, then Levenberg–Marquardt on ln ρ
+/// with NNLS inside.
+pub(crate) fn project(reg: &Regressors, rho0: f64) -> Result<Projected, FitError> {
+    let mut problem = Problem {
+        reg,
+        log_rho: rho0.ln(),
+        cache: RefCell::new(None),
+        evaluations: std::cell::Cell::new(0),
     };
-    let a1 = run(r1)?;
-    let a2 = run(2.0 * r1)?;
-    let ah = (&a1 - &a2) / r1;
-    let ae = &a1 * 2.0 - a2;
-    let b = DVector::from_iterator(
-        m,
-        data.iter()
-            .flat_map(|t| t.polarization.iter().map(|p| p / p_sat)),
-    );
-    Ok(Regressors { ae, ah, b })
+    // A coarse scan for the start: the projected cost can have shallow local minima where
+    // the active set changes.
+    let mut best = (f64::INFINITY, rho0.ln());
+    for f in [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0] {
+        let l = (rho0 * f).ln();
+        let (_, r) = problem.solve(l);
+        if r.norm_squared() < best.0 {
+            best = (r.norm_squared(), l);
+        }
+    }
+    problem.set_params(&nalgebra::Vector1::new(best.1));
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_ftol(1e-15)
+        .with_xtol(1e-15)
+        .with_gtol(1e-15)
+        .with_patience(200)
+        .minimize(problem);
+    if report.termination.was_usage_issue() && report.objective_function > 1e-20 {
+        return Err(FitError::NotConverged {
+            reason: format!("{:?}", report.termination),
+        });
+    }
+    let (theta, _) = problem.solve(problem.log_rho);
+    Ok(Projected {
+        rho: problem.log_rho.exp(),
+        theta,
+        evaluations: problem.evaluations.get(),
+        termination: format!("{:?}", report.termination),
+    })
 }
 
 struct Problem<'a> {
@@ -195,38 +269,13 @@ pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<Galer
             g.remanence * g.reciprocal_slope
         }
     };
-    let reg = regressors(&opts.base, data, rho0, p_sat)?;
-    let mut problem = Problem {
-        reg: &reg,
-        log_rho: rho0.ln(),
-        cache: RefCell::new(None),
-        evaluations: std::cell::Cell::new(0),
-    };
-    // A coarse scan for the start: the projected cost can have shallow local minima where
-    // the active set changes.
-    let mut best = (f64::INFINITY, rho0.ln());
-    for f in [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0] {
-        let l = (rho0 * f).ln();
-        let (_, r) = problem.solve(l);
-        if r.norm_squared() < best.0 {
-            best = (r.norm_squared(), l);
-        }
-    }
-    problem.set_params(&nalgebra::Vector1::new(best.1));
-    let (problem, report) = LevenbergMarquardt::new()
-        .with_ftol(1e-15)
-        .with_xtol(1e-15)
-        .with_gtol(1e-15)
-        .with_patience(200)
-        .minimize(problem);
-    if report.termination.was_usage_issue() && report.objective_function > 1e-20 {
-        return Err(FitError::NotConverged {
-            reason: format!("{:?}", report.termination),
-        });
-    }
-    let rho = problem.log_rho.exp();
-    let (theta_p, r) = problem.solve(problem.log_rho);
-    let evaluations = problem.evaluations.get();
+    let reg = Regressors::affine(data, rho0, p_sat, |r| galerkin_matrix(&opts.base, data, r))?;
+    let Projected {
+        rho,
+        theta: theta_p,
+        evaluations,
+        termination,
+    } = project(&reg, rho0)?;
     let mass: f64 = theta_p.sum();
     if mass <= 0.0 {
         return Err(FitError::NotConverged {
@@ -248,16 +297,16 @@ pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<Galer
         .iter()
         .map(|t| simulate(&params, t))
         .collect::<Result<_, _>>()?;
-    let m = r.len();
+    let (rms, max) = crate::residual_stats(data, &model);
     Ok(GalerkinFit {
         params,
         coefficients,
         product: rho,
         evaluations,
-        termination: format!("{:?}", report.termination),
+        termination,
         seconds: started.elapsed().as_secs_f64(),
-        rms: p_sat * (r.norm_squared() / m as f64).sqrt(),
-        max: p_sat * r.amax(),
+        rms,
+        max,
         p_sat,
         model,
     })

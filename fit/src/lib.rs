@@ -5,7 +5,9 @@
 //!   from the Jacobian at the optimum;
 //! - [`galerkin`]: the coefficients of (2.14)–(2.17) by variable projection: for a fixed
 //!   P_R·η the output is linear in the coefficients, solved exactly by [`nnls`], and the one
-//!   nonlinear parameter is searched by Levenberg–Marquardt on the projected residual.
+//!   nonlinear parameter is searched by Levenberg–Marquardt on the projected residual;
+//! - [`general`]: the density values at the grid nodes (2.13), the same projection, with
+//!   Tikhonov smoothing.
 //!
 //! **Identifiability.** The relaxation-free output is P = M·P_R·(relay part) + (M/η)·E with M
 //! the density mass: only P_R·M and M/η are identified, never P_R, η and C apart. Every fit
@@ -17,6 +19,7 @@
 //! No I/O: the command `hysteron fit` reads the CSV, writes the TOML and the report.
 
 pub mod galerkin;
+pub mod general;
 pub mod lognormal;
 pub mod nnls;
 
@@ -24,6 +27,7 @@ use plant::hem::density::lognormal_normal_normalization;
 use plant::{ActuatorParams, Hem, HemError, ParamError};
 
 pub use galerkin::{fit_galerkin, GalerkinFit, GalerkinOptions};
+pub use general::{fit_general, GeneralFit, GeneralOptions};
 pub use lognormal::{fit_lognormal_normal, LognormalFit, LognormalOptions};
 
 /// Errors of a fit; each says what to change.
@@ -152,6 +156,19 @@ pub fn data_p_sat(data: &[Trajectory]) -> f64 {
     data.iter()
         .flat_map(|t| t.polarization.iter())
         .fold(0.0f64, |m, p| m.max(p.abs()))
+}
+
+/// (RMS, max) of model − data over every sample, C/m².
+pub fn residual_stats(data: &[Trajectory], model: &[Vec<f64>]) -> (f64, f64) {
+    let (mut ss, mut n, mut max) = (0.0, 0usize, 0.0f64);
+    for (t, m) in data.iter().zip(model) {
+        for (a, b) in m.iter().zip(&t.polarization) {
+            ss += (a - b) * (a - b);
+            max = max.max((a - b).abs());
+            n += 1;
+        }
+    }
+    ((ss / n.max(1) as f64).sqrt(), max)
 }
 
 /// Prediction error of `p` on `data` (each trajectory from the initial state).

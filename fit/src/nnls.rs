@@ -22,9 +22,20 @@ pub struct Nnls {
 pub fn nnls(a: &DMatrix<f64>, b: &DVector<f64>, tol: Option<f64>) -> Nnls {
     let (m, n) = a.shape();
     assert_eq!(b.len(), m, "nnls: A has {m} rows, b has {}", b.len());
-    let tol = tol.unwrap_or_else(|| {
-        10.0 * f64::EPSILON * a.abs().column_sum().max() * b.amax() * (n.max(m) as f64)
-    });
+    if m > 2 * n && n > 0 {
+        // ‖Ax − b‖² = ‖Rx − Qᵀb‖² + ‖(I − QQᵀ)b‖² with A = QR (thin): the same minimizer
+        // from an n × n problem, each passive-set solve then costs O(n³), not O(mn²).
+        let qr = a.clone().qr();
+        let (q, r) = (qr.q(), qr.r());
+        let qtb = q.tr_mul(b);
+        let small = nnls(&r, &qtb, tol.or(Some(default_tol(a, b))));
+        let residual_norm = (b - a * &small.x).norm();
+        return Nnls {
+            residual_norm,
+            ..small
+        };
+    }
+    let tol = tol.unwrap_or_else(|| default_tol(a, b));
     let mut x = DVector::zeros(n);
     let mut passive = vec![false; n];
     let mut iterations = 0;
@@ -87,6 +98,12 @@ pub fn nnls(a: &DMatrix<f64>, b: &DVector<f64>, tol: Option<f64>) -> Nnls {
         residual_norm,
         iterations,
     }
+}
+
+/// 10·ε·‖A‖₁·‖b‖∞ times the larger dimension: duals below it are rounding.
+fn default_tol(a: &DMatrix<f64>, b: &DVector<f64>) -> f64 {
+    let (m, n) = a.shape();
+    10.0 * f64::EPSILON * a.abs().column_sum().max() * b.amax() * (n.max(m) as f64)
 }
 
 /// Unconstrained least squares on the columns `idx` (QR; SVD if QR is rank deficient).

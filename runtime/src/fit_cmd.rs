@@ -1,9 +1,9 @@
 //! `hysteron fit`: identify the HEM from measured loops (§2.2) with the `fit` crate.
 //!
 //! ```text
-//! hysteron fit --data loops.csv [--data more.csv] --density lognormal_normal|galerkin \
+//! hysteron fit --data loops.csv [--data more.csv] --density lognormal_normal|galerkin|general \
 //!     [--kernel boundary|relaxation_free|thermal] [--init PARAMS.toml] [--set key=value]... \
-//!     [--validate other.csv] --out PARAMS.toml [--report DIR]
+//!     [--smoothing 1e-6 --smoothing-order 1] [--validate other.csv] --out PARAMS.toml [--report DIR]
 //! ```
 //!
 //! Each `--data` CSV has a header with `t,E,P` (s, V/m, C/m²), or `t,V,y` with
@@ -14,6 +14,9 @@
 //! base is Table 2.1's table with the boundary kernel and E_max the data's largest |E|.
 //! The output is an actuator table that `hysteron model --params`, `[plant.actuator]` and
 //! `[controller.inverse.model]` read as it is; the density has unit mass (see the `fit` crate).
+//! A general density uses the relaxation-free grid (default 8 × 8 nodes, ranges 5Ē_c and twice
+//! the switching width of the data unless the base sets them): its output jumps by up to a
+//! cell's weight, so refine the grid with `--set quadrature.coercive_intervals=…`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -49,6 +52,12 @@ pub struct FitArgs {
     /// P = output_scale·y for `t,V,y` data, C/m² per unit.
     #[arg(long, value_name = "C/m² per unit")]
     pub output_scale: Option<f64>,
+    /// General density: Tikhonov weight λ_rel (relative to ‖A‖²/‖L‖²; 0 for none).
+    #[arg(long, default_value_t = 1e-6, value_name = "λ_rel")]
+    pub smoothing: f64,
+    /// General density: order of the smoothing differences (1 gradient, 2 curvature).
+    #[arg(long, default_value_t = 1, value_name = "1|2")]
+    pub smoothing_order: usize,
     /// Data the fit does not see: its prediction error goes into the report.
     #[arg(long, value_name = "FILE.csv")]
     pub validate: Vec<PathBuf>,
@@ -132,12 +141,36 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
             .map_err(fit_error)?;
             Outcome::Galerkin(f)
         }
-        "general" => invalid!(
-            "--density general: the general density (2.13) with Tikhonov smoothing is not \
-             implemented yet; use --density galerkin (the smooth non-negative expansion of \
-             (2.14)) or lognormal_normal"
-        ),
-        other => invalid!("--density {other}: use lognormal_normal or galerkin"),
+        "general" => {
+            if !(args.smoothing.is_finite() && args.smoothing >= 0.0) {
+                invalid!("--smoothing {}: give λ_rel ≥ 0 (0: none)", args.smoothing);
+            }
+            if !matches!(args.smoothing_order, 1 | 2) {
+                invalid!("--smoothing-order {}: use 1 or 2", args.smoothing_order);
+            }
+            if args.kernel.is_none() && base.kernel != KernelKind::RelaxationFree {
+                base.kernel = KernelKind::RelaxationFree;
+            }
+            let g = fit::InitialGuess::from_data(&data).map_err(fit_error)?;
+            let e_max = base.field_max;
+            let q = &mut base.quadrature;
+            q.coercive_max
+                .get_or_insert((5.0 * g.coercive_field).min(e_max));
+            q.interaction_max
+                .get_or_insert((2.0 * g.transition_width).min(e_max));
+            let f = fit::fit_general(
+                &data,
+                &fit::GeneralOptions {
+                    base: base.clone(),
+                    smoothing: args.smoothing,
+                    order: args.smoothing_order,
+                    decay: 0.0,
+                },
+            )
+            .map_err(fit_error)?;
+            Outcome::General(f)
+        }
+        other => invalid!("--density {other}: use lognormal_normal, galerkin or general"),
     };
     bar.finish_and_clear();
     let params = outcome.params();
@@ -175,6 +208,7 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
 enum Outcome {
     Lognormal(fit::LognormalFit),
     Galerkin(fit::GalerkinFit),
+    General(fit::GeneralFit),
 }
 
 impl Outcome {
@@ -182,24 +216,28 @@ impl Outcome {
         match self {
             Outcome::Lognormal(f) => &f.params,
             Outcome::Galerkin(f) => &f.params,
+            Outcome::General(f) => &f.params,
         }
     }
     fn stats(&self) -> (f64, f64, f64) {
         match self {
             Outcome::Lognormal(f) => (f.rms, f.max, f.p_sat),
             Outcome::Galerkin(f) => (f.rms, f.max, f.p_sat),
+            Outcome::General(f) => (f.rms, f.max, f.p_sat),
         }
     }
     fn seconds(&self) -> f64 {
         match self {
             Outcome::Lognormal(f) => f.seconds,
             Outcome::Galerkin(f) => f.seconds,
+            Outcome::General(f) => f.seconds,
         }
     }
     fn model(&self) -> &[Vec<f64>] {
         match self {
             Outcome::Lognormal(f) => &f.model,
             Outcome::Galerkin(f) => &f.model,
+            Outcome::General(f) => &f.model,
         }
     }
 }
@@ -466,6 +504,7 @@ fn write_report(
                 md.push_str("- none\n");
             }
         }
+        Outcome::General(_) => {}
         Outcome::Galerkin(f) => {
             writeln!(
                 md,
@@ -474,6 +513,21 @@ fn write_report(
             )
             .expect("String");
         }
+    }
+    if let Outcome::General(f) = o {
+        writeln!(
+            md,
+            "Variable projection: {} NNLS solves, {}; P_R·η = {:.6e} V/m; {} × {} density values \
+             (unit mass on the quadrature, interaction mirrored), smoothing λ_rel = {} of order {}.",
+            f.evaluations,
+            f.termination,
+            f.product,
+            f.nc,
+            f.ni,
+            args.smoothing,
+            args.smoothing_order
+        )
+        .expect("String");
     }
     if let Some(v) = val {
         writeln!(

@@ -15,6 +15,9 @@
 //! unit-mass Galerkin basis (2.15)) and reports P_R and η for it. A density given with a
 //! scale C maps to the identified pair as P_R·C/C₁, η·C₁/C with C₁ the unit-mass constant
 //! ([`plant::hem::density::lognormal_normal_normalization`]); [`identified_pair`] does it.
+//! This holds for the relaxation-free kernels. With the thermal kernel P_R and η also shape
+//! the wells, so the mass is a parameter of its own; the fit still fixes unit mass, which is
+//! exact only for a material whose density has unit mass (§2.1.2, constraint 4).
 //!
 //! No I/O: the command `hysteron fit` reads the CSV, writes the TOML and the report.
 

@@ -9,7 +9,10 @@
 //! constant in Ē_c, c and b (the relays sit at quadrature nodes), so no derivative exists —
 //! the boundary kernel is the same relay model integrated in closed form over E_I.
 //!
-//! Confidence intervals: cov(θ) = s²(JᵀJ)⁻¹ at the optimum with s² = RSS/(m − 5), the 95 %
+//! With the thermal kernel q̃ also holds β and τ of (2.18) (seven parameters), which loops at
+//! two or more rates separate from the density spread.
+//!
+//! Confidence intervals: cov(θ) = s²(JᵀJ)⁻¹ at the optimum with s² = RSS/(m − n), the 95 %
 //! interval exp(θ ± 1.96 σ_θ) (asymmetric in q̃, as the log parameterization is).
 
 use std::cell::Cell;
@@ -22,13 +25,16 @@ use plant::{ActuatorParams, KernelKind};
 
 use crate::{data_p_sat, simulate, Estimate, FitError, InitialGuess, Trajectory};
 
-/// The names of q̃, in order (the TOML keys relative to the actuator table).
-pub const NAMES: [&str; 5] = [
+/// The names of q̃, in order (the TOML keys relative to the actuator table); with the thermal
+/// kernel q̃ also holds β and τ of (2.18) (NOTES erratum 14).
+pub const NAMES: [&str; 7] = [
     "remanence",
     "reciprocal_slope",
     "density.coercive_mean",
     "density.coercive_shape",
     "density.interaction_variance",
+    "thermal.well_spread",
+    "thermal.relaxation_time",
 ];
 
 /// What a lognormal × normal fit needs besides the data.
@@ -36,8 +42,12 @@ pub struct LognormalOptions<'a> {
     /// Everything the fit does not identify (kernel, quadrature, initial state, E_max,
     /// thermal, output); its density is replaced.
     pub base: ActuatorParams,
-    /// Start here instead of the data-driven guess (P_R, η, Ē_c, c, b; its scale is ignored).
-    pub init: Option<[f64; 5]>,
+    /// Start here instead of the data-driven guess (P_R, η, Ē_c, c, b, and β, τ with the
+    /// thermal kernel).
+    pub init: Option<Vec<f64>>,
+    /// Keys of [`NAMES`] held at their start values (e.g. a density known from a slow loop,
+    /// when only β and τ are wanted); their estimates are not reported.
+    pub fixed: Vec<&'static str>,
     /// Stop after about this many model runs over the data.
     pub max_evaluations: usize,
     /// Called after every model run over the data with the count so far.
@@ -49,6 +59,7 @@ impl LognormalOptions<'_> {
         LognormalOptions {
             base,
             init: None,
+            fixed: Vec::new(),
             max_evaluations: 600,
             progress: None,
         }
@@ -60,10 +71,10 @@ impl LognormalOptions<'_> {
 pub struct LognormalFit {
     pub params: ActuatorParams,
     pub estimates: Vec<Estimate>,
-    /// Correlation of the estimates (in θ = ln q̃), 5 × 5.
+    /// Correlation of the estimates (in θ = ln q̃), n × n.
     pub correlation: DMatrix<f64>,
     /// The start the optimizer used.
-    pub start: [f64; 5],
+    pub start: Vec<f64>,
     /// Model runs over the data (residual and Jacobian columns).
     pub evaluations: usize,
     pub termination: String,
@@ -76,8 +87,8 @@ pub struct LognormalFit {
     pub model: Vec<Vec<f64>>,
 }
 
-/// A lognormal × normal actuator table from q̃ (unit mass: no scale).
-pub fn params_from(base: &ActuatorParams, q: &[f64; 5]) -> ActuatorParams {
+/// A lognormal × normal actuator table from q̃ (unit mass: no scale); q̃[5..7] = (β, τ).
+pub fn params_from(base: &ActuatorParams, q: &[f64]) -> ActuatorParams {
     let mut p = base.clone();
     p.remanence = q[0];
     p.reciprocal_slope = q[1];
@@ -87,6 +98,20 @@ pub fn params_from(base: &ActuatorParams, q: &[f64; 5]) -> ActuatorParams {
         interaction_variance: q[4],
         scale: None,
     };
+    if q.len() == 7 {
+        let mut t = p.thermal.clone().unwrap_or(plant::hem::ThermalParams {
+            temperature: None,
+            volume: None,
+            well_spread: None,
+            relaxation_time: q[6],
+            rate_beyond_coercive: Default::default(),
+        });
+        t.temperature = None;
+        t.volume = None;
+        t.well_spread = Some(q[5]);
+        t.relaxation_time = q[6];
+        p.thermal = Some(t);
+    }
     p
 }
 
@@ -94,13 +119,13 @@ pub fn params_from(base: &ActuatorParams, q: &[f64; 5]) -> ActuatorParams {
 /// and three splits of the switching width between the coercive spread c and the interaction
 /// spread σ_I = √b (the loop shape alone does not tell them apart, and the cost has a local
 /// minimum for each): the fit runs from each and keeps the best.
-pub fn initial_guesses(data: &[Trajectory]) -> Result<Vec<[f64; 5]>, FitError> {
+pub fn initial_guesses(data: &[Trajectory]) -> Result<Vec<Vec<f64>>, FitError> {
     let g = InitialGuess::from_data(data)?;
     Ok([(0.3, 0.5), (0.15, 0.8), (0.5, 0.25)]
         .iter()
         .map(|&(c, frac)| {
             let sigma: f64 = frac * g.transition_width;
-            [
+            vec![
                 g.remanence,
                 g.reciprocal_slope,
                 g.coercive_field,
@@ -116,6 +141,9 @@ struct Problem<'a> {
     data: &'a [Trajectory],
     p_sat: f64,
     m: usize,
+    /// Every parameter of q̃; the free ones are replaced by exp(θ).
+    full: Vec<f64>,
+    free: &'a [usize],
     theta: DVector<f64>,
     residuals: Option<DVector<f64>>,
     evaluations: Cell<usize>,
@@ -128,14 +156,7 @@ const REFUSED: f64 = 1e3;
 
 impl Problem<'_> {
     fn residual_at(&self, theta: &DVector<f64>) -> DVector<f64> {
-        let q = [
-            theta[0].exp(),
-            theta[1].exp(),
-            theta[2].exp(),
-            theta[3].exp(),
-            theta[4].exp(),
-        ];
-        let p = params_from(self.base, &q);
+        let p = params_from(self.base, &self.q(theta));
         let mut r = DVector::from_element(self.m, REFUSED);
         let mut k = 0;
         for t in self.data {
@@ -155,6 +176,16 @@ impl Problem<'_> {
             f(n);
         }
         r
+    }
+}
+
+impl Problem<'_> {
+    fn q(&self, theta: &DVector<f64>) -> Vec<f64> {
+        let mut q = self.full.clone();
+        for (k, &i) in self.free.iter().enumerate() {
+            q[i] = theta[k].exp();
+        }
+        q
     }
 }
 
@@ -211,21 +242,57 @@ pub fn fit_lognormal_normal(
                 .into(),
         ));
     }
-    let starts = match opts.init {
-        Some(q) => vec![q],
+    let thermal = opts.base.kernel == KernelKind::Thermal;
+    let mut starts = match &opts.init {
+        Some(q) => vec![q.clone()],
         None => initial_guesses(data)?,
     };
+    if thermal {
+        // β and τ start from the base's [thermal] table: loops at one rate do not tell them
+        // apart from the density's spread, so there is no data-driven guess; two rates do.
+        let Some(t) = &opts.base.thermal else {
+            return Err(FitError::Unsupported(
+                "the thermal fit starts β and τ from the base's [thermal] table: give \
+                 thermal.relaxation_time and thermal.well_spread (e.g. --set)"
+                    .into(),
+            ));
+        };
+        let beta = t.well_spread(opts.base.reciprocal_slope);
+        for q in &mut starts {
+            q.truncate(5);
+            q.extend([beta, t.relaxation_time]);
+        }
+    }
+    let n = if thermal { 7 } else { 5 };
+    if starts
+        .iter()
+        .any(|q| q.len() != n || q.iter().any(|v| !(v.is_finite() && *v > 0.0)))
+    {
+        return Err(FitError::Unsupported(format!(
+            "the start needs {n} finite values > 0 ({})",
+            NAMES[..n].join(", ")
+        )));
+    }
     let p_sat = data_p_sat(data);
     let m: usize = data.iter().map(Trajectory::len).sum();
     let evaluations = Cell::new(0);
-    let mut best: Option<(f64, [f64; 5], DVector<f64>, String)> = None;
+    let free: Vec<usize> = (0..n)
+        .filter(|&i| !opts.fixed.contains(&NAMES[i]))
+        .collect();
+    if free.is_empty() {
+        return Err(FitError::Unsupported("every parameter is fixed".into()));
+    }
+    let nf = free.len();
+    let mut best: Option<(f64, Vec<f64>, DVector<f64>, String)> = None;
     for start in starts {
-        let theta0 = DVector::from_iterator(5, start.iter().map(|v| v.ln()));
+        let theta0 = DVector::from_iterator(nf, free.iter().map(|&i| start[i].ln()));
         let mut problem = Problem {
             base: &opts.base,
             data,
             p_sat,
             m,
+            full: start.clone(),
+            free: &free,
             theta: theta0.clone(),
             residuals: None,
             evaluations: Cell::new(evaluations.get()),
@@ -234,7 +301,7 @@ pub fn fit_lognormal_normal(
         problem.set_params(&theta0);
         // patience bounds residual evaluations to patience·(n + 1); each Jacobian costs 2n
         // more runs, about one per iteration.
-        let patience = (opts.max_evaluations / (6 * 11)).max(2);
+        let patience = (opts.max_evaluations / ((nf + 1) * (2 * nf + 1))).max(2);
         let (problem, report) = LevenbergMarquardt::new()
             .with_ftol(1e-12)
             .with_xtol(1e-10)
@@ -265,18 +332,14 @@ pub fn fit_lognormal_normal(
         data,
         p_sat,
         m,
+        full: start.clone(),
+        free: &free,
         theta: theta.clone(),
         residuals: None,
         evaluations: Cell::new(evaluations.get()),
         progress: opts.progress,
     };
-    let q = [
-        theta[0].exp(),
-        theta[1].exp(),
-        theta[2].exp(),
-        theta[3].exp(),
-        theta[4].exp(),
-    ];
+    let q = problem.q(&theta);
     let r = problem.residual_at(&theta);
     if r.iter().all(|&v| v == REFUSED) {
         return Err(FitError::NotConverged {
@@ -284,7 +347,8 @@ pub fn fit_lognormal_normal(
         });
     }
     let jac = problem.jacobian().expect("finite differences");
-    let (estimates, correlation) = covariance(&theta, &r, &jac);
+    let names: Vec<&str> = free.iter().map(|&i| NAMES[i]).collect();
+    let (estimates, correlation) = covariance(&names, &theta, &r, &jac);
     let params = params_from(&opts.base, &q);
     let model: Vec<Vec<f64>> = data
         .iter()
@@ -309,6 +373,7 @@ pub fn fit_lognormal_normal(
 
 /// Estimates with 95 % CIs and their correlation from J at the optimum: cov = s²(JᵀJ)⁻¹.
 fn covariance(
+    names: &[&str],
     theta: &DVector<f64>,
     r: &DVector<f64>,
     jac: &DMatrix<f64>,
@@ -330,7 +395,7 @@ fn covariance(
         }
     }
     let est = (0..n)
-        .map(|k| Estimate::new(NAMES[k], theta[k], cov[(k, k)].sqrt()))
+        .map(|k| Estimate::new(names[k], theta[k], cov[(k, k)].sqrt()))
         .collect();
     (est, corr)
 }

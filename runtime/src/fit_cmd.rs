@@ -52,6 +52,11 @@ pub struct FitArgs {
     /// P = output_scale·y for `t,V,y` data, C/m² per unit.
     #[arg(long, value_name = "C/m² per unit")]
     pub output_scale: Option<f64>,
+    /// Lognormal × normal: hold a parameter at its --init value, by its key (repeatable), e.g.
+    /// --fix density.coercive_shape; with the thermal kernel, fix the five density keys to fit
+    /// only thermal.well_spread and thermal.relaxation_time.
+    #[arg(long = "fix", value_name = "KEY")]
+    pub fix: Vec<String>,
     /// General density: Tikhonov weight λ_rel (relative to ‖A‖²/‖L‖²; 0 for none).
     #[arg(long, default_value_t = 1e-6, value_name = "λ_rel")]
     pub smoothing: f64,
@@ -111,7 +116,7 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
                     },
                 ) => {
                     let (pr, eta) = fit::identified_pair(&base);
-                    Some([
+                    Some(vec![
                         pr,
                         eta,
                         *coercive_mean,
@@ -123,6 +128,18 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
             };
             let mut opts = fit::LognormalOptions::new(base.clone());
             opts.init = init;
+            for key in &args.fix {
+                let Some(name) = fit::lognormal::NAMES.iter().find(|n| **n == key.as_str()) else {
+                    invalid!(
+                        "--fix {key}: use one of {}",
+                        fit::lognormal::NAMES.join(", ")
+                    );
+                };
+                if args.init.is_none() {
+                    invalid!("--fix {key} holds the --init value: give --init PARAMS.toml");
+                }
+                opts.fixed.push(name);
+            }
             opts.progress = Some(&show);
             let f = fit::fit_lognormal_normal(&data, &opts).map_err(fit_error)?;
             Outcome::Lognormal(f)
@@ -485,16 +502,16 @@ fn write_report(
             }
             md.push_str("\nPoorly separated pairs (|correlation| > 0.9):\n\n");
             let mut any = false;
-            for a in 0..5 {
-                for b in a + 1..5 {
+            let n = f.estimates.len();
+            for a in 0..n {
+                for b in a + 1..n {
                     let c = f.correlation[(a, b)];
                     if c.abs() > 0.9 {
                         any = true;
                         writeln!(
                             md,
                             "- `{}` / `{}`: {c:+.3}",
-                            fit::lognormal::NAMES[a],
-                            fit::lognormal::NAMES[b]
+                            f.estimates[a].name, f.estimates[b].name
                         )
                         .expect("String");
                     }

@@ -26,12 +26,14 @@ use crate::nnls::nnls;
 use crate::{data_p_sat, simulate, FitError, InitialGuess, Trajectory};
 
 /// What a Galerkin fit needs besides the data.
-pub struct GalerkinOptions {
+pub struct GalerkinOptions<'a> {
     /// Kernel (relaxation_free or boundary), quadrature, initial state, E_max, output, and the
     /// Galerkin basis in `density` (its coefficients are ignored).
     pub base: ActuatorParams,
     /// Start ρ = P_R·η here (V/m) instead of the saturation lines' intercept/slope.
     pub init_product: Option<f64>,
+    /// Called after every NNLS solve with the count so far.
+    pub progress: Option<&'a dyn Fn(usize)>,
 }
 
 /// The result of a Galerkin fit.
@@ -137,9 +139,14 @@ pub(crate) struct Projected {
 
 /// Variable projection: a coarse scan of ρ around `rho0`, then Levenberg–Marquardt on ln ρ
 /// with NNLS inside.
-pub(crate) fn project(reg: &Regressors, rho0: f64) -> Result<Projected, FitError> {
+pub(crate) fn project(
+    reg: &Regressors,
+    rho0: f64,
+    progress: Option<&dyn Fn(usize)>,
+) -> Result<Projected, FitError> {
     let mut problem = Problem {
         reg,
+        progress,
         log_rho: rho0.ln(),
         cache: RefCell::new(None),
         evaluations: std::cell::Cell::new(0),
@@ -177,6 +184,7 @@ pub(crate) fn project(reg: &Regressors, rho0: f64) -> Result<Projected, FitError
 
 struct Problem<'a> {
     reg: &'a Regressors,
+    progress: Option<&'a dyn Fn(usize)>,
     log_rho: f64,
     /// (Θ', residual) at log_rho.
     cache: RefCell<Option<(DVector<f64>, DVector<f64>)>>,
@@ -190,6 +198,9 @@ impl Problem<'_> {
 
     fn solve(&self, log_rho: f64) -> (DVector<f64>, DVector<f64>) {
         self.evaluations.set(self.evaluations.get() + 1);
+        if let Some(f) = self.progress {
+            f(self.evaluations.get());
+        }
         let a = self.matrix(log_rho.exp());
         let sol = nnls(&a, &self.reg.b, None);
         let r = &a * &sol.x - &self.reg.b;
@@ -275,7 +286,7 @@ pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<Galer
         theta: theta_p,
         evaluations,
         termination,
-    } = project(&reg, rho0)?;
+    } = project(&reg, rho0, opts.progress)?;
     let mass: f64 = theta_p.sum();
     if mass <= 0.0 {
         return Err(FitError::NotConverged {

@@ -24,7 +24,7 @@ use crate::galerkin::{project, Projected, Regressors};
 use crate::{data_p_sat, simulate, FitError, InitialGuess, Trajectory};
 
 /// What a general-density fit needs besides the data.
-pub struct GeneralOptions {
+pub struct GeneralOptions<'a> {
     /// The grid: kernel relaxation_free, quadrature (with coercive_max and interaction_max),
     /// initial state, E_max, output. Its density is replaced.
     pub base: ActuatorParams,
@@ -34,6 +34,8 @@ pub struct GeneralOptions {
     pub order: usize,
     /// Weight of the identity rows in L relative to the differences (0: differences only).
     pub decay: f64,
+    /// Called with the count of model runs (two per unknown) and then NNLS solves so far.
+    pub progress: Option<&'a dyn Fn(usize)>,
 }
 
 #[derive(Clone, Debug)]
@@ -129,10 +131,15 @@ pub fn fit_general(data: &[Trajectory], opts: &GeneralOptions) -> Result<General
     let p_sat = data_p_sat(data);
     let rho0 = g.remanence * g.reciprocal_slope;
     let m: usize = data.iter().map(Trajectory::len).sum();
+    let runs = std::cell::Cell::new(0usize);
     let mut reg = Regressors::affine(data, rho0, p_sat, |r| {
         let mut a = DMatrix::zeros(m, groups.len());
         for (c, cells) in groups.iter().enumerate() {
             let col = column(&base, data, r, cells, ncells)?;
+            runs.set(runs.get() + 1);
+            if let Some(f) = opts.progress {
+                f(runs.get());
+            }
             a.set_column(c, &nalgebra::DVector::from_vec(col));
         }
         Ok(a)
@@ -179,7 +186,15 @@ pub fn fit_general(data: &[Trajectory], opts: &GeneralOptions) -> Result<General
         theta,
         evaluations,
         termination,
-    } = project(&reg, rho0)?;
+    } = {
+        let offset = runs.get();
+        let shifted = |n: usize| {
+            if let Some(f) = opts.progress {
+                f(offset + n);
+            }
+        };
+        project(&reg, rho0, Some(&shifted))?
+    };
     // Unit mass on the quadrature: M' = Σ ν'_ij w_ci w_Ij, η = 1/M'.
     let mut unit = base.clone();
     unit.reciprocal_slope = 1.0;

@@ -41,6 +41,7 @@ fn recovers(kernel: KernelKind, theta: Vec<f64>) {
         &GalerkinOptions {
             base,
             init_product: None,
+            progress: None,
         },
     )
     .unwrap();

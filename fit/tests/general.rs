@@ -60,6 +60,7 @@ fn smoothed_density_is_spread_and_unimodal_unsmoothed_collapses() {
             smoothing: 0.0,
             order: 2,
             decay: 0.0,
+            progress: None,
         },
     )
     .unwrap();
@@ -70,6 +71,7 @@ fn smoothed_density_is_spread_and_unimodal_unsmoothed_collapses() {
             smoothing: 1e-6,
             order: 1,
             decay: 0.0,
+            progress: None,
         },
     )
     .unwrap();

@@ -96,7 +96,7 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
             bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
-                    "{spinner} fit: {pos} model runs, {elapsed}",
+                    "{spinner} fit: {pos} model runs or NNLS solves, {elapsed}",
                 )
                 .expect("template"),
             );
@@ -153,6 +153,7 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
                 &fit::GalerkinOptions {
                     base: base.clone(),
                     init_product: None,
+                    progress: Some(&show),
                 },
             )
             .map_err(fit_error)?;
@@ -182,6 +183,7 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
                     smoothing: args.smoothing,
                     order: args.smoothing_order,
                     decay: 0.0,
+                    progress: Some(&show),
                 },
             )
             .map_err(fit_error)?;

@@ -330,3 +330,66 @@ fn a_fitted_model_drives_the_inverse_filter_as_the_true_one() {
         "inverse: fitted {fit:?} vs P_R + 20 % {off:?}"
     );
 }
+
+/// `t,V,y` with `--input-scale` and `--output-scale` is the same record as `t,E,P`: the same
+/// fitted table; without the scales it is refused with exit 2.
+#[test]
+fn volts_and_displacement_with_scales_fit_as_field_and_polarization() {
+    let dir = common::tempdir();
+    let d = dir.path();
+    let truth = table_2_1_boundary();
+    let tep = d.join("tep.csv");
+    write_data(&tep, &truth, minor_loops(1.8e6, 2000), 0.005);
+    // V in MV/m and y in mC/m²: E = 1e6·V, P = 1e-3·y.
+    let text = std::fs::read_to_string(&tep).unwrap();
+    let mut vy = String::from("t,V,y\n");
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|c| c.parse().unwrap()).collect();
+        writeln!(vy, "{},{},{}", v[0], v[1] / 1e6, v[2] * 1e3).unwrap();
+    }
+    std::fs::write(d.join("vy.csv"), vy).unwrap();
+    let a = d.join("a.toml");
+    let b = d.join("b.toml");
+    let o = run_fit(&[
+        "--data",
+        tep.to_str().unwrap(),
+        "--density",
+        "lognormal_normal",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", common::show(&o));
+    let vy = d.join("vy.csv");
+    let o = run_fit(&[
+        "--data",
+        vy.to_str().unwrap(),
+        "--input-scale",
+        "1e6",
+        "--output-scale",
+        "1e-3",
+        "--density",
+        "lognormal_normal",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", common::show(&o));
+    let (pa, pb) = (
+        runtime::model_cmd::read_params(&a).unwrap(),
+        runtime::model_cmd::read_params(&b).unwrap(),
+    );
+    assert!(
+        (pa.remanence / pb.remanence - 1.0).abs() < 1e-6,
+        "{pa:?} vs {pb:?}"
+    );
+    assert!((pa.reciprocal_slope / pb.reciprocal_slope - 1.0).abs() < 1e-6);
+    let o = run_fit(&[
+        "--data",
+        vy.to_str().unwrap(),
+        "--density",
+        "lognormal_normal",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", common::show(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--input-scale"));
+}

@@ -12,7 +12,10 @@
 //! r(ρ) = A(ρ)Θ'(ρ) − P, with the Kaufman Jacobian dr/dρ = −(I − QQᵀ)·A_h·Θ' (Q spanning the
 //! positive columns). Unit mass (each basis function of (2.15) has unit mass) then fixes the
 //! rest: Θ = Θ'/ΣΘ', η = 1/ΣΘ' (in the units of the reference η the regressors are built
-//! with), P_R = ρ/η. The basis itself (Ē_c, c, b, spreads, sizes) is given, not searched.
+//! with), P_R = ρ/η. The basis sizes and spreads are given; its centre and widths (Ē_c, c, b)
+//! are given too unless `search_basis` asks for an outer search over them as well (the
+//! states do not depend on them either, but A does, nonlinearly: central differences). With
+//! the `positive` initial state the poling field 2Ē_c moves with that search.
 
 use std::cell::RefCell;
 use std::time::Instant;
@@ -32,6 +35,10 @@ pub struct GalerkinOptions<'a> {
     pub base: ActuatorParams,
     /// Start ρ = P_R·η here (V/m) instead of the saturation lines' intercept/slope.
     pub init_product: Option<f64>,
+    /// Also search the basis centre and widths (Ē_c, c, b of the base's density, by
+    /// Levenberg–Marquardt on their logarithms and ln ρ over the projected residual, central
+    /// differences), before the exact projection at the shape found.
+    pub search_basis: bool,
     /// Called after every NNLS solve with the count so far.
     pub progress: Option<&'a dyn Fn(usize)>,
 }
@@ -252,6 +259,139 @@ impl LeastSquaresProblem<f64, Dyn, nalgebra::U1> for Problem<'_> {
     }
 }
 
+/// (Ē_c, c, b) of a Galerkin density.
+fn shape_of(p: &ActuatorParams) -> [f64; 3] {
+    match &p.density {
+        DensityParams::Galerkin {
+            coercive_mean,
+            coercive_shape,
+            interaction_variance,
+            ..
+        } => [*coercive_mean, *coercive_shape, *interaction_variance],
+        _ => [f64::NAN; 3],
+    }
+}
+
+fn set_shape(p: &mut ActuatorParams, q: &[f64; 3]) {
+    if let DensityParams::Galerkin {
+        coercive_mean,
+        coercive_shape,
+        interaction_variance,
+        ..
+    } = &mut p.density
+    {
+        *coercive_mean = q[0];
+        *coercive_shape = q[1];
+        *interaction_variance = q[2];
+    }
+}
+
+/// The outer problem of `search_basis`: φ = [ln ρ, ln Ē_c, ln c, ln b].
+struct ShapeProblem<'a> {
+    base: &'a ActuatorParams,
+    data: &'a [Trajectory],
+    rho_ref: f64,
+    p_sat: f64,
+    m: usize,
+    phi: DVector<f64>,
+    residuals: Option<DVector<f64>>,
+    solves: std::cell::Cell<usize>,
+    progress: Option<&'a dyn Fn(usize)>,
+}
+
+impl ShapeProblem<'_> {
+    fn residual_at(&self, phi: &DVector<f64>) -> DVector<f64> {
+        let mut p = self.base.clone();
+        set_shape(&mut p, &[phi[1].exp(), phi[2].exp(), phi[3].exp()]);
+        let refused = DVector::from_element(self.m, 1e3);
+        let Ok(reg) = Regressors::affine(self.data, self.rho_ref, self.p_sat, |r| {
+            galerkin_matrix(&p, self.data, r)
+        }) else {
+            return refused;
+        };
+        let a = &reg.ae - &reg.ah * phi[0].exp();
+        let x = nnls(&a, &reg.b, None).x;
+        self.solves.set(self.solves.get() + 1);
+        if let Some(f) = self.progress {
+            f(self.solves.get());
+        }
+        &a * x - &reg.b
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for ShapeProblem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.phi = x.clone();
+        self.residuals = Some(self.residual_at(x));
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.phi.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        self.residuals.clone()
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        const STEP: f64 = 1e-5;
+        let mut j = DMatrix::zeros(self.m, 4);
+        for c in 0..4 {
+            let (mut hi, mut lo) = (self.phi.clone(), self.phi.clone());
+            hi[c] += STEP;
+            lo[c] -= STEP;
+            j.set_column(
+                c,
+                &((self.residual_at(&hi) - self.residual_at(&lo)) / (2.0 * STEP)),
+            );
+        }
+        Some(j)
+    }
+}
+
+/// Searches (Ē_c, c, b) with ρ; returns the shape and the NNLS solves used.
+fn search_shape(
+    base: &ActuatorParams,
+    data: &[Trajectory],
+    rho0: f64,
+    p_sat: f64,
+    progress: Option<&dyn Fn(usize)>,
+) -> Result<([f64; 3], usize), FitError> {
+    let s = shape_of(base);
+    let phi0 = DVector::from_vec(vec![rho0.ln(), s[0].ln(), s[1].ln(), s[2].ln()]);
+    let mut problem = ShapeProblem {
+        base,
+        data,
+        rho_ref: rho0,
+        p_sat,
+        m: data.iter().map(Trajectory::len).sum(),
+        phi: phi0.clone(),
+        residuals: None,
+        solves: std::cell::Cell::new(0),
+        progress,
+    };
+    problem.set_params(&phi0);
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_ftol(1e-10)
+        .with_xtol(1e-10)
+        .with_patience(20)
+        .minimize(problem);
+    if report.termination.was_usage_issue() {
+        return Err(FitError::NotConverged {
+            reason: format!("basis search: {:?}", report.termination),
+        });
+    }
+    let phi = &problem.phi;
+    Ok((
+        [phi[1].exp(), phi[2].exp(), phi[3].exp()],
+        problem.solves.get(),
+    ))
+}
+
 /// Fits Θ and ρ to the data; see the module docs.
 pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<GalerkinFit, FitError> {
     let started = Instant::now();
@@ -280,13 +420,21 @@ pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<Galer
             g.remanence * g.reciprocal_slope
         }
     };
-    let reg = Regressors::affine(data, rho0, p_sat, |r| galerkin_matrix(&opts.base, data, r))?;
+    let mut base = opts.base.clone();
+    let mut evaluations = 0;
+    if opts.search_basis {
+        let (shape, n) = search_shape(&base, data, rho0, p_sat, opts.progress)?;
+        evaluations += n;
+        set_shape(&mut base, &shape);
+    }
+    let reg = Regressors::affine(data, rho0, p_sat, |r| galerkin_matrix(&base, data, r))?;
     let Projected {
         rho,
         theta: theta_p,
-        evaluations,
+        evaluations: solves,
         termination,
     } = project(&reg, rho0, opts.progress)?;
+    let evaluations = evaluations + solves;
     let mass: f64 = theta_p.sum();
     if mass <= 0.0 {
         return Err(FitError::NotConverged {
@@ -295,7 +443,7 @@ pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<Galer
     }
     let coefficients: Vec<f64> = theta_p.iter().map(|v| v / mass).collect();
     let eta = 1.0 / mass;
-    let mut params = opts.base.clone();
+    let mut params = base;
     params.reciprocal_slope = eta;
     params.remanence = rho / eta;
     if let DensityParams::Galerkin {

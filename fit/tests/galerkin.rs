@@ -41,6 +41,7 @@ fn recovers(kernel: KernelKind, theta: Vec<f64>) {
         &GalerkinOptions {
             base,
             init_product: None,
+            search_basis: false,
             progress: None,
         },
     )
@@ -76,4 +77,51 @@ fn grid_kernel_coefficients_are_exact() {
         KernelKind::RelaxationFree,
         vec![0.1, 0.2, 0.25, 0.15, 0.2, 0.1],
     );
+}
+
+/// With a basis off centre (Ē_c 1.5·, σ_I 0.65· the truth's), searching its centre and widths
+/// fits 0.5 %-noise lognormal × normal data to the noise; the fixed basis does not.
+#[test]
+fn the_basis_search_fits_to_the_noise() {
+    let mut truth = ActuatorParams::table_2_1();
+    truth.kernel = KernelKind::Boundary;
+    let data = vec![common::make(
+        &truth,
+        common::minor_loops(truth.field_max, 5000),
+        0.005,
+        9,
+    )];
+    let mut base = truth.clone();
+    base.density = DensityParams::Galerkin {
+        coercive_mean: 1.5e5,
+        coercive_shape: 0.3,
+        interaction_variance: 9.0e10,
+        coercive_spread: 0.5,
+        interaction_spread: 0.5,
+        coercive_basis: 3,
+        interaction_basis: 3,
+        coefficients: None,
+    };
+    let run = |search_basis| {
+        fit_galerkin(
+            &data,
+            &GalerkinOptions {
+                base: base.clone(),
+                init_product: None,
+                search_basis,
+                progress: None,
+            },
+        )
+        .unwrap()
+    };
+    let (fixed, searched) = (run(false), run(true));
+    let pct = |f: &fit::GalerkinFit| 100.0 * f.rms / f.p_sat;
+    eprintln!(
+        "rms: fixed basis {:.3} %, searched {:.3} % ({:.2} s)",
+        pct(&fixed),
+        pct(&searched),
+        searched.seconds
+    );
+    assert!(pct(&searched) < 0.52, "{}", pct(&searched));
+    assert!(pct(&fixed) > 0.6, "{}", pct(&fixed));
 }

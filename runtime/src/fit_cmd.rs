@@ -145,7 +145,10 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
             Outcome::Lognormal(f)
         }
         "galerkin" => {
-            if !matches!(base.density, DensityParams::Galerkin { .. }) {
+            // A basis from --init is kept as given; the default one is centred on the data's
+            // coercive field and switching width, then searched.
+            let search_basis = !matches!(base.density, DensityParams::Galerkin { .. });
+            if search_basis {
                 base.density = default_basis(&data).map_err(fit_error)?;
             }
             let f = fit::fit_galerkin(
@@ -153,6 +156,7 @@ pub fn run(args: &FitArgs) -> Result<(), CliError> {
                 &fit::GalerkinOptions {
                     base: base.clone(),
                     init_product: None,
+                    search_basis,
                     progress: Some(&show),
                 },
             )

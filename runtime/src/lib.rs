@@ -1,5 +1,5 @@
 //! The `hysteron` binary's library: the commands (`up`, `check`, `status`, `model`, `bench`,
-//! `swap`), the launcher and its supervision, the recorder, `summary.json` and `report.md`.
+//! `swap`, `chaos`, `reproduce`), the launcher and its supervision, the recorder, `summary.json` and `report.md`.
 //!
 //! The layers below are their own crates, so the compiler keeps the direction:
 //! `hysteron-base` (clock, real-time set-up, signals, the wait, samples, transport) ←
@@ -22,6 +22,7 @@ pub mod model_cmd;
 pub mod process;
 pub mod record;
 pub mod report;
+pub mod reproduce;
 pub mod rowtime;
 pub mod summary;
 pub mod swap;

@@ -60,6 +60,8 @@ enum Cmd {
     Bench(runtime::bench_cmd::BenchArgs),
     /// Run a group in realtime and inject faults one after another; write chaos.json and chaos.md.
     Chaos(runtime::chaos::ChaosArgs),
+    /// Check every quantitative claim of the seed in lockstep; write reproduce.md and reproduce.json.
+    Reproduce(runtime::reproduce::ReproduceArgs),
     /// A node process (started by `up`).
     #[command(hide = true)]
     Node(NodeArgs),
@@ -116,6 +118,10 @@ fn main() -> ExitCode {
         Cmd::Chaos(args) => (
             "hysteron chaos".into(),
             runtime::chaos::run(&args).map(|code| ExitCode::from(code.clamp(0, 255) as u8)),
+        ),
+        Cmd::Reproduce(args) => (
+            "hysteron reproduce".into(),
+            runtime::reproduce::run(&args).map(ExitCode::from),
         ),
         Cmd::BenchPeer(args) => (
             "hysteron bench-peer".into(),

@@ -180,6 +180,9 @@ pub struct Claim {
     /// A signal name, for a maximum.
     #[serde(default)]
     pub signal: Option<String>,
+    /// The true parameters an estimate is compared with.
+    #[serde(default)]
+    pub truth: Option<Vec<f64>>,
     /// θ values for a design threshold.
     #[serde(default)]
     pub theta: Option<[f64; 2]>,

@@ -20,6 +20,8 @@ pub const QUANTITIES: &[&str] = &[
     "max_abs",
     "max_abs_ratio",
     "prediction_error_ratio",
+    "theta_norm_max",
+    "theta_error_rel",
     "table21_normalization",
     "major_loop_remanence",
     "grid_convergence_rate",
@@ -213,6 +215,47 @@ pub fn measure(runner: &mut Runner, c: &Claim) -> Result<f64, CliError> {
                 .filter(|x| x.is_finite())
                 .collect();
             rms(&r.pred[n - tenth..]) / rms(&first)
+        }
+        // max over the run of ‖Θ̂‖₂ (MRAC's estimates)
+        "theta_norm_max" => {
+            let (r, _) = runs(runner, c)?;
+            if r.theta.is_empty() {
+                crate::invalid!("claim {}: theta_norm_max needs an MRAC scenario", c.id);
+            }
+            (0..r.t.len())
+                .map(|i| {
+                    r.theta
+                        .iter()
+                        .map(|col| col[i] * col[i])
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .fold(0.0, f64::max)
+        }
+        // ‖Θ̂ − Θ*‖ / ‖Θ*‖ at the end of the run, over the components `truth` gives (MRAC's
+        // estimates, else the estimator's coefficients)
+        "theta_error_rel" => {
+            let (r, _) = runs(runner, c)?;
+            let truth = need(c.truth.as_deref(), c, "truth")?;
+            let cols = if r.theta.is_empty() {
+                &r.coef
+            } else {
+                &r.theta
+            };
+            if cols.len() < truth.len() {
+                crate::invalid!(
+                    "claim {}: the scenario has no {} estimates",
+                    c.id,
+                    truth.len()
+                );
+            }
+            let (mut num, mut den) = (0.0, 0.0);
+            for (col, t) in cols.iter().zip(truth) {
+                let last = col.last().copied().unwrap_or(f64::NAN);
+                num += (last - t) * (last - t);
+                den += t * t;
+            }
+            (num / den).sqrt()
         }
         "table21_normalization" => table21_normalization(),
         "major_loop_remanence" => major_loop_figures(KernelKind::Boundary, 64)?.1,

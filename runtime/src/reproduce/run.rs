@@ -7,8 +7,14 @@
 use crate::config::{self, Input};
 use crate::error::CliError;
 use anyhow::Context;
+use controllers::mrac::Mrac;
+use controllers::{ControlLaw, ControllerKind};
+use hysteron_nodes::controller::ControllerPeriod;
+use hysteron_nodes::estimator::EstimatorPeriod;
 use hysteron_nodes::inprocess::Lockstep;
+use hysteron_nodes::plant::PlantPeriod;
 use std::collections::BTreeMap;
+use std::ops::DerefMut;
 use std::path::{Path, PathBuf};
 
 /// The columns of one run, one entry per period.
@@ -32,12 +38,26 @@ pub struct Run {
     pub v: Vec<f64>,
     /// The estimator's prediction error after sample k (NaN where none runs).
     pub pred: Vec<f64>,
+    /// MRAC's estimates Θ̂ = [a_r, a_x, a_ẋ, d] after step k, one column each (empty for
+    /// another law).
+    pub theta: Vec<Vec<f64>>,
+    /// The estimator's coefficients after sample k, one column each (empty where none runs).
+    pub coef: Vec<Vec<f64>>,
 }
 
 impl Run {
-    /// Column `name`: y, ym, r, u_d, u, v, pred, or a difference e = y − ym, y-r, inv = u − u_d.
+    /// Column `name`: y, ym, r, u_d, u, v, pred, a difference e = y − ym, y-r, inv = u − u_d,
+    /// MRAC's estimate thetaI or the estimator's coefficient coefI (I from 0).
     pub fn signal(&self, name: &str) -> Option<Vec<f64>> {
         let diff = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x - y).collect();
+        let column =
+            |cols: &[Vec<f64>], i: &str| i.parse::<usize>().ok().and_then(|i| cols.get(i).cloned());
+        if let Some(i) = name.strip_prefix("theta") {
+            return column(&self.theta, i);
+        }
+        if let Some(i) = name.strip_prefix("coef") {
+            return column(&self.coef, i);
+        }
         Some(match name {
             "y" => self.y.clone(),
             "ym" => self.ym.clone(),
@@ -137,9 +157,40 @@ impl Runner {
     }
 }
 
-/// Every period of `cfg`, in process.
+/// Every period of `cfg`, in process. An MRAC law is built as itself (as `controllers::build`
+/// builds it) so its estimates can be read after each step.
 fn lockstep(cfg: &config::RunConfig) -> anyhow::Result<Run> {
-    let mut g = Lockstep::from_config(cfg)?;
+    if cfg.controller.kind == ControllerKind::Mrac {
+        cfg.controller.validate()?;
+        let law = Box::new(Mrac::new(&cfg.controller, cfg.group.period_s())?);
+        let estimator = match cfg.estimator_enabled() {
+            true => Some(EstimatorPeriod::new(cfg, 1)?),
+            false => None,
+        };
+        let mut g = Lockstep::new(
+            PlantPeriod::new(cfg)?,
+            ControllerPeriod::new(law, 1),
+            estimator,
+        );
+        return drive(&mut g, cfg, |law: &Mrac| Some(law.estimates()));
+    }
+    drive(
+        &mut Lockstep::from_config(cfg)?,
+        cfg,
+        |_: &(dyn ControlLaw + 'static)| None,
+    )
+}
+
+/// Runs every period of `g`; `estimates` reads the law's Θ̂ after each step.
+fn drive<L>(
+    g: &mut Lockstep<L>,
+    cfg: &config::RunConfig,
+    estimates: impl Fn(&L::Target) -> Option<[f64; 4]>,
+) -> anyhow::Result<Run>
+where
+    L: DerefMut,
+    L::Target: ControlLaw,
+{
     let n = cfg.group.cycles() as usize;
     let mut run = Run {
         dt: cfg.group.period_s(),
@@ -171,8 +222,21 @@ fn lockstep(cfg: &config::RunConfig) -> anyhow::Result<Run> {
             Some(e) if row.seq > 0 => e.estimator().last_prediction_error(),
             _ => f64::NAN,
         });
+        if let Some(th) = estimates(g.controller.law()) {
+            push_columns(&mut run.theta, &th);
+        }
+        if let Some(e) = &g.estimator {
+            push_columns(&mut run.coef, e.estimator().coefficients());
+        }
     }
     Ok(run)
+}
+
+fn push_columns(cols: &mut Vec<Vec<f64>>, values: &[f64]) {
+    cols.resize_with(cols.len().max(values.len()), Vec::new);
+    for (c, v) in cols.iter_mut().zip(values) {
+        c.push(*v);
+    }
 }
 
 /// `configs/` of the workspace: `./configs` when it holds the scenarios (a run from the

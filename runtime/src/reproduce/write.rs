@@ -232,9 +232,13 @@ pub fn plots(
                     Some(n) => (b.as_ref(), n),
                     None => (Some(&a), name.as_str()),
                 };
-                let s = run.and_then(|r| r.signal(sig)).ok_or_else(|| {
-                    CliError::invalid(format!("figure {}: no signal {name}", f.id))
-                })?;
+                // "=VALUE" draws a constant (a true parameter beside its estimate)
+                let constant = sig.strip_prefix('=').and_then(|v| v.parse::<f64>().ok());
+                let s = match constant {
+                    Some(v) => Some(vec![v; a.t.len()]),
+                    None => run.and_then(|r| r.signal(sig)),
+                }
+                .ok_or_else(|| CliError::invalid(format!("figure {}: no signal {name}", f.id)))?;
                 cols.push((legend.as_str(), decimate(&s, &idx)));
             }
             let series: Vec<(&str, &[f64])> = cols.iter().map(|(l, s)| (*l, &s[..])).collect();

@@ -1,5 +1,6 @@
 //! The `hysteron` binary's library: the commands (`up`, `check`, `status`, `model`, `bench`,
-//! `swap`, `chaos`, `reproduce`), the launcher and its supervision, the recorder, `summary.json` and `report.md`.
+//! `swap`, `chaos`, `reproduce`), the launcher and its supervision, the recorder,
+//! `summary.json` and `report.md`.
 //!
 //! The layers below are their own crates, so the compiler keeps the direction:
 //! `hysteron-base` (clock, real-time set-up, signals, the wait, samples, transport) ←

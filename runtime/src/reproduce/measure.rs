@@ -24,6 +24,7 @@ pub const QUANTITIES: &[&str] = &[
     "theta_error_rel",
     "table21_normalization",
     "major_loop_remanence",
+    "major_loop_coercive",
     "grid_convergence_rate",
     "lumped_mass",
     "ag_threshold",
@@ -259,6 +260,7 @@ pub fn measure(runner: &mut Runner, c: &Claim) -> Result<f64, CliError> {
         }
         "table21_normalization" => table21_normalization(),
         "major_loop_remanence" => major_loop_figures(KernelKind::Boundary, 64)?.1,
+        "major_loop_coercive" => major_loop_figures(KernelKind::Boundary, 64)?.2,
         "grid_convergence_rate" => grid_convergence_rate()?,
         // m of (3.14) from the scenario's Table 3.1 rod
         "lumped_mass" => {

@@ -293,3 +293,58 @@ pub fn parse(text: &str) -> Result<ClaimsFile, String> {
     }
     Ok(f)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn claim(recorded: Verdict, ours: Option<Band>) -> Claim {
+        let text = "id = \"x\"\nchapter = 4\nsource = \"s\"\nstatement = \"s\"\nquantity = \"lag\"\n\
+                    measures = \"m\"\nseed = { about = 0.62, tol = 0.02 }\nrecorded = \"reproduced\"\n";
+        let mut c: Claim = toml::from_str(text).unwrap();
+        c.recorded = recorded;
+        c.ours = ours;
+        c
+    }
+
+    #[test]
+    fn a_figure_outside_both_bands_regresses() {
+        let c = claim(Verdict::Reproduced, None);
+        assert_eq!(c.verdict(0.63), Verdict::Reproduced);
+        assert_eq!(c.verdict(0.7), Verdict::Regressed);
+        assert_eq!(c.verdict(f64::NAN), Verdict::Regressed);
+        let ours = Band {
+            min: Some(0.6),
+            max: Some(1.0),
+            ..Default::default()
+        };
+        let c = claim(Verdict::Differs, Some(ours.clone()));
+        assert_eq!(c.verdict(0.7), Verdict::Differs);
+        assert_eq!(c.verdict(0.62), Verdict::Reproduced);
+        assert_eq!(c.verdict(2.0), Verdict::Regressed);
+        let c = claim(Verdict::NotReproducible, Some(ours));
+        assert_eq!(c.verdict(0.7), Verdict::NotReproducible);
+        assert!(Verdict::Regressed < Verdict::NotReproducible);
+        assert!(Verdict::NotReproducible < Verdict::Differs);
+        assert!(Verdict::Differs < Verdict::Reproduced);
+    }
+
+    #[test]
+    fn the_claims_file_parses_and_every_row_is_complete() {
+        let f = load().unwrap();
+        assert!(f.claims.len() >= 20);
+        for ch in 2..=7 {
+            assert!(f.claims.iter().any(|c| c.chapter == ch), "chapter {ch}");
+        }
+        assert!(parse("[[claim]]\nid = \"a\"").is_err());
+    }
+
+    #[test]
+    fn bands_read_as_the_statement_says() {
+        let b: Band = toml::from_str("about = 0.62\ntol = 0.02").unwrap();
+        assert_eq!(b.describe("s"), "≈ 0.62 ± 0.02 s");
+        let b: Band = toml::from_str("min = 10.0").unwrap();
+        assert_eq!(b.describe("s"), "> 10 s");
+        assert!(b.holds(11.0) && !b.holds(10.0));
+    }
+}

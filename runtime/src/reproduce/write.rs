@@ -179,6 +179,35 @@ fn decimate(x: &[f64], idx: &[usize]) -> Vec<f64> {
     idx.iter().map(|&i| x[i]).collect()
 }
 
+/// The samples of window `w` to draw: every one when they fit, else per bucket of samples
+/// the first and each signal's smallest and largest, so a peak one sample wide (the PI's
+/// at the discontinuity) is still drawn.
+fn envelope(w: std::ops::Range<usize>, signals: &[(&str, Vec<f64>)]) -> Vec<usize> {
+    let bucket = w.len().div_ceil(POINTS / 2).max(1);
+    if bucket == 1 {
+        return w.collect();
+    }
+    let mut idx = vec![];
+    let mut start = w.start;
+    while start < w.end {
+        let end = (start + bucket).min(w.end);
+        idx.push(start);
+        for (_, s) in signals {
+            let finite = (start..end).filter(|&i| s[i].is_finite());
+            if let Some(lo) = finite.clone().min_by(|&i, &j| s[i].total_cmp(&s[j])) {
+                idx.push(lo);
+            }
+            if let Some(hi) = finite.max_by(|&i, &j| s[i].total_cmp(&s[j])) {
+                idx.push(hi);
+            }
+        }
+        start = end;
+    }
+    idx.sort_unstable();
+    idx.dedup();
+    idx
+}
+
 /// Draws every panel of `figures`; (chapter, caption, file name) of each PNG.
 pub fn plots(
     out: &Path,
@@ -222,11 +251,7 @@ pub fn plots(
             None => None,
         };
         for (i, p) in f.panel.iter().enumerate() {
-            let w = a.window(p.window.or(Some([0.0, a.end()])));
-            let step = (w.len() / POINTS).max(1);
-            let idx: Vec<usize> = w.step_by(step).collect();
-            let t = decimate(&a.t, &idx);
-            let mut cols = vec![];
+            let mut full = vec![];
             for [name, legend] in &p.signals {
                 let (run, sig) = match name.strip_prefix("versus:") {
                     Some(n) => (b.as_ref(), n),
@@ -238,9 +263,19 @@ pub fn plots(
                     Some(v) => Some(vec![v; a.t.len()]),
                     None => run.and_then(|r| r.signal(sig)),
                 }
-                .ok_or_else(|| CliError::invalid(format!("figure {}: no signal {name}", f.id)))?;
-                cols.push((legend.as_str(), decimate(&s, &idx)));
+                .filter(|s| s.len() == a.t.len())
+                .ok_or_else(|| {
+                    CliError::invalid(format!(
+                        "figure {}: no signal {name} of the run's length",
+                        f.id
+                    ))
+                })?;
+                full.push((legend.as_str(), s));
             }
+            let idx = envelope(a.window(p.window.or(Some([0.0, a.end()]))), &full);
+            let t = decimate(&a.t, &idx);
+            let cols: Vec<(&str, Vec<f64>)> =
+                full.iter().map(|(l, s)| (*l, decimate(s, &idx))).collect();
             let series: Vec<(&str, &[f64])> = cols.iter().map(|(l, s)| (*l, &s[..])).collect();
             let file = format!("{}-{}.png", f.id, i + 1);
             plot_lines(&out.join(&file), &p.title, "t (s)", &p.ylabel, &t, &series)

@@ -27,7 +27,7 @@ pub struct ReproduceArgs {
     /// Only the claims and figures of this chapter of the seed (2–7).
     #[arg(long)]
     pub chapter: Option<u32>,
-    /// Only this claim (by id; repeatable). Figures are drawn only with --chapter or alone.
+    /// Only this claim (by id; repeatable); no figures are drawn then.
     #[arg(long = "claim", value_name = "ID")]
     pub claims: Vec<String>,
     /// Output folder for reproduce.md, reproduce.json and the plots (default: runs/reproduce/).

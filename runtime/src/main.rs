@@ -64,6 +64,8 @@ enum Cmd {
     Chaos(runtime::chaos::ChaosArgs),
     /// Write the samples as a Python module (ctypes structures for iceoryx2's Python package).
     Schema(runtime::schema_cmd::SchemaArgs),
+    /// Check every quantitative claim of the seed in lockstep; write reproduce.md and reproduce.json.
+    Reproduce(runtime::reproduce::ReproduceArgs),
     /// A node process (started by `up`).
     #[command(hide = true)]
     Node(NodeArgs),
@@ -130,6 +132,10 @@ fn main() -> ExitCode {
             runtime::schema_cmd::run(&args)
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(CliError::from),
+        ),
+        Cmd::Reproduce(args) => (
+            "hysteron reproduce".into(),
+            runtime::reproduce::run(&args).map(ExitCode::from),
         ),
         Cmd::BenchPeer(args) => (
             "hysteron bench-peer".into(),

@@ -28,6 +28,7 @@ pub mod boundary;
 pub mod density;
 pub mod error;
 pub mod grid;
+mod lanes;
 pub mod params;
 pub mod quadrature;
 pub mod special;

@@ -14,6 +14,8 @@
 // The coefficients are kept digit for digit as Cody published them (18 significant digits).
 #![allow(clippy::excessive_precision)]
 
+use super::lanes::Lanes;
+
 const A: [f64; 5] = [
     3.161_123_743_870_565_6,
     1.138_641_541_510_501_6e2,
@@ -266,6 +268,142 @@ pub fn inverse_mills(z: f64) -> f64 {
     }
 }
 
+/// ln 2 split so that k·LN2_HI is exact for |k| < 2^20 (fdlibm's split).
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+/// 1.5·2^52: adding it rounds |t| < 2^51 to an integer held in the low mantissa bits.
+const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
+/// 1/n! for n = 0..=13, the Taylor coefficients of e^r.
+const EXP_TAYLOR: [f64; 14] = [
+    1.0,
+    1.0,
+    0.5,
+    1.666_666_666_666_666_6e-1,
+    4.166_666_666_666_666_4e-2,
+    8.333_333_333_333_333e-3,
+    1.388_888_888_888_888_9e-3,
+    1.984_126_984_126_984e-4,
+    2.480_158_730_158_730_2e-5,
+    2.755_731_922_398_589e-6,
+    2.755_731_922_398_589_3e-7,
+    2.505_210_838_544_172e-8,
+    2.087_675_698_786_81e-9,
+    1.605_904_383_682_161_3e-10,
+];
+
+/// e^t in every lane for t ≤ 0 (the thermal kernel's e^{−x²}; t is clamped at −700), to
+/// about 1 ulp: t = k·ln 2 + r with k = round(t/ln 2) (Cody–Waite, |r| ≤ ln 2/2 + rounding),
+/// e^r by its Taylor polynomial of degree 13 (Horner with fused multiply-adds) (remainder r¹⁴/14! < 5e-18 relative) and 2^k
+/// from the bits of k. Only arithmetic and bit operations, no library call, so it stays in
+/// vector registers; it is not glibc's `exp`, which can differ in the last bit.
+#[inline(always)]
+pub fn exp_lanes<V: Lanes>(t: V) -> V {
+    let t = t.max(V::splat(-700.0));
+    let shifted = t * V::splat(std::f64::consts::LOG2_E) + V::splat(ROUND_SHIFT);
+    let k = shifted - V::splat(ROUND_SHIFT);
+    let r = (t - k * V::splat(LN2_HI)) - k * V::splat(LN2_LO);
+    let mut p = V::splat(EXP_TAYLOR[13]);
+    for &c in EXP_TAYLOR[..13].iter().rev() {
+        p = p.mul_add(r, V::splat(c));
+    }
+    p * V::pow2_of_shifted(shifted)
+}
+
+/// `erf_small_parts` in every lane, each Horner step a fused multiply-add.
+#[inline(always)]
+fn erf_small_parts_lanes<V: Lanes>(x: V) -> (V, V) {
+    let z = x * x;
+    let mut num = V::splat(A[4]).mul_add(z, V::splat(A[0]));
+    let mut den = z + V::splat(B[0]);
+    for i in 1..3 {
+        num = num.mul_add(z, V::splat(A[i]));
+        den = den.mul_add(z, V::splat(B[i]));
+    }
+    (
+        x * num.mul_add(z, V::splat(A[3])),
+        den.mul_add(z, V::splat(B[3])),
+    )
+}
+
+/// `erfcx_mid_parts` in every lane, each Horner step a fused multiply-add.
+#[inline(always)]
+fn erfcx_mid_parts_lanes<V: Lanes>(y: V) -> (V, V) {
+    let mut num = V::splat(C[8]).mul_add(y, V::splat(C[0]));
+    let mut den = y + V::splat(D[0]);
+    for i in 1..8 {
+        num = num.mul_add(y, V::splat(C[i]));
+        den = den.mul_add(y, V::splat(D[i]));
+    }
+    (num, den)
+}
+
+/// `erfcx_large` in every lane (fused Horner steps): both of its forms, then the one that
+/// applies.
+#[inline(always)]
+fn erfcx_large_lanes<V: Lanes>(y: V) -> V {
+    let z = V::splat(1.0) / (y * y);
+    let mut num = V::splat(P[5]).mul_add(z, V::splat(P[0]));
+    let mut den = z + V::splat(Q[0]);
+    for i in 1..5 {
+        num = num.mul_add(z, V::splat(P[i]));
+        den = den.mul_add(z, V::splat(Q[i]));
+    }
+    let r = z * num / den;
+    let near = (V::splat(FRAC_1_SQRT_PI) - r) / y;
+    let far = V::splat(FRAC_1_SQRT_PI) / y;
+    V::select(y.ge(V::splat(6.71e7)), far, near)
+}
+
+/// `inverse_mills` in every lane, with `exp_lanes` for e^{−x²}: the same closed forms (the
+/// rationals' Horner steps fused), each range's rational evaluated only when some lane is in it
+/// (neighbouring cells have neighbouring z, so most groups use one or two ranges). Agrees
+/// with `inverse_mills` to a few ulp (tested to 1e-14 relative).
+#[inline(always)]
+pub fn inverse_mills_lanes<V: Lanes>(z: V) -> V {
+    let x = z * V::splat(std::f64::consts::FRAC_1_SQRT_2);
+    let y = x.abs();
+    let in_small = y.le(V::splat(THRESH));
+    let in_mid = y.le(V::splat(4.0));
+    let neg = x.le(V::splat(0.0));
+    let one = V::splat(1.0);
+    // e^{−x²} enters only the small range and x < 0 (a group of vanished wells needs none)
+    let e = if V::any(V::or(in_small, neg)) {
+        exp_lanes(-x * x)
+    } else {
+        one
+    };
+    let (sn, sd) = if V::any(in_small) {
+        erf_small_parts_lanes(x)
+    } else {
+        (one, one)
+    };
+    let (mn, md) = if V::any(V::and_not(in_mid, in_small)) {
+        erfcx_mid_parts_lanes(y)
+    } else {
+        (one, one)
+    };
+    let r = if V::any(V::and_not(y.ge(V::splat(0.0)), in_mid)) {
+        erfcx_large_lanes(y)
+    } else {
+        one
+    };
+    let two = V::splat(2.0);
+    // √(2/π)·e^{−x²} where the range's form has the Gaussian factor, else √(2/π)
+    let c = V::select(
+        V::or(in_small, neg),
+        V::splat(SQRT_2_OVER_PI) * e,
+        V::splat(SQRT_2_OVER_PI),
+    );
+    let top = V::select(in_small, c * sd, V::select(in_mid, c * md, c));
+    let bot_mid = V::select(neg, two * md - e * mn, mn);
+    let bot_large = V::select(neg, two - e * r, r);
+    let bot = V::select(in_small, sd - sn, V::select(in_mid, bot_mid, bot_large));
+    let g = top / bot;
+    let deep = V::splat(FRAC_1_SQRT_2PI) * e;
+    let g = V::select(z.lt(V::splat(-8.3)), deep, g);
+    V::select(z.lt(V::splat(MILLS_FLUSH)), V::splat(0.0), g)
+}
+
 /// Today's form √(2/π)/erfcx(z/√2), kept as the reference the rearranged form is tested
 /// against.
 #[cfg(test)]
@@ -281,6 +419,7 @@ pub(crate) fn inverse_mills_erfcx(z: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::lanes::{Scalar, LANES};
     use super::*;
 
     // Reference values from the series/continued fraction evaluated in high precision.
@@ -357,6 +496,57 @@ mod tests {
                 let (a, b) = (inverse_mills(zb + dz), inverse_mills_erfcx(zb + dz));
                 worst = worst.max((a - b).abs() / b);
             }
+        }
+        println!("max relative difference {worst:.3e}");
+        assert!(worst <= 1e-14, "{worst:e}");
+    }
+
+    #[test]
+    fn lane_exponential_is_within_an_ulp_or_two_of_libm() {
+        let mut worst: f64 = 0.0;
+        let mut t = -700.0;
+        while t <= 0.0 {
+            let v = exp_lanes(Scalar([t, t * 0.5, t * 0.25, -t * t * 1e-6])).0;
+            for (l, u) in [t, t * 0.5, t * 0.25, -t * t * 1e-6]
+                .into_iter()
+                .enumerate()
+            {
+                let r = u.exp();
+                worst = worst.max((v[l] - r).abs() / r);
+            }
+            t += 0.013_7;
+        }
+        println!("max relative difference {worst:.3e}");
+        assert!(worst <= 4.5e-16, "{worst:e}");
+    }
+
+    #[test]
+    fn lane_mills_ratio_matches_the_scalar_one() {
+        let mut worst: f64 = 0.0;
+        let mut check = |z: [f64; LANES]| {
+            let g = inverse_mills_lanes(Scalar(z)).0;
+            for l in 0..LANES {
+                let (a, b) = (g[l], inverse_mills_erfcx(z[l]));
+                let rel = if b == 0.0 { a.abs() } else { (a - b).abs() / b };
+                worst = worst.max(rel);
+            }
+        };
+        // lanes in one range, and lanes spread over all of them
+        let mut z = MILLS_FLUSH - 0.5;
+        while z < 60.0 {
+            check([z, z + 1e-3, z + 2e-3, z + 3e-3]);
+            check([z, -z, 0.3 * z, z * z - 3.0]);
+            z += 1.0 / 1024.0 + 1e-7;
+        }
+        check([1e8, -1e8, 7e7, f64::MAX]);
+        for zb in [
+            MILLS_FLUSH,
+            -8.3,
+            -0.662_912_607_362_388_5,
+            0.662_912_607_362_388_5,
+            5.656_854_249_492_381,
+        ] {
+            check([zb - 1e-12, zb, zb + 1e-12, 0.0]);
         }
         println!("max relative difference {worst:.3e}");
         assert!(worst <= 1e-14, "{worst:e}");

@@ -46,8 +46,11 @@
 //! ```
 
 use super::error::HemError;
+#[cfg(target_arch = "x86_64")]
+use super::lanes::Avx2;
+use super::lanes::{Lanes, Scalar, LANES};
 use super::params::{ActuatorParams, RateBeyondCoercive};
-use super::special::{inverse_mills, MILLS_FLUSH};
+use super::special::{inverse_mills, inverse_mills_lanes, MILLS_FLUSH};
 use super::state::{initial_fraction, poling_field, Grid};
 
 #[derive(Clone, Debug)]
@@ -69,14 +72,14 @@ pub struct ThermalKernel {
     x: Vec<f64>,
     t_x: Vec<f64>,
     /// Scratch of the Newton inverse (not state): g of each cell's positive and negative well
-    /// at the last exactly evaluated iterate (the anchor; NaN: a capped well left
-    /// unevaluated), and at the current iterate when that is a Taylor one.
+    /// at the last exactly evaluated iterate (the anchor; 0 where flushed).
     anchor_p: Vec<f64>,
     anchor_m: Vec<f64>,
-    g_p: Vec<f64>,
-    g_m: Vec<f64>,
-    /// Whether the Newton inverse uses `newton_sweep` (two passes, Taylor iterates) or the lazy
-    /// one-pass `sweep` at every iterate. The former pays when most wells need their g at the
+    /// Whether the sweeps of the Newton inverse may use AVX2 and FMA (the same bits as
+    /// without).
+    avx2: bool,
+    /// Whether the Newton inverse uses Taylor iterates about an exact anchor (`ANCHOR`, then
+    /// `NEAR` sweeps) or an exact `LAZY` sweep at every iterate. The former pays when most wells need their g at the
     /// rest field (a wide well spread, every g costs an erfcx); when most are flushed or far
     /// beyond z_one there (a narrow spread), `sweep` skips them and is faster. Fixed by the
     /// parameters, so the choice never depends on history (an imported state inverts
@@ -102,42 +105,55 @@ const TAIL: usize = 9;
 /// tolerance (1e-10·P_sat by default).
 const TAYLOR_BUDGET: f64 = 1e-14;
 
+/// Where each well's g of a Newton sweep comes from (see `lane_sweep`).
+const ANCHOR: u8 = 0;
+const LAZY: u8 = 1;
+const NEAR: u8 = 2;
+
+/// Fractions within 2^-54 of 0 or 1 snap to it (see `step_fraction`).
+const SNAP: f64 = 5.551_115_123_125_783e-17;
+
+/// z of both wells of a lane past the last cell: flushed (g = 0, no switching).
+const PAD_Z: f64 = 2.0 * MILLS_FLUSH;
+
 /// g⁽ⁿ⁾(z)/n! for n = 0..=5 from g and z alone: g' = g(g − z) (the closed form of (2.8))
 /// gives g⁽²⁾ = g'(2g − z) − g, g⁽³⁾ = g⁽²⁾(2g − z) + 2g'² − 2g',
 /// g⁽⁴⁾ = g⁽³⁾(2g − z) + g⁽²⁾(6g' − 3), g⁽⁵⁾ = g⁽⁴⁾(2g − z) + g⁽³⁾(8g' − 4) + 6(g⁽²⁾)².
 /// All zero where g is flushed to 0.
 #[inline(always)]
-fn taylor(g: f64, z: f64) -> [f64; 6] {
-    let s = 2.0 * g - z;
+fn taylor_lanes<V: Lanes>(g: V, z: V) -> [V; 6] {
+    let two = V::splat(2.0);
+    let s = two * g - z;
     let g1 = g * (g - z);
     let g2 = g1 * s - g;
-    let g3 = g2 * s + 2.0 * g1 * g1 - 2.0 * g1;
-    let g4 = g3 * s + g2 * (6.0 * g1 - 3.0);
-    let g5 = g4 * s + g3 * (8.0 * g1 - 4.0) + 6.0 * g2 * g2;
+    let g3 = g2 * s + two * g1 * g1 - two * g1;
+    let g4 = g3 * s + g2 * (V::splat(6.0) * g1 - V::splat(3.0));
+    let g5 = g4 * s + g3 * (V::splat(8.0) * g1 - V::splat(4.0)) + V::splat(6.0) * g2 * g2;
     [
         g,
         g1,
-        g2 * 0.5,
-        g3 * (1.0 / 6.0),
-        g4 * (1.0 / 24.0),
-        g5 * (1.0 / 120.0),
+        g2 * V::splat(0.5),
+        g3 * V::splat(1.0 / 6.0),
+        g4 * V::splat(1.0 / 24.0),
+        g5 * V::splat(1.0 / 120.0),
     ]
-}
-
-/// `inverse_mills` with its flush test inlined: most wells of a narrow spread are flushed.
-#[inline(always)]
-fn mills(z: f64) -> f64 {
-    if z < MILLS_FLUSH {
-        0.0
-    } else {
-        inverse_mills(z)
-    }
 }
 
 /// Σ c_n hⁿ.
 #[inline(always)]
-fn horner(c: &[f64; 6], h: f64) -> f64 {
-    c[0] + h * (c[1] + h * (c[2] + h * (c[3] + h * (c[4] + h * c[5]))))
+fn horner_lanes<V: Lanes>(c: &[V; 6], h: V) -> V {
+    let mut p = c[5];
+    for k in (0..5).rev() {
+        p = p.mul_add(h, c[k]);
+    }
+    p
+}
+
+/// min(v, 1) per lane as x86's `minpd(v, 1)`: v < 1 ? v : 1 (v is never NaN here).
+#[inline(always)]
+fn min_one<V: Lanes>(v: V) -> V {
+    let one = V::splat(1.0);
+    V::select(v.lt(one), v, one)
 }
 
 impl ThermalKernel {
@@ -173,8 +189,11 @@ impl ThermalKernel {
             t_x: vec![0.0; nc * ni],
             anchor_p: vec![0.0; nc * ni],
             anchor_m: vec![0.0; nc * ni],
-            g_p: vec![0.0; nc * ni],
-            g_m: vec![0.0; nc * ni],
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma"),
+            #[cfg(not(target_arch = "x86_64"))]
+            avx2: false,
             taylor: false,
             slope: 0.0,
             offset: 0.0,
@@ -285,7 +304,6 @@ impl ThermalKernel {
         let inv = 1.0 / (1.0 + delta * (rp + rm));
         let up = (x + delta * rm) * inv;
         let down = (1.0 - x + delta * rp) * inv;
-        const SNAP: f64 = 5.551_115_123_125_783e-17; // 2^-54
         let xn = if down < SNAP {
             1.0
         } else if up < SNAP {
@@ -430,127 +448,206 @@ impl ThermalKernel {
         self.field + (target - self.pol) / hint
     }
 
-    /// Rate factor r(g) and dr/dz of a well whose g is known, as `well`; NaN stands for a
-    /// capped well left unevaluated (z ≥ z_one: r = 1).
-    #[inline(always)]
-    fn rate_of(&self, g: f64, z: f64) -> (f64, f64) {
-        if g.is_nan() || (self.capped && g >= 1.0) {
-            (1.0, 0.0)
-        } else {
-            (g, g * (g - z))
-        }
-    }
-
-    /// The Newton inverse's sweep at e, as `sweep::<true, true>`, x₊' into `t_x`, in two
-    /// passes so that each is a short loop the processor overlaps across cells: first every
-    /// well's g, then the cells.
+    /// The Newton inverse's sweep at e: one implicit-Euler step of (2.7) for every cell, x₊'
+    /// into `t_x`; returns (P of (2.5), dP/dE, the largest g₊ + g₋ of a cell when `SRC` is
+    /// `ANCHOR`, else 0). Each well's g comes from `SRC`:
+    /// - `ANCHOR`: the closed form of (2.6)/(2.8) for every well that is not flushed, kept in
+    ///   `anchor_p`/`anchor_m` for the `NEAR` iterates about e_a = e;
+    /// - `LAZY`: the closed form only where the step needs it: for a rate when the well is
+    ///   neither flushed nor capped beyond z_one, for ⟨P±⟩ while its fraction is non-zero, and
+    ///   for the derivative's jump term while the fractions move (a narrow spread, where most
+    ///   wells are flushed or far beyond z_one, so most cells are affine in E and cost no g);
+    /// - `NEAR`: the anchor's quintic Taylor polynomial in h = z − z_a (no erfcx, no
+    ///   exponential), e near e_a (see `inverse_newton` for the radius).
     ///
-    /// `ANCHOR` (e = e_a): each g by the closed form of (2.6)/(2.8) into `anchor_p`/`anchor_m`;
-    /// returns (P, dP/dE, a bound of the largest g₊ + g₋ of a cell). A capped well beyond
-    /// z_one whose fraction is 0 is left to the second pass, which evaluates it only if its
-    /// fraction becomes non-zero. Otherwise e is near the anchor's field e_a and each g the
-    /// anchor evaluated comes from its quintic Taylor polynomial in h = z − z_a (no erfcx, no
-    /// exponential); the others are evaluated as `well` does.
+    /// The cells go by groups of `LANES`, branch-free within a group (a range of the closed
+    /// form, or a g only some cells need, is evaluated for the whole group when one of its
+    /// cells needs it); P and dP/dE are summed per lane, then across the lanes.
     #[inline(always)]
-    fn newton_sweep<const ANCHOR: bool>(
+    fn lane_sweep<V: Lanes, const SRC: u8>(
         &mut self,
         e: f64,
         e_a: f64,
         delta: f64,
     ) -> (f64, f64, f64) {
-        let ke = self.kappa * e;
-        let ke_a = self.kappa * e_a;
+        let n = self.x.len();
+        let ke = V::splat(self.kappa * e);
+        let ke_a = V::splat(self.kappa * e_a);
         // z₊ = z₊(e_a) − h, z₋ = z₋(e_a) + h
         let h = ke - ke_a;
-        let mut g_sum: f64 = 0.0;
-        for k in 0..self.x.len() {
-            let zp = self.zp0[k] - ke;
-            let zm = self.zm0[k] + ke;
-            if ANCHOR {
-                let x = self.x[k];
-                let skip_p = self.capped && zp >= self.z_one && x == 0.0;
-                let skip_m = self.capped && zm >= self.z_one && x == 1.0;
-                let gp = if skip_p { f64::NAN } else { mills(zp) };
-                let gm = if skip_m { f64::NAN } else { mills(zm) };
-                self.anchor_p[k] = gp;
-                self.anchor_m[k] = gm;
-                // an unevaluated g is that of a capped well, z ≥ z_one > 0, and
-                // g(z) < (z + √(z² + 8))/2 < z + 1.5
-                let bp = if skip_p { zp + 1.5 } else { gp };
-                let bm = if skip_m { zm + 1.5 } else { gm };
-                if bp + bm > g_sum {
-                    g_sum = bp + bm;
+        let kd = V::splat(self.kappa * delta);
+        let delta_v = V::splat(delta);
+        let (pr, beta, inv_eta) = (
+            V::splat(self.remanence),
+            V::splat(self.spread),
+            V::splat(self.inv_eta),
+        );
+        let two_pr = V::splat(2.0 * self.remanence);
+        let (zero, one) = (V::splat(0.0), V::splat(1.0));
+        let flush = V::splat(MILLS_FLUSH);
+        let z_one = V::splat(self.z_one);
+        let capped = self.capped;
+        let snap = V::splat(SNAP);
+        let mut acc_p = zero;
+        let mut acc_d = zero;
+        let mut g_max = zero;
+        let mut base = 0;
+        while base < n {
+            let m = (n - base).min(LANES);
+            let cells = base..base + m;
+            // a group past the last cell is padded with weightless cells, both wells flushed
+            let load = |s: &[f64], pad: f64| {
+                if m == LANES {
+                    V::load(&s[base..base + LANES])
+                } else {
+                    let mut a = [pad; LANES];
+                    a[..m].copy_from_slice(&s[base..base + m]);
+                    V::load(&a)
                 }
+            };
+            let zp = load(&self.zp0, PAD_Z) - ke;
+            let zm = load(&self.zm0, PAD_Z) + ke;
+            let (zp, zm) = if m == LANES {
+                (zp, zm)
             } else {
-                let za_p = self.zp0[k] - ke_a;
-                let za_m = self.zm0[k] + ke_a;
-                self.g_p[k] = self.g_near(self.anchor_p[k], za_p, zp, -h);
-                self.g_m[k] = self.g_near(self.anchor_m[k], za_m, zm, h);
+                let mut a = [PAD_Z; LANES];
+                let mut b = [PAD_Z; LANES];
+                a[..m].copy_from_slice(&zp.to_array()[..m]);
+                b[..m].copy_from_slice(&zm.to_array()[..m]);
+                (V::load(&a), V::load(&b))
+            };
+            let x = load(&self.x, 0.0);
+            let w = load(&self.grid.w, 0.0);
+            let live_p = zp.ge(flush);
+            let live_m = zm.ge(flush);
+            // a capped well beyond z_one has the rate 1/τ whatever its g
+            let (far_p, far_m) = if capped {
+                (zp.ge(z_one), zm.ge(z_one))
+            } else {
+                (V::none(), V::none())
+            };
+            let (mut gp, mut gm) = (zero, zero);
+            let (mut have_p, mut have_m) = (false, false);
+            match SRC {
+                ANCHOR => {
+                    if V::any(live_p) {
+                        gp = inverse_mills_lanes(zp);
+                    }
+                    if V::any(live_m) {
+                        gm = inverse_mills_lanes(zm);
+                    }
+                    if m == LANES {
+                        gp.store(&mut self.anchor_p[cells.clone()]);
+                        gm.store(&mut self.anchor_m[cells.clone()]);
+                    } else {
+                        self.anchor_p[cells.clone()].copy_from_slice(&gp.to_array()[..m]);
+                        self.anchor_m[cells.clone()].copy_from_slice(&gm.to_array()[..m]);
+                    }
+                    g_max = g_max.max(gp + gm);
+                }
+                LAZY => {
+                    if V::any(V::and_not(live_p, far_p)) {
+                        gp = inverse_mills_lanes(zp);
+                        have_p = true;
+                    }
+                    if V::any(V::and_not(live_m, far_m)) {
+                        gm = inverse_mills_lanes(zm);
+                        have_m = true;
+                    }
+                }
+                _ => {
+                    let ga_p = load(&self.anchor_p, 0.0);
+                    let ga_m = load(&self.anchor_m, 0.0);
+                    let za_p = load(&self.zp0, PAD_Z) - ke_a;
+                    let za_m = load(&self.zm0, PAD_Z) + ke_a;
+                    // a flushed anchor stays 0 (g < 1e-34 within the radius): its
+                    // polynomial is 0
+                    gp = horner_lanes(&taylor_lanes(ga_p, za_p), -h).max(zero);
+                    gm = horner_lanes(&taylor_lanes(ga_m, za_m), h).max(zero);
+                }
             }
-        }
-        let mut p = self.slope * e + self.offset;
-        let mut d = self.slope;
-        let two_pr = 2.0 * self.remanence;
-        for k in 0..self.x.len() {
-            let zp = self.zp0[k] - ke;
-            let zm = self.zm0[k] + ke;
-            let (gp, gm) = if ANCHOR {
-                (self.anchor_p[k], self.anchor_m[k])
+            // rate factors r and dr/dz of `well`
+            let (cap_p, cap_m) = if capped {
+                (V::or(far_p, gp.ge(one)), V::or(far_m, gm.ge(one)))
             } else {
-                (self.g_p[k], self.g_m[k])
+                (V::none(), V::none())
             };
-            let (rp, drp) = self.rate_of(gp, zp);
-            let (rm, drm) = self.rate_of(gm, zm);
-            let (xn, inv) = Self::step_fraction(self.x[k], rp, rm, delta);
-            self.t_x[k] = xn;
-            let yn = 1.0 - xn;
-            let dx = self.kappa * delta * (drm * yn + xn * drp) * inv;
-            // a well's g is needed for ⟨P±⟩ of (2.6) while its fraction is non-zero, and for
-            // the derivative's jump term while the fractions move
-            let gp = if gp.is_nan() && (xn != 0.0 || dx != 0.0) {
-                inverse_mills(zp)
+            let rp = V::select(cap_p, one, gp);
+            let rm = V::select(cap_m, one, gm);
+            let drp = V::select(cap_p, zero, gp * (gp - zp));
+            let drm = V::select(cap_m, zero, gm * (gm - zm));
+            // `step_fraction`
+            let inv = one / (one + delta_v * (rp + rm));
+            let up = (x + delta_v * rm) * inv;
+            let down = (one - x + delta_v * rp) * inv;
+            let xn = V::select(
+                down.lt(snap),
+                one,
+                V::select(up.lt(snap), zero, min_one(up)),
+            );
+            let yn = one - xn;
+            let dx = kd * (drm * yn + xn * drp) * inv;
+            if m == LANES {
+                xn.store(&mut self.t_x[cells]);
             } else {
-                gp
-            };
-            let gm = if gm.is_nan() && (yn != 0.0 || dx != 0.0) {
-                inverse_mills(zm)
-            } else {
-                gm
-            };
-            let w = self.grid.w[k];
-            p += w * self.relay(xn, gp, gm);
-            let mut dd = 0.0;
-            if dx != 0.0 {
-                dd += dx * (two_pr + self.spread * (gp + gm));
+                self.t_x[cells].copy_from_slice(&xn.to_array()[..m]);
             }
+            if SRC == LAZY {
+                // a well's g is needed for ⟨P±⟩ of (2.6) while its fraction is non-zero, and
+                // for the derivative's jump term while the fractions move
+                let moving = dx.ne(zero);
+                if !have_p && V::any(V::and(far_p, V::or(xn.ne(zero), moving))) {
+                    gp = inverse_mills_lanes(zp);
+                }
+                if !have_m && V::any(V::and(far_m, V::or(yn.ne(zero), moving))) {
+                    gm = inverse_mills_lanes(zm);
+                }
+            }
+            // Every g here is finite (0 where flushed or not needed), so a term whose fraction
+            // or dx is 0 is 0 without the scalar sweep's tests.
+            let up = xn * (pr + beta * gp);
+            let down = yn * (pr + beta * gm);
+            let jump = dx * (two_pr + beta * (gp + gm));
             // d⟨P±⟩/dE = (1 − g'(z±))/η, g' = g(g − z); the 1/η part is in `slope`
-            if xn != 0.0 {
-                dd -= xn * gp * (gp - zp) * self.inv_eta;
-            }
-            if yn != 0.0 {
-                dd -= yn * gm * (gm - zm) * self.inv_eta;
-            }
-            d += w * dd;
+            let slope_p = xn * gp * (gp - zp) * inv_eta;
+            let slope_m = yn * gm * (gm - zm) * inv_eta;
+            acc_p = acc_p + w * (up - down);
+            acc_d = acc_d + w * (jump - slope_p - slope_m);
+            base += LANES;
         }
-        (p, d, g_sum)
+        let sum = |v: V| {
+            let a = v.to_array();
+            (a[0] + a[1]) + (a[2] + a[3])
+        };
+        let p = (self.slope * e + self.offset) + sum(acc_p);
+        let d = self.slope + sum(acc_d);
+        (p, d, g_max.to_array().into_iter().fold(0.0, f64::max))
     }
 
-    /// g at z = z_a + h from the anchor's g_a at z_a by its Taylor polynomial; a flushed
-    /// anchor stays 0 (g < 1e-34 within the radius); a well the anchor left unevaluated (NaN)
-    /// as `well`: NaN while capped beyond z_one, else exact.
-    #[inline(always)]
-    fn g_near(&self, g_a: f64, z_a: f64, z: f64, h: f64) -> f64 {
-        if g_a.is_nan() {
-            if self.capped && z >= self.z_one {
-                f64::NAN
-            } else {
-                inverse_mills(z)
-            }
-        } else if g_a == 0.0 {
-            0.0
-        } else {
-            horner(&taylor(g_a, z_a), h).max(0.0)
+    /// `lane_sweep` in AVX2 registers.
+    ///
+    /// # Safety
+    /// The processor must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn lane_sweep_avx2<const SRC: u8>(
+        &mut self,
+        e: f64,
+        e_a: f64,
+        delta: f64,
+    ) -> (f64, f64, f64) {
+        self.lane_sweep::<Avx2, SRC>(e, e_a, delta)
+    }
+
+    /// `lane_sweep` in AVX2 registers where the processor has them, else in scalars: the
+    /// same bits either way.
+    fn newton_sweep<const SRC: u8>(&mut self, e: f64, e_a: f64, delta: f64) -> (f64, f64, f64) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the processor reports AVX2 and FMA.
+            return unsafe { self.lane_sweep_avx2::<SRC>(e, e_a, delta) };
         }
+        self.lane_sweep::<Scalar, SRC>(e, e_a, delta)
     }
 
     /// Bracketed, safeguarded Newton on the one-step map, committed. Returns (field, saturated).
@@ -562,7 +659,7 @@ impl ThermalKernel {
     /// (2.7), whose partial derivatives in the rates are at most Δ = dt/τ). So the radius
     /// h⁶ ≤ 720·budget/(mass·that factor) keeps every iterate's P, and the committed state's,
     /// within `TAYLOR_BUDGET`·P_sat of the exact kernel. An iterate outside it is a new anchor.
-    /// Without `taylor` (a narrow well spread) every iterate is an exact lazy `sweep`.
+    /// Without `taylor` (a narrow well spread) every iterate is an exact `LAZY` sweep.
     pub fn inverse_newton(&mut self, target: f64, dt: f64, e_max: f64, tol: f64) -> (f64, bool) {
         let delta = dt / self.tau;
         let mass = self.slope / self.inv_eta;
@@ -577,12 +674,13 @@ impl ThermalKernel {
         let (e, p, saturated) = loop {
             let h = self.kappa * (e - anchor);
             let (p, d) = if !self.taylor {
-                self.sweep::<true, true>(e, delta)
+                let (p, d, _) = self.newton_sweep::<LAZY>(e, e, delta);
+                (p, d)
             } else if h.abs() <= radius {
-                let (p, d, _) = self.newton_sweep::<false>(e, anchor, delta);
+                let (p, d, _) = self.newton_sweep::<NEAR>(e, anchor, delta);
                 (p, d)
             } else {
-                let (p, d, g_sum) = self.newton_sweep::<true>(e, e, delta);
+                let (p, d, g_sum) = self.newton_sweep::<ANCHOR>(e, e, delta);
                 anchor = e;
                 let gain = mass
                     * (self.spread + 2.0 * delta * (2.0 * self.remanence + self.spread * g_sum));
@@ -870,9 +968,11 @@ mod tests {
     fn params(n: usize, spread: f64, tau: f64, rate: RateBeyondCoercive) -> ActuatorParams {
         let mut p = ActuatorParams::table_2_1();
         p.kernel = KernelKind::Thermal;
-        p.quadrature.points_per_interval = 2;
-        p.quadrature.coercive_intervals = n / 2;
-        p.quadrature.interaction_intervals = n / 2;
+        // an odd n: one point per interval (n² cells leave a part-filled group of lanes)
+        let ppi = 2 - n % 2;
+        p.quadrature.points_per_interval = ppi;
+        p.quadrature.coercive_intervals = n / ppi;
+        p.quadrature.interaction_intervals = n / ppi;
         p.thermal = Some(ThermalParams {
             temperature: None,
             volume: None,
@@ -939,6 +1039,9 @@ mod tests {
             // partly flushed and capped wells along the run
             (32, 5e-4, 1e-6, 1e-3, capped),
             (8, 5e-4, 1e-4, 1e-3, extended),
+            // 81 cells: the last group of lanes is part padding
+            (9, wide, 1e-5, 1e-3, capped),
+            (9, 5e-4, 1e-6, 1e-3, capped),
         ];
         let mut worst_all: f64 = 0.0;
         // each case with the sweep its parameters choose and with the other one
@@ -1003,5 +1106,45 @@ mod tests {
             }
         }
         println!("max |ΔP|/P_sat over all cases: {worst_all:.3e}");
+    }
+
+    /// The lane sweeps give the same bits in AVX2 registers as in scalars: the committed
+    /// fields and states of a run agree exactly, so a model inverts the same on any x86-64.
+    #[test]
+    fn vector_and_scalar_sweeps_agree_bit_for_bit() {
+        let capped = RateBeyondCoercive::Capped;
+        let wide = 0.05 * 0.045;
+        for (n, spread, tau, rate) in [
+            (8, 2e-5, 1e-6, capped),
+            (32, 2e-5, 1e-6, capped),
+            (8, wide, 1e-5, capped),
+            (9, wide, 1e-5, capped),
+            (7, 5e-4, 1e-4, RateBeyondCoercive::Extended),
+        ] {
+            let p = params(n, spread, tau, rate);
+            let fresh = ThermalKernel::new(&p);
+            if !fresh.avx2 {
+                println!("no AVX2 and FMA here: nothing to compare");
+                return;
+            }
+            let tol = p.newton_tolerance * 0.05;
+            let reach = fresh.evaluate(p.field_max, 1e-3);
+            for (name, targets) in trajectories(reach) {
+                let mut v = fresh.clone();
+                let mut s = fresh.clone();
+                s.avx2 = false;
+                for &t in targets.iter().take(300) {
+                    let a = v.inverse_newton(t, 1e-3, p.field_max, tol);
+                    let b = s.inverse_newton(t, 1e-3, p.field_max, tol);
+                    assert_eq!(a.0.to_bits(), b.0.to_bits(), "{n} {spread} {name}: field");
+                    assert_eq!(v.pol.to_bits(), s.pol.to_bits(), "{n} {spread} {name}: P");
+                    assert!(v
+                        .x
+                        .iter()
+                        .zip(&s.x)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()));
+                }
+            }
+        }
     }
 }

@@ -1,0 +1,309 @@
+//! Four f64 lanes for the thermal kernel's sweeps: one AVX2 register where the processor has
+//! AVX2 and FMA (`Avx2`, chosen at run time), else four scalars (`Scalar`). Both do exactly
+//! the same IEEE operations lane by lane (`mul_add` is the correctly rounded fused a·b + c on
+//! both, `max` has the x86 semantics `a > b ? a : b`), so a sweep gives the same bits on
+//! either.
+
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+pub const LANES: usize = 4;
+
+/// The operations the sweeps use. Masks are lanes of all-ones/all-zeros comparisons.
+pub trait Lanes:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    type Mask: Copy;
+    fn splat(v: f64) -> Self;
+    /// The first four values of `s`.
+    fn load(s: &[f64]) -> Self;
+    /// Into the first four values of `s`.
+    fn store(self, s: &mut [f64]);
+    fn to_array(self) -> [f64; LANES];
+    /// self·a + b with one rounding.
+    fn mul_add(self, a: Self, b: Self) -> Self;
+    fn abs(self) -> Self;
+    /// self > o ? self : o, per lane.
+    fn max(self, o: Self) -> Self;
+    fn lt(self, o: Self) -> Self::Mask;
+    fn le(self, o: Self) -> Self::Mask;
+    fn ge(self, o: Self) -> Self::Mask;
+    fn ne(self, o: Self) -> Self::Mask;
+    fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    fn or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    fn and_not(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    fn none() -> Self::Mask;
+    fn any(m: Self::Mask) -> bool;
+    /// m ? a : b, per lane.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// 2^k from `shifted` = k + 1.5·2^52 (k an integer, |k| ≤ 1022, held in the low
+    /// mantissa bits): the bits (k + 1023)·2^52.
+    fn pow2_of_shifted(shifted: Self) -> Self;
+}
+
+/// Four scalars.
+#[derive(Clone, Copy, Debug)]
+pub struct Scalar(pub [f64; LANES]);
+
+macro_rules! scalar_op {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for Scalar {
+            type Output = Scalar;
+            #[inline(always)]
+            fn $f(self, o: Scalar) -> Scalar {
+                Scalar(std::array::from_fn(|l| self.0[l] $op o.0[l]))
+            }
+        }
+    };
+}
+scalar_op!(Add, add, +);
+scalar_op!(Sub, sub, -);
+scalar_op!(Mul, mul, *);
+scalar_op!(Div, div, /);
+
+impl Neg for Scalar {
+    type Output = Scalar;
+    #[inline(always)]
+    fn neg(self) -> Scalar {
+        Scalar(self.0.map(|v| -v))
+    }
+}
+
+const ROUND_SHIFT_BITS: u64 = 0x4338_0000_0000_0000;
+
+impl Lanes for Scalar {
+    type Mask = [bool; LANES];
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        Scalar([v; LANES])
+    }
+    #[inline(always)]
+    fn load(s: &[f64]) -> Self {
+        Scalar([s[0], s[1], s[2], s[3]])
+    }
+    #[inline(always)]
+    fn store(self, s: &mut [f64]) {
+        s[..LANES].copy_from_slice(&self.0);
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; LANES] {
+        self.0
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        Scalar(std::array::from_fn(|l| self.0[l].mul_add(a.0[l], b.0[l])))
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        Scalar(self.0.map(f64::abs))
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        Scalar(std::array::from_fn(|l| {
+            if self.0[l] > o.0[l] {
+                self.0[l]
+            } else {
+                o.0[l]
+            }
+        }))
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> Self::Mask {
+        std::array::from_fn(|l| self.0[l] < o.0[l])
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> Self::Mask {
+        std::array::from_fn(|l| self.0[l] <= o.0[l])
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> Self::Mask {
+        std::array::from_fn(|l| self.0[l] >= o.0[l])
+    }
+    #[inline(always)]
+    fn ne(self, o: Self) -> Self::Mask {
+        std::array::from_fn(|l| self.0[l] != o.0[l])
+    }
+    #[inline(always)]
+    fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask {
+        std::array::from_fn(|l| a[l] && b[l])
+    }
+    #[inline(always)]
+    fn or(a: Self::Mask, b: Self::Mask) -> Self::Mask {
+        std::array::from_fn(|l| a[l] || b[l])
+    }
+    #[inline(always)]
+    fn and_not(a: Self::Mask, b: Self::Mask) -> Self::Mask {
+        std::array::from_fn(|l| a[l] && !b[l])
+    }
+    #[inline(always)]
+    fn none() -> Self::Mask {
+        [false; LANES]
+    }
+    #[inline(always)]
+    fn any(m: Self::Mask) -> bool {
+        m.iter().any(|&b| b)
+    }
+    #[inline(always)]
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self {
+        Scalar(std::array::from_fn(|l| if m[l] { a.0[l] } else { b.0[l] }))
+    }
+    #[inline(always)]
+    fn pow2_of_shifted(shifted: Self) -> Self {
+        Scalar(shifted.0.map(|s| {
+            let k = s.to_bits().wrapping_sub(ROUND_SHIFT_BITS);
+            f64::from_bits(k.wrapping_add(1023) << 52)
+        }))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub use avx2::Avx2;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Lanes, LANES, ROUND_SHIFT_BITS};
+    use std::arch::x86_64::*;
+    use std::ops::{Add, Div, Mul, Neg, Sub};
+
+    /// One AVX2 register. Its operations are only ever inlined into functions compiled with
+    /// `#[target_feature(enable = "avx2,fma")]`, which run only where the processor reports
+    /// AVX2 and FMA.
+    #[derive(Clone, Copy, Debug)]
+    pub struct Avx2(__m256d);
+
+    macro_rules! avx_op {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl $tr for Avx2 {
+                type Output = Avx2;
+                #[inline(always)]
+                fn $f(self, o: Avx2) -> Avx2 {
+                    // SAFETY: see the type's docs (AVX2 present where this runs).
+                    Avx2(unsafe { $intr(self.0, o.0) })
+                }
+            }
+        };
+    }
+    avx_op!(Add, add, _mm256_add_pd);
+    avx_op!(Sub, sub, _mm256_sub_pd);
+    avx_op!(Mul, mul, _mm256_mul_pd);
+    avx_op!(Div, div, _mm256_div_pd);
+
+    impl Neg for Avx2 {
+        type Output = Avx2;
+        #[inline(always)]
+        fn neg(self) -> Avx2 {
+            // SAFETY: see the type's docs.
+            Avx2(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+        }
+    }
+
+    impl Lanes for Avx2 {
+        type Mask = __m256d;
+        #[inline(always)]
+        fn splat(v: f64) -> Self {
+            // SAFETY: see the type's docs.
+            Avx2(unsafe { _mm256_set1_pd(v) })
+        }
+        #[inline(always)]
+        fn load(s: &[f64]) -> Self {
+            assert!(s.len() >= LANES);
+            // SAFETY: four f64 readable at s (checked above); AVX2 as the type's docs.
+            Avx2(unsafe { _mm256_loadu_pd(s.as_ptr()) })
+        }
+        #[inline(always)]
+        fn store(self, s: &mut [f64]) {
+            assert!(s.len() >= LANES);
+            // SAFETY: four f64 writable at s (checked above); AVX2 as the type's docs.
+            unsafe { _mm256_storeu_pd(s.as_mut_ptr(), self.0) }
+        }
+        #[inline(always)]
+        fn to_array(self) -> [f64; LANES] {
+            let mut a = [0.0; LANES];
+            self.store(&mut a);
+            a
+        }
+        #[inline(always)]
+        fn mul_add(self, a: Self, b: Self) -> Self {
+            // SAFETY: see the type's docs.
+            Avx2(unsafe { _mm256_fmadd_pd(self.0, a.0, b.0) })
+        }
+        #[inline(always)]
+        fn abs(self) -> Self {
+            // SAFETY: see the type's docs.
+            Avx2(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            // vmaxpd(a, b) = a > b ? a : b
+            // SAFETY: see the type's docs.
+            Avx2(unsafe { _mm256_max_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn lt(self, o: Self) -> Self::Mask {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn le(self, o: Self) -> Self::Mask {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn ge(self, o: Self) -> Self::Mask {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_cmp_pd::<_CMP_GE_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn ne(self, o: Self) -> Self::Mask {
+            // unordered or unequal, as Rust's `!=`
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_cmp_pd::<_CMP_NEQ_UQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_and_pd(a, b) }
+        }
+        #[inline(always)]
+        fn or(a: Self::Mask, b: Self::Mask) -> Self::Mask {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_or_pd(a, b) }
+        }
+        #[inline(always)]
+        fn and_not(a: Self::Mask, b: Self::Mask) -> Self::Mask {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_andnot_pd(b, a) }
+        }
+        #[inline(always)]
+        fn none() -> Self::Mask {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_setzero_pd() }
+        }
+        #[inline(always)]
+        fn any(m: Self::Mask) -> bool {
+            // SAFETY: see the type's docs.
+            unsafe { _mm256_movemask_pd(m) != 0 }
+        }
+        #[inline(always)]
+        fn select(m: Self::Mask, a: Self, b: Self) -> Self {
+            // SAFETY: see the type's docs.
+            Avx2(unsafe { _mm256_blendv_pd(b.0, a.0, m) })
+        }
+        #[inline(always)]
+        fn pow2_of_shifted(shifted: Self) -> Self {
+            // SAFETY: see the type's docs.
+            unsafe {
+                let k = _mm256_sub_epi64(
+                    _mm256_castpd_si256(shifted.0),
+                    _mm256_set1_epi64x(ROUND_SHIFT_BITS as i64),
+                );
+                let b = _mm256_slli_epi64::<52>(_mm256_add_epi64(k, _mm256_set1_epi64x(1023)));
+                Avx2(_mm256_castsi256_pd(b))
+            }
+        }
+    }
+}

@@ -1,8 +1,8 @@
 //! Four f64 lanes for the thermal kernel's sweeps: one AVX2 register where the processor has
-//! AVX2 and FMA (`Avx2`, chosen at run time), else four scalars (`Scalar`). Both do exactly
-//! the same IEEE operations lane by lane (`mul_add` is the correctly rounded fused a·b + c on
-//! both, `max` has the x86 semantics `a > b ? a : b`), so a sweep gives the same bits on
-//! either.
+//! AVX2 (`Avx2`, chosen at run time), else four scalars (`Scalar`). Both do exactly the same
+//! IEEE operations lane by lane as the scalar code they stand for (no fused multiply-add;
+//! `max` with the x86 semantics `a > b ? a : b`), so a sweep gives the same bits on either,
+//! and the same as the scalar kernel.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -24,8 +24,7 @@ pub trait Lanes:
     /// Into the first four values of `s`.
     fn store(self, s: &mut [f64]);
     fn to_array(self) -> [f64; LANES];
-    /// self·a + b with one rounding.
-    fn mul_add(self, a: Self, b: Self) -> Self;
+    fn from_array(a: [f64; LANES]) -> Self;
     fn abs(self) -> Self;
     /// self > o ? self : o, per lane.
     fn max(self, o: Self) -> Self;
@@ -40,9 +39,6 @@ pub trait Lanes:
     fn any(m: Self::Mask) -> bool;
     /// m ? a : b, per lane.
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
-    /// 2^k from `shifted` = k + 1.5·2^52 (k an integer, |k| ≤ 1022, held in the low
-    /// mantissa bits): the bits (k + 1023)·2^52.
-    fn pow2_of_shifted(shifted: Self) -> Self;
 }
 
 /// Four scalars.
@@ -73,8 +69,6 @@ impl Neg for Scalar {
     }
 }
 
-const ROUND_SHIFT_BITS: u64 = 0x4338_0000_0000_0000;
-
 impl Lanes for Scalar {
     type Mask = [bool; LANES];
     #[inline(always)]
@@ -94,8 +88,8 @@ impl Lanes for Scalar {
         self.0
     }
     #[inline(always)]
-    fn mul_add(self, a: Self, b: Self) -> Self {
-        Scalar(std::array::from_fn(|l| self.0[l].mul_add(a.0[l], b.0[l])))
+    fn from_array(a: [f64; LANES]) -> Self {
+        Scalar(a)
     }
     #[inline(always)]
     fn abs(self) -> Self {
@@ -151,13 +145,6 @@ impl Lanes for Scalar {
     fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         Scalar(std::array::from_fn(|l| if m[l] { a.0[l] } else { b.0[l] }))
     }
-    #[inline(always)]
-    fn pow2_of_shifted(shifted: Self) -> Self {
-        Scalar(shifted.0.map(|s| {
-            let k = s.to_bits().wrapping_sub(ROUND_SHIFT_BITS);
-            f64::from_bits(k.wrapping_add(1023) << 52)
-        }))
-    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -165,13 +152,12 @@ pub use avx2::Avx2;
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Lanes, LANES, ROUND_SHIFT_BITS};
+    use super::{Lanes, LANES};
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
     /// One AVX2 register. Its operations are only ever inlined into functions compiled with
-    /// `#[target_feature(enable = "avx2,fma")]`, which run only where the processor reports
-    /// AVX2 and FMA.
+    /// `#[target_feature(enable = "avx2")]`, which run only where the processor reports AVX2.
     #[derive(Clone, Copy, Debug)]
     pub struct Avx2(__m256d);
 
@@ -227,9 +213,8 @@ mod avx2 {
             a
         }
         #[inline(always)]
-        fn mul_add(self, a: Self, b: Self) -> Self {
-            // SAFETY: see the type's docs.
-            Avx2(unsafe { _mm256_fmadd_pd(self.0, a.0, b.0) })
+        fn from_array(a: [f64; LANES]) -> Self {
+            Self::load(&a)
         }
         #[inline(always)]
         fn abs(self) -> Self {
@@ -292,18 +277,6 @@ mod avx2 {
         fn select(m: Self::Mask, a: Self, b: Self) -> Self {
             // SAFETY: see the type's docs.
             Avx2(unsafe { _mm256_blendv_pd(b.0, a.0, m) })
-        }
-        #[inline(always)]
-        fn pow2_of_shifted(shifted: Self) -> Self {
-            // SAFETY: see the type's docs.
-            unsafe {
-                let k = _mm256_sub_epi64(
-                    _mm256_castpd_si256(shifted.0),
-                    _mm256_set1_epi64x(ROUND_SHIFT_BITS as i64),
-                );
-                let b = _mm256_slli_epi64::<52>(_mm256_add_epi64(k, _mm256_set1_epi64x(1023)));
-                Avx2(_mm256_castsi256_pd(b))
-            }
         }
     }
 }

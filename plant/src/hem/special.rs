@@ -268,96 +268,57 @@ pub fn inverse_mills(z: f64) -> f64 {
     }
 }
 
-/// ln 2 split so that k·LN2_HI is exact for |k| < 2^20 (fdlibm's split).
-const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
-const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
-/// 1.5·2^52: adding it rounds |t| < 2^51 to an integer held in the low mantissa bits.
-const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
-/// 1/n! for n = 0..=13, the Taylor coefficients of e^r.
-const EXP_TAYLOR: [f64; 14] = [
-    1.0,
-    1.0,
-    0.5,
-    1.666_666_666_666_666_6e-1,
-    4.166_666_666_666_666_4e-2,
-    8.333_333_333_333_333e-3,
-    1.388_888_888_888_888_9e-3,
-    1.984_126_984_126_984e-4,
-    2.480_158_730_158_730_2e-5,
-    2.755_731_922_398_589e-6,
-    2.755_731_922_398_589_3e-7,
-    2.505_210_838_544_172e-8,
-    2.087_675_698_786_81e-9,
-    1.605_904_383_682_161_3e-10,
-];
-
-/// e^t in every lane for t ≤ 0 (the thermal kernel's e^{−x²}; t is clamped at −700), to
-/// about 1 ulp: t = k·ln 2 + r with k = round(t/ln 2) (Cody–Waite, |r| ≤ ln 2/2 + rounding),
-/// e^r by its Taylor polynomial of degree 13 (Horner with fused multiply-adds) (remainder r¹⁴/14! < 5e-18 relative) and 2^k
-/// from the bits of k. Only arithmetic and bit operations, no library call, so it stays in
-/// vector registers; it is not glibc's `exp`, which can differ in the last bit.
+/// e^t in every lane by the scalar `exp` (a library call per lane): the same bits as
+/// `exp_neg_sq`, so the lanes reproduce `inverse_mills` exactly.
 #[inline(always)]
-pub fn exp_lanes<V: Lanes>(t: V) -> V {
-    let t = t.max(V::splat(-700.0));
-    let shifted = t * V::splat(std::f64::consts::LOG2_E) + V::splat(ROUND_SHIFT);
-    let k = shifted - V::splat(ROUND_SHIFT);
-    let r = (t - k * V::splat(LN2_HI)) - k * V::splat(LN2_LO);
-    let mut p = V::splat(EXP_TAYLOR[13]);
-    for &c in EXP_TAYLOR[..13].iter().rev() {
-        p = p.mul_add(r, V::splat(c));
-    }
-    p * V::pow2_of_shifted(shifted)
+fn exp_lanes<V: Lanes>(t: V) -> V {
+    V::from_array(t.to_array().map(f64::exp))
 }
 
-/// `erf_small_parts` in every lane, each Horner step a fused multiply-add.
+/// `erf_small_parts` in every lane (the same operations).
 #[inline(always)]
 fn erf_small_parts_lanes<V: Lanes>(x: V) -> (V, V) {
     let z = x * x;
-    let mut num = V::splat(A[4]).mul_add(z, V::splat(A[0]));
-    let mut den = z + V::splat(B[0]);
-    for i in 1..3 {
-        num = num.mul_add(z, V::splat(A[i]));
-        den = den.mul_add(z, V::splat(B[i]));
+    let mut num = V::splat(A[4]) * z;
+    let mut den = z;
+    for i in 0..3 {
+        num = (num + V::splat(A[i])) * z;
+        den = (den + V::splat(B[i])) * z;
     }
-    (
-        x * num.mul_add(z, V::splat(A[3])),
-        den.mul_add(z, V::splat(B[3])),
-    )
+    (x * (num + V::splat(A[3])), den + V::splat(B[3]))
 }
 
-/// `erfcx_mid_parts` in every lane, each Horner step a fused multiply-add.
+/// `erfcx_mid_parts` in every lane.
 #[inline(always)]
 fn erfcx_mid_parts_lanes<V: Lanes>(y: V) -> (V, V) {
-    let mut num = V::splat(C[8]).mul_add(y, V::splat(C[0]));
-    let mut den = y + V::splat(D[0]);
-    for i in 1..8 {
-        num = num.mul_add(y, V::splat(C[i]));
-        den = den.mul_add(y, V::splat(D[i]));
+    let mut num = V::splat(C[8]) * y;
+    let mut den = y;
+    for i in 0..7 {
+        num = (num + V::splat(C[i])) * y;
+        den = (den + V::splat(D[i])) * y;
     }
-    (num, den)
+    (num + V::splat(C[7]), den + V::splat(D[7]))
 }
 
-/// `erfcx_large` in every lane (fused Horner steps): both of its forms, then the one that
-/// applies.
+/// `erfcx_large` in every lane: both of its forms, then the one that applies.
 #[inline(always)]
 fn erfcx_large_lanes<V: Lanes>(y: V) -> V {
     let z = V::splat(1.0) / (y * y);
-    let mut num = V::splat(P[5]).mul_add(z, V::splat(P[0]));
-    let mut den = z + V::splat(Q[0]);
-    for i in 1..5 {
-        num = num.mul_add(z, V::splat(P[i]));
-        den = den.mul_add(z, V::splat(Q[i]));
+    let mut num = V::splat(P[5]) * z;
+    let mut den = z;
+    for i in 0..4 {
+        num = (num + V::splat(P[i])) * z;
+        den = (den + V::splat(Q[i])) * z;
     }
-    let r = z * num / den;
+    let r = z * (num + V::splat(P[4])) / (den + V::splat(Q[4]));
     let near = (V::splat(FRAC_1_SQRT_PI) - r) / y;
     let far = V::splat(FRAC_1_SQRT_PI) / y;
     V::select(y.ge(V::splat(6.71e7)), far, near)
 }
 
-/// `inverse_mills` in every lane, with `exp_lanes` for e^{−x²}: the same closed forms (the
-/// rationals' Horner steps fused), each range's rational evaluated only when some lane is in it
-/// (neighbouring cells have neighbouring z, so most groups use one or two ranges). Agrees
-/// with `inverse_mills` to a few ulp (tested to 1e-14 relative).
+/// `inverse_mills` in every lane: the same closed forms in the same operation order, so the
+/// same bits, each range's rational evaluated for the group only when one of its lanes is in
+/// it (neighbouring cells have neighbouring z, so most groups use one or two ranges).
 #[inline(always)]
 pub fn inverse_mills_lanes<V: Lanes>(z: V) -> V {
     let x = z * V::splat(std::f64::consts::FRAC_1_SQRT_2);
@@ -419,7 +380,7 @@ pub(crate) fn inverse_mills_erfcx(z: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::lanes::{Scalar, LANES};
+    use super::super::lanes::{Lanes, Scalar, LANES};
     use super::*;
 
     // Reference values from the series/continued fraction evaluated in high precision.
@@ -502,33 +463,27 @@ mod tests {
     }
 
     #[test]
-    fn lane_exponential_is_within_an_ulp_or_two_of_libm() {
-        let mut worst: f64 = 0.0;
-        let mut t = -700.0;
-        while t <= 0.0 {
-            let v = exp_lanes(Scalar([t, t * 0.5, t * 0.25, -t * t * 1e-6])).0;
-            for (l, u) in [t, t * 0.5, t * 0.25, -t * t * 1e-6]
-                .into_iter()
-                .enumerate()
-            {
-                let r = u.exp();
-                worst = worst.max((v[l] - r).abs() / r);
-            }
-            t += 0.013_7;
-        }
-        println!("max relative difference {worst:.3e}");
-        assert!(worst <= 4.5e-16, "{worst:e}");
-    }
-
-    #[test]
     fn lane_mills_ratio_matches_the_scalar_one() {
-        let mut worst: f64 = 0.0;
-        let mut check = |z: [f64; LANES]| {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn in_avx2(z: [f64; LANES]) -> [f64; LANES] {
+            inverse_mills_lanes(super::super::lanes::Avx2::from_array(z)).to_array()
+        }
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let check = |z: [f64; LANES]| {
             let g = inverse_mills_lanes(Scalar(z)).0;
             for l in 0..LANES {
-                let (a, b) = (g[l], inverse_mills_erfcx(z[l]));
-                let rel = if b == 0.0 { a.abs() } else { (a - b).abs() / b };
-                worst = worst.max(rel);
+                assert_eq!(g[l].to_bits(), inverse_mills(z[l]).to_bits(), "{z:?}");
+            }
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: AVX2 is present (checked above).
+                let v = unsafe { in_avx2(z) };
+                assert!(
+                    v.iter().zip(&g).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{z:?}"
+                );
             }
         };
         // lanes in one range, and lanes spread over all of them
@@ -548,7 +503,5 @@ mod tests {
         ] {
             check([zb - 1e-12, zb, zb + 1e-12, 0.0]);
         }
-        println!("max relative difference {worst:.3e}");
-        assert!(worst <= 1e-14, "{worst:e}");
     }
 }

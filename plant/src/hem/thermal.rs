@@ -75,12 +75,11 @@ pub struct ThermalKernel {
     /// at the last exactly evaluated iterate (the anchor; 0 where flushed).
     anchor_p: Vec<f64>,
     anchor_m: Vec<f64>,
-    /// Whether the sweeps of the Newton inverse may use AVX2 and FMA (the same bits as
-    /// without).
+    /// Whether the sweeps of the Newton inverse may use AVX2 (the same bits as without).
     avx2: bool,
     /// Whether the Newton inverse uses Taylor iterates about an exact anchor (`ANCHOR`, then
-    /// `NEAR` sweeps) or an exact `LAZY` sweep at every iterate. The former pays when most wells need their g at the
-    /// rest field (a wide well spread, every g costs an erfcx); when most are flushed or far
+    /// `NEAR` lane sweeps) or the lazy scalar `sweep` at every iterate. The former pays when
+    /// most wells need their g at the rest field (a wide well spread, every g costs an erfcx); when most are flushed or far
     /// beyond z_one there (a narrow spread), `sweep` skips them and is faster. Fixed by the
     /// parameters, so the choice never depends on history (an imported state inverts
     /// bit-identically).
@@ -105,10 +104,9 @@ const TAIL: usize = 9;
 /// tolerance (1e-10·P_sat by default).
 const TAYLOR_BUDGET: f64 = 1e-14;
 
-/// Where each well's g of a Newton sweep comes from (see `lane_sweep`).
+/// Where each well's g of a Newton lane sweep comes from (see `lane_sweep`).
 const ANCHOR: u8 = 0;
-const LAZY: u8 = 1;
-const NEAR: u8 = 2;
+const NEAR: u8 = 1;
 
 /// Fractions within 2^-54 of 0 or 1 snap to it (see `step_fraction`).
 const SNAP: f64 = 5.551_115_123_125_783e-17;
@@ -142,11 +140,7 @@ fn taylor_lanes<V: Lanes>(g: V, z: V) -> [V; 6] {
 /// Σ c_n hⁿ.
 #[inline(always)]
 fn horner_lanes<V: Lanes>(c: &[V; 6], h: V) -> V {
-    let mut p = c[5];
-    for k in (0..5).rev() {
-        p = p.mul_add(h, c[k]);
-    }
-    p
+    c[0] + h * (c[1] + h * (c[2] + h * (c[3] + h * (c[4] + h * c[5]))))
 }
 
 /// min(v, 1) per lane as x86's `minpd(v, 1)`: v < 1 ? v : 1 (v is never NaN here).
@@ -190,8 +184,7 @@ impl ThermalKernel {
             anchor_p: vec![0.0; nc * ni],
             anchor_m: vec![0.0; nc * ni],
             #[cfg(target_arch = "x86_64")]
-            avx2: std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma"),
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
             #[cfg(not(target_arch = "x86_64"))]
             avx2: false,
             taylor: false,
@@ -453,16 +446,14 @@ impl ThermalKernel {
     /// `ANCHOR`, else 0). Each well's g comes from `SRC`:
     /// - `ANCHOR`: the closed form of (2.6)/(2.8) for every well that is not flushed, kept in
     ///   `anchor_p`/`anchor_m` for the `NEAR` iterates about e_a = e;
-    /// - `LAZY`: the closed form only where the step needs it: for a rate when the well is
-    ///   neither flushed nor capped beyond z_one, for ⟨P±⟩ while its fraction is non-zero, and
-    ///   for the derivative's jump term while the fractions move (a narrow spread, where most
-    ///   wells are flushed or far beyond z_one, so most cells are affine in E and cost no g);
     /// - `NEAR`: the anchor's quintic Taylor polynomial in h = z − z_a (no erfcx, no
     ///   exponential), e near e_a (see `inverse_newton` for the radius).
     ///
     /// The cells go by groups of `LANES`, branch-free within a group (a range of the closed
-    /// form, or a g only some cells need, is evaluated for the whole group when one of its
-    /// cells needs it); P and dP/dE are summed per lane, then across the lanes.
+    /// form is evaluated for the whole group when one of its cells is in it). Each lane does
+    /// the operations of one cell in scalars, in the same order (an `ANCHOR` sweep gives the
+    /// bits of the scalar `sweep`), and P and dP/dE are summed cell by cell: the result does
+    /// not depend on the vector width.
     #[inline(always)]
     fn lane_sweep<V: Lanes, const SRC: u8>(
         &mut self,
@@ -488,8 +479,8 @@ impl ThermalKernel {
         let z_one = V::splat(self.z_one);
         let capped = self.capped;
         let snap = V::splat(SNAP);
-        let mut acc_p = zero;
-        let mut acc_d = zero;
+        let mut p = self.slope * e + self.offset;
+        let mut d = self.slope;
         let mut g_max = zero;
         let mut base = 0;
         while base < n {
@@ -527,7 +518,8 @@ impl ThermalKernel {
                 (V::none(), V::none())
             };
             let (mut gp, mut gm) = (zero, zero);
-            let (mut have_p, mut have_m) = (false, false);
+            // wells capped by their z alone, whatever their g
+            let (forced_p, forced_m);
             match SRC {
                 ANCHOR => {
                     if V::any(live_p) {
@@ -536,24 +528,24 @@ impl ThermalKernel {
                     if V::any(live_m) {
                         gm = inverse_mills_lanes(zm);
                     }
+                    // A capped well beyond z_one whose fraction is 0 is marked NaN in the
+                    // anchor: the `NEAR` iterates evaluate it by the closed form where they
+                    // need it, as `LAZY` does, rather than by a Taylor polynomial.
+                    forced_p = V::and(far_p, x.le(zero));
+                    forced_m = V::and(far_m, x.ge(one));
+                    let nan = V::splat(f64::NAN);
+                    let (ap, am) = (V::select(forced_p, nan, gp), V::select(forced_m, nan, gm));
                     if m == LANES {
-                        gp.store(&mut self.anchor_p[cells.clone()]);
-                        gm.store(&mut self.anchor_m[cells.clone()]);
+                        ap.store(&mut self.anchor_p[cells.clone()]);
+                        am.store(&mut self.anchor_m[cells.clone()]);
                     } else {
-                        self.anchor_p[cells.clone()].copy_from_slice(&gp.to_array()[..m]);
-                        self.anchor_m[cells.clone()].copy_from_slice(&gm.to_array()[..m]);
+                        self.anchor_p[cells.clone()].copy_from_slice(&ap.to_array()[..m]);
+                        self.anchor_m[cells.clone()].copy_from_slice(&am.to_array()[..m]);
                     }
-                    g_max = g_max.max(gp + gm);
-                }
-                LAZY => {
-                    if V::any(V::and_not(live_p, far_p)) {
-                        gp = inverse_mills_lanes(zp);
-                        have_p = true;
-                    }
-                    if V::any(V::and_not(live_m, far_m)) {
-                        gm = inverse_mills_lanes(zm);
-                        have_m = true;
-                    }
+                    // a marked g bounds as g(z) < (z + √(z² + 8))/2 < z + 1.5 (z ≥ z_one > 0)
+                    let bp = V::select(forced_p, zp + V::splat(1.5), gp);
+                    let bm = V::select(forced_m, zm + V::splat(1.5), gm);
+                    g_max = g_max.max(bp + bm);
                 }
                 _ => {
                     let ga_p = load(&self.anchor_p, 0.0);
@@ -561,14 +553,23 @@ impl ThermalKernel {
                     let za_p = load(&self.zp0, PAD_Z) - ke_a;
                     let za_m = load(&self.zm0, PAD_Z) + ke_a;
                     // a flushed anchor stays 0 (g < 1e-34 within the radius): its
-                    // polynomial is 0
+                    // polynomial is 0; a marked one (NaN) gives 0 here, replaced below
                     gp = horner_lanes(&taylor_lanes(ga_p, za_p), -h).max(zero);
                     gm = horner_lanes(&taylor_lanes(ga_m, za_m), h).max(zero);
+                    let (mark_p, mark_m) = (ga_p.ne(ga_p), ga_m.ne(ga_m));
+                    if V::any(mark_p) {
+                        gp = V::select(mark_p, inverse_mills_lanes(zp), gp);
+                    }
+                    if V::any(mark_m) {
+                        gm = V::select(mark_m, inverse_mills_lanes(zm), gm);
+                    }
+                    forced_p = V::and(mark_p, far_p);
+                    forced_m = V::and(mark_m, far_m);
                 }
             }
             // rate factors r and dr/dz of `well`
             let (cap_p, cap_m) = if capped {
-                (V::or(far_p, gp.ge(one)), V::or(far_m, gm.ge(one)))
+                (V::or(forced_p, gp.ge(one)), V::or(forced_m, gm.ge(one)))
             } else {
                 (V::none(), V::none())
             };
@@ -592,44 +593,32 @@ impl ThermalKernel {
             } else {
                 self.t_x[cells].copy_from_slice(&xn.to_array()[..m]);
             }
-            if SRC == LAZY {
-                // a well's g is needed for ⟨P±⟩ of (2.6) while its fraction is non-zero, and
-                // for the derivative's jump term while the fractions move
-                let moving = dx.ne(zero);
-                if !have_p && V::any(V::and(far_p, V::or(xn.ne(zero), moving))) {
-                    gp = inverse_mills_lanes(zp);
-                }
-                if !have_m && V::any(V::and(far_m, V::or(yn.ne(zero), moving))) {
-                    gm = inverse_mills_lanes(zm);
-                }
-            }
-            // Every g here is finite (0 where flushed or not needed), so a term whose fraction
-            // or dx is 0 is 0 without the scalar sweep's tests.
+            // Every g here is finite (0 where flushed), so a term whose fraction or dx is 0 is
+            // 0 (and adds nothing) without the scalar sweep's tests.
             let up = xn * (pr + beta * gp);
             let down = yn * (pr + beta * gm);
             let jump = dx * (two_pr + beta * (gp + gm));
             // d⟨P±⟩/dE = (1 − g'(z±))/η, g' = g(g − z); the 1/η part is in `slope`
             let slope_p = xn * gp * (gp - zp) * inv_eta;
             let slope_m = yn * gm * (gm - zm) * inv_eta;
-            acc_p = acc_p + w * (up - down);
-            acc_d = acc_d + w * (jump - slope_p - slope_m);
+            // summed cell by cell in order, as the scalar sweep: the same bits
+            let cp = (w * (up - down)).to_array();
+            let cd = (w * (jump - slope_p - slope_m)).to_array();
+            for l in 0..m {
+                p += cp[l];
+                d += cd[l];
+            }
             base += LANES;
         }
-        let sum = |v: V| {
-            let a = v.to_array();
-            (a[0] + a[1]) + (a[2] + a[3])
-        };
-        let p = (self.slope * e + self.offset) + sum(acc_p);
-        let d = self.slope + sum(acc_d);
         (p, d, g_max.to_array().into_iter().fold(0.0, f64::max))
     }
 
     /// `lane_sweep` in AVX2 registers.
     ///
     /// # Safety
-    /// The processor must support AVX2 and FMA.
+    /// The processor must support AVX2.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    #[target_feature(enable = "avx2")]
     unsafe fn lane_sweep_avx2<const SRC: u8>(
         &mut self,
         e: f64,
@@ -644,7 +633,7 @@ impl ThermalKernel {
     fn newton_sweep<const SRC: u8>(&mut self, e: f64, e_a: f64, delta: f64) -> (f64, f64, f64) {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
-            // SAFETY: `avx2` is set only where the processor reports AVX2 and FMA.
+            // SAFETY: `avx2` is set only where the processor reports AVX2.
             return unsafe { self.lane_sweep_avx2::<SRC>(e, e_a, delta) };
         }
         self.lane_sweep::<Scalar, SRC>(e, e_a, delta)
@@ -659,7 +648,7 @@ impl ThermalKernel {
     /// (2.7), whose partial derivatives in the rates are at most Δ = dt/τ). So the radius
     /// h⁶ ≤ 720·budget/(mass·that factor) keeps every iterate's P, and the committed state's,
     /// within `TAYLOR_BUDGET`·P_sat of the exact kernel. An iterate outside it is a new anchor.
-    /// Without `taylor` (a narrow well spread) every iterate is an exact `LAZY` sweep.
+    /// Without `taylor` (a narrow well spread) every iterate is an exact lazy `sweep`.
     pub fn inverse_newton(&mut self, target: f64, dt: f64, e_max: f64, tol: f64) -> (f64, bool) {
         let delta = dt / self.tau;
         let mass = self.slope / self.inv_eta;
@@ -674,8 +663,9 @@ impl ThermalKernel {
         let (e, p, saturated) = loop {
             let h = self.kappa * (e - anchor);
             let (p, d) = if !self.taylor {
-                let (p, d, _) = self.newton_sweep::<LAZY>(e, e, delta);
-                (p, d)
+                // most wells flushed or far beyond z_one: the scalar sweep skips their g cell
+                // by cell, which groups of lanes cannot
+                self.sweep::<true, true>(e, delta)
             } else if h.abs() <= radius {
                 let (p, d, _) = self.newton_sweep::<NEAR>(e, anchor, delta);
                 (p, d)
@@ -1106,6 +1096,40 @@ mod tests {
             }
         }
         println!("max |ΔP|/P_sat over all cases: {worst_all:.3e}");
+    }
+
+    /// An exact lane sweep (`ANCHOR`) gives the bits of the scalar `sweep`: P, dP/dE
+    /// and every stepped fraction, along runs that switch, saturate and creep.
+    #[test]
+    fn exact_lane_sweeps_give_the_scalar_sweep_bit_for_bit() {
+        let wide = 0.05 * 0.045;
+        for (n, spread, tau, rate) in [
+            (8, 2e-5, 1e-6, RateBeyondCoercive::Capped),
+            (9, wide, 1e-5, RateBeyondCoercive::Capped),
+            (16, wide, 1e-2, RateBeyondCoercive::Capped),
+            (7, 5e-4, 1e-4, RateBeyondCoercive::Extended),
+        ] {
+            let p = params(n, spread, tau, rate);
+            let mut k = ThermalKernel::new(&p);
+            for avx2 in [k.avx2, false] {
+                k.avx2 = avx2;
+                for i in 0..400 {
+                    let e = 1.5 * p.field_max * (i as f64 * 0.037).sin() * (i as f64 * 0.011).cos();
+                    let delta = 1e-3 / tau;
+                    let (ps, ds) = k.sweep::<true, true>(e, delta);
+                    let xs = k.t_x.clone();
+                    let (pl, dl, _) = k.newton_sweep::<ANCHOR>(e, e, delta);
+                    assert_eq!(pl.to_bits(), ps.to_bits(), "{n} {spread} P at {e}");
+                    assert_eq!(dl.to_bits(), ds.to_bits(), "{n} {spread} dP/dE at {e}");
+                    assert!(xs
+                        .iter()
+                        .zip(&k.t_x)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()));
+                    // move on along the run (the scalar sweep's fractions)
+                    k.forward(e, 1e-3);
+                }
+            }
+        }
     }
 
     /// The lane sweeps give the same bits in AVX2 registers as in scalars: the committed

@@ -529,8 +529,8 @@ impl ThermalKernel {
                         gm = inverse_mills_lanes(zm);
                     }
                     // A capped well beyond z_one whose fraction is 0 is marked NaN in the
-                    // anchor: the `NEAR` iterates evaluate it by the closed form where they
-                    // need it, as `LAZY` does, rather than by a Taylor polynomial.
+                    // anchor: the `NEAR` iterates take its g from the closed form, as the
+                    // scalar `sweep` does, rather than from a Taylor polynomial.
                     forced_p = V::and(far_p, x.le(zero));
                     forced_m = V::and(far_m, x.ge(one));
                     let nan = V::splat(f64::NAN);

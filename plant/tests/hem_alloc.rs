@@ -64,6 +64,8 @@ fn periodic_calls_do_not_allocate() {
         table(KernelKind::RelaxationFree, 16, 2),
         table(KernelKind::Boundary, 16, 2),
         thermal(8, 2, 2e-5, 1e-6),
+        // a wide well spread: the Newton inverse's vector sweeps (anchor and Taylor iterates)
+        thermal(8, 2, 0.05 * 0.045, 1e-5),
         galerkin(KernelKind::RelaxationFree),
         galerkin(KernelKind::Boundary),
         galerkin(KernelKind::Thermal),

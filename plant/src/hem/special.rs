@@ -14,6 +14,8 @@
 // The coefficients are kept digit for digit as Cody published them (18 significant digits).
 #![allow(clippy::excessive_precision)]
 
+use super::lanes::Lanes;
+
 const A: [f64; 5] = [
     3.161_123_743_870_565_6,
     1.138_641_541_510_501_6e2,
@@ -266,6 +268,103 @@ pub fn inverse_mills(z: f64) -> f64 {
     }
 }
 
+/// e^t in every lane by the scalar `exp` (a library call per lane): the same bits as
+/// `exp_neg_sq`, so the lanes reproduce `inverse_mills` exactly.
+#[inline(always)]
+fn exp_lanes<V: Lanes>(t: V) -> V {
+    V::from_array(t.to_array().map(f64::exp))
+}
+
+/// `erf_small_parts` in every lane (the same operations).
+#[inline(always)]
+fn erf_small_parts_lanes<V: Lanes>(x: V) -> (V, V) {
+    let z = x * x;
+    let mut num = V::splat(A[4]) * z;
+    let mut den = z;
+    for i in 0..3 {
+        num = (num + V::splat(A[i])) * z;
+        den = (den + V::splat(B[i])) * z;
+    }
+    (x * (num + V::splat(A[3])), den + V::splat(B[3]))
+}
+
+/// `erfcx_mid_parts` in every lane.
+#[inline(always)]
+fn erfcx_mid_parts_lanes<V: Lanes>(y: V) -> (V, V) {
+    let mut num = V::splat(C[8]) * y;
+    let mut den = y;
+    for i in 0..7 {
+        num = (num + V::splat(C[i])) * y;
+        den = (den + V::splat(D[i])) * y;
+    }
+    (num + V::splat(C[7]), den + V::splat(D[7]))
+}
+
+/// `erfcx_large` in every lane: both of its forms, then the one that applies.
+#[inline(always)]
+fn erfcx_large_lanes<V: Lanes>(y: V) -> V {
+    let z = V::splat(1.0) / (y * y);
+    let mut num = V::splat(P[5]) * z;
+    let mut den = z;
+    for i in 0..4 {
+        num = (num + V::splat(P[i])) * z;
+        den = (den + V::splat(Q[i])) * z;
+    }
+    let r = z * (num + V::splat(P[4])) / (den + V::splat(Q[4]));
+    let near = (V::splat(FRAC_1_SQRT_PI) - r) / y;
+    let far = V::splat(FRAC_1_SQRT_PI) / y;
+    V::select(y.ge(V::splat(6.71e7)), far, near)
+}
+
+/// `inverse_mills` in every lane: the same closed forms in the same operation order, so the
+/// same bits, each range's rational evaluated for the group only when one of its lanes is in
+/// it (neighbouring cells have neighbouring z, so most groups use one or two ranges).
+#[inline(always)]
+pub fn inverse_mills_lanes<V: Lanes>(z: V) -> V {
+    let x = z * V::splat(std::f64::consts::FRAC_1_SQRT_2);
+    let y = x.abs();
+    let in_small = y.le(V::splat(THRESH));
+    let in_mid = y.le(V::splat(4.0));
+    let neg = x.le(V::splat(0.0));
+    let one = V::splat(1.0);
+    // e^{−x²} enters only the small range and x < 0 (a group of vanished wells needs none)
+    let e = if V::any(V::or(in_small, neg)) {
+        exp_lanes(-x * x)
+    } else {
+        one
+    };
+    let (sn, sd) = if V::any(in_small) {
+        erf_small_parts_lanes(x)
+    } else {
+        (one, one)
+    };
+    let (mn, md) = if V::any(V::and_not(in_mid, in_small)) {
+        erfcx_mid_parts_lanes(y)
+    } else {
+        (one, one)
+    };
+    let r = if V::any(V::and_not(y.ge(V::splat(0.0)), in_mid)) {
+        erfcx_large_lanes(y)
+    } else {
+        one
+    };
+    let two = V::splat(2.0);
+    // √(2/π)·e^{−x²} where the range's form has the Gaussian factor, else √(2/π)
+    let c = V::select(
+        V::or(in_small, neg),
+        V::splat(SQRT_2_OVER_PI) * e,
+        V::splat(SQRT_2_OVER_PI),
+    );
+    let top = V::select(in_small, c * sd, V::select(in_mid, c * md, c));
+    let bot_mid = V::select(neg, two * md - e * mn, mn);
+    let bot_large = V::select(neg, two - e * r, r);
+    let bot = V::select(in_small, sd - sn, V::select(in_mid, bot_mid, bot_large));
+    let g = top / bot;
+    let deep = V::splat(FRAC_1_SQRT_2PI) * e;
+    let g = V::select(z.lt(V::splat(-8.3)), deep, g);
+    V::select(z.lt(V::splat(MILLS_FLUSH)), V::splat(0.0), g)
+}
+
 /// Today's form √(2/π)/erfcx(z/√2), kept as the reference the rearranged form is tested
 /// against.
 #[cfg(test)]
@@ -281,6 +380,7 @@ pub(crate) fn inverse_mills_erfcx(z: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::lanes::{Lanes, Scalar, LANES};
     use super::*;
 
     // Reference values from the series/continued fraction evaluated in high precision.
@@ -360,5 +460,48 @@ mod tests {
         }
         println!("max relative difference {worst:.3e}");
         assert!(worst <= 1e-14, "{worst:e}");
+    }
+
+    #[test]
+    fn lane_mills_ratio_matches_the_scalar_one() {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn in_avx2(z: [f64; LANES]) -> [f64; LANES] {
+            inverse_mills_lanes(super::super::lanes::Avx2::from_array(z)).to_array()
+        }
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let check = |z: [f64; LANES]| {
+            let g = inverse_mills_lanes(Scalar(z)).0;
+            for l in 0..LANES {
+                assert_eq!(g[l].to_bits(), inverse_mills(z[l]).to_bits(), "{z:?}");
+            }
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: AVX2 is present (checked above).
+                let v = unsafe { in_avx2(z) };
+                assert!(
+                    v.iter().zip(&g).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{z:?}"
+                );
+            }
+        };
+        // lanes in one range, and lanes spread over all of them
+        let mut z = MILLS_FLUSH - 0.5;
+        while z < 60.0 {
+            check([z, z + 1e-3, z + 2e-3, z + 3e-3]);
+            check([z, -z, 0.3 * z, z * z - 3.0]);
+            z += 1.0 / 1024.0 + 1e-7;
+        }
+        check([1e8, -1e8, 7e7, f64::MAX]);
+        for zb in [
+            MILLS_FLUSH,
+            -8.3,
+            -0.662_912_607_362_388_5,
+            0.662_912_607_362_388_5,
+            5.656_854_249_492_381,
+        ] {
+            check([zb - 1e-12, zb, zb + 1e-12, 0.0]);
+        }
     }
 }

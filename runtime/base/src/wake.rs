@@ -42,6 +42,8 @@ use crate::transport::Svc;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::FileDescriptorBased;
 
+pub mod auto;
+
 /// Longest single block, so a stop request is seen promptly even without a wake-up.
 const MAX_BLOCK_NS: u64 = 50_000_000;
 
@@ -83,6 +85,30 @@ pub enum Waited {
     Stopped,
 }
 
+/// Where in the wait `poll` first returned true, for a caller that sizes its wake-up from it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Found {
+    /// At the first poll, before any sleep: the data was there when the wait began.
+    AtStart,
+    /// At the first poll after the sleep (hybrid; also when the wake-up time had already
+    /// passed, so there was nothing to sleep): the data came before the wake-up.
+    AtWake,
+    /// Later in the spin.
+    Spinning,
+    /// In the blocking wait after the spin; also a wait that did not get its data.
+    Blocked,
+}
+
+/// What [`wait_observed`] saw besides its outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WaitTrace {
+    /// Where the data was found.
+    pub found: Found,
+    /// Hybrid with a known arrival: the wake-up time it slept to and the clock when the sleep
+    /// returned (absolute CLOCK_MONOTONIC ns); `None` when it did not sleep.
+    pub slept: Option<(u64, u64)>,
+}
+
 /// Wait until `poll()` returns true, `give_up_ns` (absolute CLOCK_MONOTONIC) passes or a stop
 /// is requested. `expected_ns` is when the data should arrive (`None`: unknown, so no
 /// pre-sleep). `poll` must not block; it is the iceoryx2 `receive` of the caller.
@@ -91,51 +117,74 @@ pub fn wait_for<F: FnMut() -> bool>(
     listener: &Listener<Svc>,
     expected_ns: Option<u64>,
     give_up_ns: u64,
-    mut poll: F,
+    poll: F,
 ) -> Waited {
+    wait_observed(strategy, listener, expected_ns, give_up_ns, poll).0
+}
+
+/// [`wait_for`], also saying where the data was found and, after a sleep, when the sleep
+/// returned: one clock read more than [`wait_for`] (vDSO, no syscall), nothing else.
+pub fn wait_observed<F: FnMut() -> bool>(
+    strategy: WakeStrategy,
+    listener: &Listener<Svc>,
+    expected_ns: Option<u64>,
+    give_up_ns: u64,
+    mut poll: F,
+) -> (Waited, WaitTrace) {
+    let trace = |found, slept| WaitTrace { found, slept };
     if poll() {
-        return Waited::Got;
+        return (Waited::Got, trace(Found::AtStart, None));
     }
     match strategy {
         WakeStrategy::Busy => loop {
             if poll() {
-                return Waited::Got;
+                return (Waited::Got, trace(Found::Spinning, None));
             }
             if signals::stop_requested() {
-                return Waited::Stopped;
+                return (Waited::Stopped, trace(Found::Blocked, None));
             }
             if now_ns() >= give_up_ns {
-                return Waited::TimedOut;
+                return (Waited::TimedOut, trace(Found::Blocked, None));
             }
             core::hint::spin_loop();
         },
         WakeStrategy::Hybrid { lead_ns, spin_ns } => {
+            let mut slept = None;
             let spin_from = match expected_ns {
                 Some(e) => {
                     let wake = e.saturating_sub(lead_ns).min(give_up_ns);
                     if now_ns() < wake {
                         sleep_until_ns(wake, &signals::STOP);
+                        slept = Some((wake, now_ns()));
                     }
                     wake
                 }
                 None => now_ns(),
             };
             let spin_end = spin_from.saturating_add(spin_ns).min(give_up_ns);
+            let mut found = Found::AtWake;
             loop {
                 if poll() {
-                    return Waited::Got;
+                    return (Waited::Got, trace(found, slept));
                 }
+                found = Found::Spinning;
                 if signals::stop_requested() {
-                    return Waited::Stopped;
+                    return (Waited::Stopped, trace(Found::Blocked, slept));
                 }
                 if now_ns() >= spin_end {
                     break;
                 }
                 core::hint::spin_loop();
             }
-            block(listener, give_up_ns, poll)
+            (
+                block(listener, give_up_ns, poll),
+                trace(Found::Blocked, slept),
+            )
         }
-        WakeStrategy::Event => block(listener, give_up_ns, poll),
+        WakeStrategy::Event => (
+            block(listener, give_up_ns, poll),
+            trace(Found::Blocked, None),
+        ),
     }
 }
 

@@ -38,8 +38,11 @@ use bench::report::{self, BenchResults, ComputeResult, LoopOutcome, LoopResult};
 use bench::timer::{self, TimerConfig};
 use bench::verdict::{self, VerdictInputs};
 
-use crate::config::group::WakeKind;
+use crate::config::group::{WakeKind, WakeTime};
 use crate::config::{self, RunConfig};
+use crate::summary::NodeReports;
+use crate::transport::Role;
+use crate::wake::auto;
 
 /// Seconds per part and rate by default: enough for p99.9 at 1 kHz (3000 periods), short
 /// enough for a quick look (the whole run takes about a minute).
@@ -130,8 +133,12 @@ struct Plan {
     controller_core: Option<usize>,
     fifo: bool,
     mlockall: bool,
+    /// The ping-pong baseline's wake-up; for the loop, the configured numbers (an `auto`
+    /// lead or spin: the controller's start value, which the loop sizes itself).
     wake: WakeMode,
     wake_kind: WakeKind,
+    /// `group.wake.lead_us` / `spin_us` as configured (`auto` ones are not passed on).
+    wake_times: (WakeTime, WakeTime),
     /// `group.command_window`: the fraction of the period the plant waits for the command.
     command_window: f64,
     exe: PathBuf,
@@ -198,11 +205,18 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
             WakeKind::Event => WakeMode::Event,
             WakeKind::Busy => WakeMode::Poll,
             WakeKind::Hybrid => WakeMode::Hybrid {
-                lead_ns: (wake_cfg.lead_us * 1e3) as u64,
-                spin_ns: (wake_cfg.spin_us * 1e3) as u64,
+                lead_ns: wake_cfg
+                    .lead_us
+                    .fixed_ns()
+                    .unwrap_or((auto::START_LEAD_US * 1e3) as u64),
+                spin_ns: wake_cfg
+                    .spin_us
+                    .fixed_ns()
+                    .unwrap_or((auto::START_SPIN_US * 1e3) as u64),
             },
         },
         wake_kind: wake_cfg.strategy,
+        wake_times: (wake_cfg.lead_us, wake_cfg.spin_us),
         command_window: cfg.group.command_window,
         exe: std::env::current_exe().context("finding the hysteron executable")?,
     };
@@ -523,6 +537,7 @@ fn measure_loops(args: &BenchArgs, plan: &Plan, results: &mut BenchResults) {
                     "loop {rate} Hz: {} cycles, latency p50 {:.1} µs p99.9 {:.1} µs max {:.0} µs, {} misses",
                     l.cycles, s.p50, s.p999, s.max, l.misses
                 ));
+                say(format!("controller wake-up at {rate} Hz: {}", l.wake_mode));
                 LoopOutcome::Ran(Box::new(l))
             }
             Err(e) => {
@@ -567,14 +582,15 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
     }
     let wake = plan.wake_at(rate);
     if let (WakeMode::Hybrid { lead_ns, spin_ns }, true) = (wake, wake != plan.wake) {
-        cmd.args([
-            "--set",
-            &format!("group.wake.lead_us={}", lead_ns as f64 / 1e3),
-        ])
-        .args([
-            "--set",
-            &format!("group.wake.spin_us={}", spin_ns as f64 / 1e3),
-        ]);
+        // Configured numbers that do not fit the period, shrunk; `auto` ones fit themselves.
+        for (key, time, ns) in [
+            ("lead_us", plan.wake_times.0, lead_ns),
+            ("spin_us", plan.wake_times.1, spin_ns),
+        ] {
+            if let WakeTime::Us(_) = time {
+                cmd.args(["--set", &format!("group.wake.{key}={}", ns as f64 / 1e3)]);
+            }
+        }
     }
     cmd.args(["--set", &format!("group.rate_hz={rate}")])
         .args(["--set", "group.mode=\"realtime\""])
@@ -615,6 +631,7 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
     }
     let trace = bench::trace::read_trace(&dir.join("trace.csv"), rate)?;
     let summary = bench::trace::read_summary(&dir.join("summary.json")).ok();
+    let reported_wake = controller_wake(&dir);
     Ok(LoopResult {
         rate_hz: rate,
         period_us: 1e6 / rate,
@@ -629,8 +646,10 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
         cpu,
         run_dir: dir,
         samples_lost: summary.and_then(|s| s.samples_lost),
-        wake_mode: match (plan.wake_kind, wake) {
-            (WakeKind::Hybrid, WakeMode::Hybrid { lead_ns, spin_ns }) => format!(
+        wake_mode: match (plan.wake_kind, wake, reported_wake) {
+            // What the controller says it used and saw, in place of the configured numbers.
+            (WakeKind::Hybrid, _, Some(w)) => w.describe(),
+            (WakeKind::Hybrid, WakeMode::Hybrid { lead_ns, spin_ns }, None) => format!(
                 "hybrid (sleep to {} µs before the sample, spin up to {} µs, then block{})",
                 lead_ns as f64 / 1e3,
                 spin_ns as f64 / 1e3,
@@ -640,10 +659,18 @@ fn run_loop(args: &BenchArgs, plan: &Plan, rate: f64) -> Result<LoopResult> {
                     ""
                 }
             ),
-            (WakeKind::Event, _) => "event (blocking iceoryx2 listener)".into(),
-            (_, _) => "busy (spinning on the subscriber)".into(),
+            (WakeKind::Event, _, _) => "event (blocking iceoryx2 listener)".into(),
+            (_, _, _) => "busy (spinning on the subscriber)".into(),
         },
     })
+}
+
+/// The wake-up report of the loop's (first) controller, if it wrote one.
+fn controller_wake(dir: &Path) -> Option<auto::WakeReport> {
+    match NodeReports::read(dir, Role::Controller, 1)? {
+        NodeReports::Controller(r) => r.counters.wake,
+        _ => None,
+    }
 }
 
 /// Largest hybrid lead, as a fraction of the period: a lead configured for 1 kHz must not

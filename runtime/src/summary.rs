@@ -743,6 +743,10 @@ pub fn write_report(
     }
     if cfg.group.mode == Mode::Lockstep {
         md.push_str("\nLockstep: the timing figures are wall-clock and not part of the deterministic trace.\n");
+    } else if let Some(NodeReports::Controller(r)) = node_report(&summary.nodes, "controller") {
+        if let Some(w) = &r.counters.wake {
+            md.push_str(&format!("\nController wake-up: {}.\n", w.describe()));
+        }
     }
     if !summary.restarts.is_empty() {
         md.push_str("\n## Restarts\n\n| node | at seq | at s | cause | reason | down µs (periods) | pid → pid |\n|---|---|---|---|---|---|---|\n");

@@ -10,7 +10,7 @@
 //! ```
 
 use hysteron_base::transport::Qos;
-use hysteron_base::wake::WakeStrategy;
+use hysteron_base::wake::{auto, WakeStrategy};
 use plant::ParamError;
 use serde::de::{self, Deserializer, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
@@ -212,47 +212,114 @@ pub enum WakeKind {
     Busy,
 }
 
+/// `group.wake.lead_us` / `group.wake.spin_us`: a time in µs, or `"auto"` (sized from the
+/// measured arrivals, see [`hysteron_base::wake::auto`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WakeTime {
+    /// Sized by the waiter from what it measures.
+    Auto,
+    /// As given, µs.
+    Us(f64),
+}
+
+impl WakeTime {
+    /// The time in ns, `None` for `auto`.
+    pub fn fixed_ns(self) -> Option<u64> {
+        match self {
+            WakeTime::Auto => None,
+            WakeTime::Us(us) => Some((us * 1e3) as u64),
+        }
+    }
+}
+
+impl fmt::Display for WakeTime {
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        match self {
+            WakeTime::Auto => f.write_str("\"auto\""),
+            WakeTime::Us(us) => write!(f, "{us}"),
+        }
+    }
+}
+
+impl Serialize for WakeTime {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            WakeTime::Auto => s.serialize_str("auto"),
+            WakeTime::Us(us) => s.serialize_f64(*us),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for WakeTime {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        const EXPECTED: &str =
+            "a time in µs (a number from 0, less than one period, e.g. 20) or \"auto\"";
+        impl Visitor<'_> for V {
+            type Value = WakeTime;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str(EXPECTED)
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<WakeTime, E> {
+                Ok(WakeTime::Us(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<WakeTime, E> {
+                Ok(WakeTime::Us(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<WakeTime, E> {
+                Ok(WakeTime::Us(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<WakeTime, E> {
+                match v {
+                    "auto" => Ok(WakeTime::Auto),
+                    _ => Err(E::custom(format!("\"{v}\" is not {EXPECTED}"))),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
 /// `[group.wake]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WakeConfig {
     /// How the controller (and the plant, for the command) waits.
     pub strategy: WakeKind,
-    /// Hybrid: stop sleeping this long before the expected sample, µs.
-    pub lead_us: f64,
-    /// Hybrid: spin at most this long, µs, before blocking.
-    pub spin_us: f64,
+    /// Hybrid: stop sleeping this long before the expected sample, µs; `"auto"`: the
+    /// controller sizes it from the arrivals it measures (and says what it chose in its
+    /// report).
+    pub lead_us: WakeTime,
+    /// Hybrid: spin at most this long, µs, before blocking; `"auto"`: sized as the lead is.
+    pub spin_us: WakeTime,
 }
 
 impl Default for WakeConfig {
     fn default() -> Self {
         WakeConfig {
             strategy: WakeKind::Hybrid,
-            lead_us: 30.0,
-            spin_us: 100.0,
+            lead_us: WakeTime::Auto,
+            spin_us: WakeTime::Auto,
         }
     }
 }
 
 impl WakeConfig {
-    /// Shrink the default lead (≤ period/4) and spin window (≤ period/2) for fast loops; keys
-    /// given explicitly (`*_given`) are left for validation to judge.
-    pub fn fit_defaults_to_period(&mut self, period_us: f64, lead_given: bool, spin_given: bool) {
-        let d = WakeConfig::default();
-        if !lead_given {
-            self.lead_us = d.lead_us.min(period_us / 4.0);
-        }
-        if !spin_given {
-            self.spin_us = d.spin_us.min(period_us / 2.0);
-        }
-    }
-
-    /// As a [`WakeStrategy`].
-    pub fn strategy(&self) -> WakeStrategy {
+    /// As a [`WakeStrategy`] for a loop of `period_ns`: an `auto` lead or spin is the value
+    /// the controller starts from before it has measured anything
+    /// ([`hysteron_base::wake::auto::start_lead_ns`] / [`start_spin_ns`](hysteron_base::wake::auto::start_spin_ns));
+    /// the plant's command wait spins that long.
+    pub fn strategy(&self, period_ns: u64) -> WakeStrategy {
         match self.strategy {
             WakeKind::Hybrid => WakeStrategy::Hybrid {
-                lead_ns: (self.lead_us * 1e3) as u64,
-                spin_ns: (self.spin_us * 1e3) as u64,
+                lead_ns: self
+                    .lead_us
+                    .fixed_ns()
+                    .unwrap_or_else(|| auto::start_lead_ns(period_ns)),
+                spin_ns: self
+                    .spin_us
+                    .fixed_ns()
+                    .unwrap_or_else(|| auto::start_spin_ns(period_ns)),
             },
             WakeKind::Event => WakeStrategy::Event,
             WakeKind::Busy => WakeStrategy::Busy,
@@ -544,16 +611,20 @@ impl GroupConfig {
             ));
         }
         let period_us = self.period_s() * 1e6;
-        for (key, v) in [
+        for (key, t) in [
             ("group.wake.lead_us", self.wake.lead_us),
             ("group.wake.spin_us", self.wake.spin_us),
         ] {
-            if !(v.is_finite() && v >= 0.0 && v < period_us) {
-                return Err(err(
-                    key,
-                    v,
-                    &format!("give a time in [0, {period_us}) µs (less than one period)"),
-                ));
+            if let WakeTime::Us(v) = t {
+                if !(v.is_finite() && v >= 0.0 && v < period_us) {
+                    return Err(err(
+                        key,
+                        v,
+                        &format!(
+                            "give a time in [0, {period_us}) µs (less than one period), or \"auto\" to size it from the measured arrivals"
+                        ),
+                    ));
+                }
             }
         }
         if !(self.command_window.is_finite()
@@ -649,6 +720,57 @@ mod tests {
     }
 
     #[test]
+    fn wake_times_are_microseconds_or_auto_and_auto_by_default() {
+        let g = base();
+        assert_eq!(g.wake.lead_us, WakeTime::Auto);
+        assert_eq!(g.wake.spin_us, WakeTime::Auto);
+        g.validate().unwrap();
+        let parse =
+            |v: &str| toml::from_str::<WakeConfig>(&format!("lead_us = {v}")).map(|w| w.lead_us);
+        assert_eq!(parse("\"auto\"").unwrap(), WakeTime::Auto);
+        assert_eq!(parse("20").unwrap(), WakeTime::Us(20.0));
+        assert_eq!(parse("2.5").unwrap(), WakeTime::Us(2.5));
+        for bad in ["\"fast\"", "true"] {
+            let e = parse(bad).unwrap_err().to_string();
+            assert!(e.contains("\"auto\""), "{bad}: {e}");
+        }
+        // A number keeps its meaning; auto starts from the old defaults fitted to the period.
+        let mut w = WakeConfig::default();
+        assert_eq!(
+            w.strategy(1_000_000),
+            WakeStrategy::Hybrid {
+                lead_ns: 30_000,
+                spin_ns: 100_000
+            }
+        );
+        assert_eq!(
+            w.strategy(100_000),
+            WakeStrategy::Hybrid {
+                lead_ns: 25_000,
+                spin_ns: 50_000
+            }
+        );
+        w.lead_us = WakeTime::Us(20.0);
+        w.spin_us = WakeTime::Us(40.0);
+        assert_eq!(
+            w.strategy(100_000),
+            WakeStrategy::Hybrid {
+                lead_ns: 20_000,
+                spin_ns: 40_000
+            }
+        );
+        // The range check names the key, the value and both ways out.
+        let mut g = base();
+        g.wake.lead_us = WakeTime::Us(-1.0);
+        let e = g.validate().unwrap_err();
+        assert_eq!(
+            (e.key.as_str(), e.value.as_str()),
+            ("group.wake.lead_us", "-1")
+        );
+        assert!(e.fix.contains("\"auto\""), "{}", e.fix);
+    }
+
+    #[test]
     fn defaults_are_the_documented_ones() {
         let g = base();
         assert_eq!(g.cores.plant, Pin::Core(0));
@@ -670,7 +792,7 @@ mod tests {
         g.cores.controller = Pin::Core(4096);
         assert_eq!(g.validate().unwrap_err().key, "group.cores.controller");
         let mut g = base();
-        g.wake.spin_us = 5000.0;
+        g.wake.spin_us = WakeTime::Us(5000.0);
         assert_eq!(g.validate().unwrap_err().key, "group.wake.spin_us");
         let mut g = base();
         g.command_window = 1.0;

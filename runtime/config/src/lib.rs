@@ -135,14 +135,9 @@ pub fn load(input: &Input, sets: &[String]) -> Result<Loaded, ConfigError> {
         origin: &origin,
         overrides: &overrides,
     };
-    let mut config: RunConfig = toml::from_str(&resolved).map_err(|e| ctx.serde_error(&e))?;
-    // Wake-up windows that were not written scale down with the period (a 10 kHz loop has
-    // 100 µs per period); written ones are checked as written.
-    config.group.wake.fit_defaults_to_period(
-        config.group.period_s() * 1e6,
-        source::has_key(&resolved, "group.wake.lead_us"),
-        source::has_key(&resolved, "group.wake.spin_us"),
-    );
+    // Wake-up times not written are `auto` (sized by the controller, from start values that
+    // fit the period); written ones are checked as written.
+    let config: RunConfig = toml::from_str(&resolved).map_err(|e| ctx.serde_error(&e))?;
     validate(&config).map_err(|e| ctx.param_error(e))?;
     Ok(Loaded {
         config,

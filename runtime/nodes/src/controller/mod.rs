@@ -3,7 +3,9 @@
 //!
 //! Wake-up (realtime): the sample is due at the plant's next deadline, so the node sleeps
 //! until just before it, spins a bounded window, then blocks on the iceoryx2 listener (the
-//! hybrid of `wake`). Estimator coefficients are applied at the sample boundary named by
+//! hybrid of `wake`). With `group.wake.lead_us` / `spin_us` = `"auto"` (the default) the lead
+//! and the spin are sized from the arrivals the node measures (`wake::auto`), and its report
+//! says what they were sized to and where the samples were found. Estimator coefficients are applied at the sample boundary named by
 //! their `effective_seq`, never in the middle of a period; a slow or dead estimator only
 //! means the previous coefficients stay in use.
 //!
@@ -22,7 +24,6 @@ pub use period::{ControllerNodeCounters, ControllerPeriod, Gate, NoSwap, SwapGat
 use crate::swap::controller::{ControllerSwap, SwapPorts};
 use crate::{NodeArgs, NodeError, Shell};
 use controllers::ControlLaw;
-use hysteron_base::clock::now_ns;
 use hysteron_base::rt::RtRequest;
 use hysteron_base::samples::sensor_flags;
 use hysteron_base::transport::{Endpoint, Role};
@@ -79,8 +80,7 @@ impl Shell for ControllerShell {
         self.swap.announce();
         self.swap_ports.send(&mut self.swap);
         let mut expected: Option<u64> = None;
-        while let Some((s, drained)) = self.ports.receive(expected)? {
-            let received_ns = now_ns();
+        while let Some((s, drained, received_ns)) = self.ports.receive(expected)? {
             self.swap_ports.receive(&mut self.swap);
             self.period
                 .begin(&s, drained, received_ns, &mut self.swap)?;
@@ -108,6 +108,8 @@ impl Shell for ControllerShell {
                 break;
             }
         }
-        Ok(Some(self.period.report()))
+        let mut counters = self.period.report();
+        counters.wake = self.ports.wake_report();
+        Ok(Some(counters))
     }
 }

@@ -16,6 +16,7 @@ use crate::pending::PendingUpdates;
 use crate::NodeError;
 use controllers::{Command, ControlLaw, Observation};
 use hysteron_base::samples::{ActuatorCommand, ParameterUpdate, Sample, SensorSample};
+use hysteron_base::wake::auto::WakeReport;
 use serde::{Deserialize, Serialize};
 use std::ops::DerefMut;
 
@@ -34,6 +35,11 @@ pub struct ControllerNodeCounters {
     pub parameter_updates_dropped: u64,
     /// Version of the coefficients in use at the end.
     pub parameter_version: u64,
+    /// The hybrid wake-up: the lead and spin it was sized to, the arrivals it measured and
+    /// where the samples were found (`None`: another strategy, or no process around the
+    /// period).
+    #[serde(default)]
+    pub wake: Option<WakeReport>,
 }
 
 /// What the controller period does with a sample.

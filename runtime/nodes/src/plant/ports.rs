@@ -46,8 +46,9 @@ impl PlantPorts {
             window_ns: (g.period_ns() as f64 * g.command_window) as u64,
             lockstep_timeout_ns: (g.lockstep_timeout_s * 1e9) as u64,
             // The plant knows when the command is due (right after its own publish), so the
-            // hybrid wait spins at once and blocks after the spin window.
-            strategy: match g.wake.strategy() {
+            // hybrid wait spins at once and blocks after the spin window (an `auto` spin: the
+            // controller's start value, up to half a period, which the command window bounds).
+            strategy: match g.wake.strategy(g.period_ns()) {
                 WakeStrategy::Hybrid { spin_ns, .. } => WakeStrategy::Hybrid {
                     lead_ns: 0,
                     spin_ns,

@@ -212,7 +212,7 @@ pub fn run(args: &BenchArgs) -> Result<i32> {
                 spin_ns: wake_cfg
                     .spin_us
                     .fixed_ns()
-                    .unwrap_or((auto::START_SPIN_US * 1e3) as u64),
+                    .unwrap_or((auto::PLAIN_SPIN_US * 1e3) as u64),
             },
         },
         wake_kind: wake_cfg.strategy,

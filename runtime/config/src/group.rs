@@ -305,10 +305,11 @@ impl Default for WakeConfig {
 }
 
 impl WakeConfig {
-    /// As a [`WakeStrategy`] for a loop of `period_ns`: an `auto` lead or spin is the value
-    /// the controller starts from before it has measured anything
-    /// ([`hysteron_base::wake::auto::start_lead_ns`] / [`start_spin_ns`](hysteron_base::wake::auto::start_spin_ns));
-    /// the plant's command wait spins that long.
+    /// As a [`WakeStrategy`] for a loop of `period_ns`, for a wait that does not size itself
+    /// (the plant's command wait): an `auto` lead is the controller's start value
+    /// ([`hysteron_base::wake::auto::start_lead_ns`]), an `auto` spin the default before
+    /// `auto` ([`plain_spin_ns`](hysteron_base::wake::auto::plain_spin_ns): 100 µs, at most
+    /// half a period).
     pub fn strategy(&self, period_ns: u64) -> WakeStrategy {
         match self.strategy {
             WakeKind::Hybrid => WakeStrategy::Hybrid {
@@ -319,7 +320,7 @@ impl WakeConfig {
                 spin_ns: self
                     .spin_us
                     .fixed_ns()
-                    .unwrap_or_else(|| auto::start_spin_ns(period_ns)),
+                    .unwrap_or_else(|| auto::plain_spin_ns(period_ns)),
             },
             WakeKind::Event => WakeStrategy::Event,
             WakeKind::Busy => WakeStrategy::Busy,
@@ -734,7 +735,8 @@ mod tests {
             let e = parse(bad).unwrap_err().to_string();
             assert!(e.contains("\"auto\""), "{bad}: {e}");
         }
-        // A number keeps its meaning; auto starts from the old defaults fitted to the period.
+        // A number keeps its meaning; an auto lead and spin, for a wait that does not size
+        // them, are the old defaults fitted to the period.
         let mut w = WakeConfig::default();
         assert_eq!(
             w.strategy(1_000_000),

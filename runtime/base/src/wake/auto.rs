@@ -10,18 +10,18 @@
 //!
 //! [`AutoWake`] keeps a fixed-bin histogram of each over a window of [`WINDOW`] periods. At
 //! the end of a window it sets
-//! - `lead = p90(o) + margin`, so the waiter wakes before 90 % of the samples (a negative
+//! - `lead = p90(o)`, so the waiter wakes before 90 % of the samples (a negative
 //!   lead sleeps past the deadline: it is worth it when the sample is always later than the
 //!   waiter's own wake-up);
-//! - `spin = lead + p99(a) + margin`, so the spin that starts at `T` covers 99 % of the
-//!   arrivals; at most [`SPIN_BUDGET`] of the period plus `p10(woke − T)`: the spin window is
+//! - `spin = lead + p99.8(a) + margin`, so the spin that starts at `T` covers all but the
+//!   latest arrival of the window; at most [`SPIN_BUDGET`] of the period plus `p10(woke − T)`: the spin window is
 //!   counted from `T`, and the part the sleep overshoots is not spun, so the CPU budget holds
 //!   for the spin actually done after most wake-ups (past the window the waiter blocks);
 //!
 //! and starts a new window: a burst of late arrivals (a VM stall) sizes one window and is
-//! forgotten after it. Until the first window is full it uses the conservative start values
-//! ([`start_lead_ns`], [`start_spin_ns`]: the lead and spin a loop without `auto` had by
-//! default). The spin only costs while the sample is not there, so its CPU use is about the
+//! forgotten after it. Until the first window is full it uses conservative start values
+//! ([`start_lead_ns`]: the lead a loop without `auto` had by default; [`start_spin_ns`]: the
+//! whole spin budget after it, so the first window rarely blocks). The spin only costs while the sample is not there, so its CPU use is about the
 //! mean time from the wake-up to the arrival, a few µs per period when the lead is right; the
 //! counts of [`WakeReport`] say where the samples were found.
 //!
@@ -41,10 +41,11 @@
 //!     let trace = WaitTrace { found: Found::Spinning, slept: Some((target, target + 4_000)) };
 //!     w.observe(d, d, d + 6_000, trace, d + 6_500);
 //! }
-//! // o = 4 − 6 = −2 µs: wake up 1 µs after the deadline (lead −1 µs, within a bin).
-//! assert!((w.lead_ns() + 1_000).abs() <= 200, "{}", w.lead_ns());
-//! // The spin from there covers arrivals up to 6 µs + margin.
-//! assert!(w.spin_ns() >= 6_000 && w.spin_ns() <= 6_300, "{}", w.spin_ns());
+//! // o = 4 − 6 = −2 µs: wake up 2 µs after the deadline (lead −2 µs, within a bin).
+//! assert!((w.lead_ns() + 2_000).abs() <= 200, "{}", w.lead_ns());
+//! // The spin from there covers arrivals up to 6 µs + margin after the deadline.
+//! let end = w.spin_ns() as i64 - w.lead_ns();
+//! assert!(end >= 7_000 && end <= 7_200, "{end}");
 //! ```
 
 use super::{Found, WaitTrace, WakeStrategy};
@@ -57,21 +58,37 @@ pub const WINDOW: u32 = 512;
 pub const MIN_OFFSETS: u32 = WINDOW / 4;
 /// The share of samples the wake-up should precede.
 pub const LEAD_QUANTILE: f64 = 0.9;
-/// The share of arrivals the spin should cover.
-pub const SPIN_QUANTILE: f64 = 0.99;
-/// Added to each quantile: the sample becomes visible a little after its stamp (the send).
-pub const MARGIN_NS: i64 = 1_000;
-/// Longest spin, as a fraction of the period: the CPU budget of a late sample. The spin costs
-/// only until the sample comes, so the cap matters only in the periods of the tail, where
-/// blocking instead costs a context switch and a blocking wake-up (tens of µs on the 2-core
-/// VM, which the plant spends spinning for the command).
-pub const SPIN_BUDGET: f64 = 0.2;
+/// The share of arrivals the spin should cover: all but the latest of a window. A spin only
+/// costs until its sample comes, so covering a late arrival costs only in the periods that
+/// have one, where blocking instead would cost a context switch and a blocking wake-up (at
+/// 1 kHz on the loaded VM, covering 99 % left 7 % of the periods blocked, and each blocked
+/// period's sample was answered tens to hundreds of µs late).
+pub const SPIN_QUANTILE: f64 = 0.998;
+/// Added to the offset quantile for the lead: none. The sample becomes visible to the waiter
+/// only after its stamp (the plant stamps it, then loans, writes and sends it), so a lead of
+/// `p90(o)` already wakes the waiter before the visible sample in more than 90 % of the periods
+/// (measured at 10 kHz with a 1 µs margin: the sample was there at the wake-up in 5.7 % of the
+/// periods, and each µs of lead is a µs of spin in every period).
+pub const LEAD_MARGIN_NS: i64 = 0;
+/// Added to the arrival quantile for the spin: the spin must last until the sample is visible,
+/// a little after its stamp.
+pub const SPIN_MARGIN_NS: i64 = 1_000;
+/// Longest spin after the wake-up, as a fraction of the period: the CPU budget of a late
+/// sample. The spin costs only until the sample comes, so the cap matters only in the periods
+/// of the tail, where blocking instead costs a context switch and a blocking wake-up (tens of
+/// µs on the 2-core VM, which the plant spends spinning for the command, and at 10 kHz often
+/// a miss). Measured at 10 kHz on the loaded VM (load 9): with a fifth of the period the cap
+/// bound (arrivals p99 44 µs), 1.8 % of the periods blocked and the loop missed 254 of 30 000
+/// periods against 174 with a fixed 80 µs spin, while the mean spin was 4.6 µs per period.
+pub const SPIN_BUDGET: f64 = 0.4;
 /// Largest lead (either sign), as a fraction of the period.
 pub const MAX_LEAD: f64 = 0.25;
 /// Lead a waiter starts with (and had by default before `auto`), µs, at most a quarter period.
 pub const START_LEAD_US: f64 = 30.0;
-/// Spin a waiter starts with (and had by default before `auto`), µs, at most half a period.
-pub const START_SPIN_US: f64 = 100.0;
+/// Spin of a hybrid wait that does not size itself, with `spin_us = "auto"` (the plant's
+/// command wait, the bench's ping-pong baseline), µs, at most half a period: the default
+/// before `auto`.
+pub const PLAIN_SPIN_US: f64 = 100.0;
 
 const BINS: usize = 512;
 
@@ -80,9 +97,15 @@ pub fn start_lead_ns(period_ns: u64) -> u64 {
     ((START_LEAD_US * 1e3) as u64).min(period_ns / 4)
 }
 
-/// The conservative spin before the first window: [`START_SPIN_US`], at most half a period.
+/// The conservative spin before the first window: the start lead and the whole
+/// [`SPIN_BUDGET`] after it.
 pub fn start_spin_ns(period_ns: u64) -> u64 {
-    ((START_SPIN_US * 1e3) as u64).min(period_ns / 2)
+    start_lead_ns(period_ns) + (SPIN_BUDGET * period_ns as f64) as u64
+}
+
+/// [`PLAIN_SPIN_US`], at most half a period.
+pub fn plain_spin_ns(period_ns: u64) -> u64 {
+    ((PLAIN_SPIN_US * 1e3) as u64).min(period_ns / 2)
 }
 
 /// A fixed-bin histogram of ns values: [`BINS`] bins of `bin_ns` from `lo_ns`; values outside
@@ -161,8 +184,9 @@ impl AutoWake {
     /// For a loop of `period_ns`; `lead_ns` / `spin_ns` `None` is `auto`, a number is fixed.
     pub fn new(period_ns: u64, lead_ns: Option<u64>, spin_ns: Option<u64>) -> Self {
         let p = period_ns.max(BINS as u64) as i64;
-        // Offsets within ±P/4 (the lead's range) and arrivals within [0, P/2) (the plant's
-        // command window by default) are resolved to P/1024; the rest land in the edge bins.
+        // Offsets within ±P/4 (the lead's range) are resolved to P/1024, arrivals and
+        // overshoots within [0, P) to P/512 (at 20 kHz on the loaded VM a quarter of the
+        // samples came more than P/2 after their deadline); the rest land in the edge bins.
         let bin = (p / 1024).max(1);
         let lead = lead_ns.map_or(start_lead_ns(period_ns) as i64, |l| l as i64);
         let spin = spin_ns.unwrap_or(start_spin_ns(period_ns));
@@ -173,11 +197,11 @@ impl AutoWake {
             lead_ns: lead,
             spin_ns: spin,
             win_offset: Hist::new(-p / 4, bin),
-            win_arrival: Hist::new(0, bin),
-            win_overshoot: Hist::new(0, bin),
+            win_arrival: Hist::new(0, 2 * bin),
+            win_overshoot: Hist::new(0, 2 * bin),
             run_offset: Hist::new(-p / 4, bin),
-            run_arrival: Hist::new(0, bin),
-            run_overshoot: Hist::new(0, bin),
+            run_arrival: Hist::new(0, 2 * bin),
+            run_overshoot: Hist::new(0, 2 * bin),
             counts: [0; 4],
             periods: 0,
             spun_ns: 0,
@@ -268,7 +292,7 @@ impl AutoWake {
         let max_lead = (MAX_LEAD * p) as i64;
         if self.lead_auto && self.win_offset.n >= MIN_OFFSETS {
             if let Some(q) = self.win_offset.quantile(LEAD_QUANTILE) {
-                self.lead_ns = (q + MARGIN_NS).clamp(-max_lead, max_lead);
+                self.lead_ns = (q + LEAD_MARGIN_NS).clamp(-max_lead, max_lead);
             }
         }
         if self.spin_auto {
@@ -279,7 +303,7 @@ impl AutoWake {
                     _ => 0,
                 };
                 let budget = (SPIN_BUDGET * p) as i64 + unspun.max(0);
-                self.spin_ns = (self.lead_ns + q + MARGIN_NS).clamp(0, budget) as u64;
+                self.spin_ns = (self.lead_ns + q + SPIN_MARGIN_NS).clamp(0, budget) as u64;
             }
         }
         self.win_offset.clear();
@@ -397,7 +421,7 @@ pub struct WakeReport {
     pub offset_us: Quantiles,
     /// The waiter's sleep overshoot (how late its sleep returned), over the run.
     pub overshoot_us: Quantiles,
-    /// Bin width of both distributions, µs.
+    /// Bin width of the arrival and overshoot distributions, µs (the offset's is half of it).
     pub resolution_us: f64,
     /// Periods waited for.
     pub periods: u64,
@@ -502,14 +526,14 @@ mod tests {
     fn starts_conservative_until_a_window_is_seen() {
         let mut w = AutoWake::new(P, None, None);
         assert_eq!(w.lead_ns(), 25_000);
-        assert_eq!(w.spin_ns(), 50_000);
+        assert_eq!(w.spin_ns(), 65_000);
         run(&mut w, WINDOW as u64 - 1, |_| 5_000, |_| 3_000);
-        assert_eq!((w.lead_ns(), w.spin_ns()), (25_000, 50_000));
+        assert_eq!((w.lead_ns(), w.spin_ns()), (25_000, 65_000));
         run(&mut w, 1, |_| 5_000, |_| 3_000);
         assert!(w.lead_ns() < 1_000, "{}", w.lead_ns());
         assert_eq!(w.report().windows, 1);
         let m = AutoWake::new(1_000_000, None, None);
-        assert_eq!((m.lead_ns(), m.spin_ns()), (30_000, 100_000));
+        assert_eq!((m.lead_ns(), m.spin_ns()), (30_000, 430_000));
     }
 
     #[test]
@@ -522,10 +546,10 @@ mod tests {
             |k| 5_000 + (k * 7919 % 10_000),
             |_| 4_000,
         );
-        // o = 4 − a ∈ (−11, −1]: p90 ≈ −2 µs, plus the margin.
+        // o = 4 − a ∈ (−11, −1]: p90 ≈ −2 µs.
         let lead = w.lead_ns();
-        assert!((-1_500..=-500).contains(&lead), "{lead}");
-        // The spin covers arrivals up to p99 (14.9 µs) + margin past the deadline.
+        assert!((-2_500..=-1_500).contains(&lead), "{lead}");
+        // The spin covers arrivals up to p99.8 (15 µs) + margin past the deadline.
         let end = w.spin_ns() as i64 - lead;
         assert!((15_000..=16_500).contains(&end), "{end}");
         let r = w.report();
@@ -544,23 +568,15 @@ mod tests {
 
     #[test]
     fn spin_is_capped_by_the_budget_counted_from_the_wake_up() {
+        // Arrivals spread over the whole command window.
+        let spread = |k: u64| 1_000 + (k % 50) * 1_000;
         let mut w = AutoWake::new(P, None, None);
-        run(
-            &mut w,
-            WINDOW as u64,
-            |k| 2_000 + (k % 40) * 1_000,
-            |_| 1_000,
-        );
+        run(&mut w, WINDOW as u64, spread, |_| 1_000);
         assert!(at_budget(&w, 1_000), "{}", w.spin_ns());
-        // A sleep that returns 15 µs late leaves the spin its whole budget after it.
+        // A sleep that returns 5 µs late leaves the spin its whole budget after it.
         let mut w = AutoWake::new(P, None, None);
-        run(
-            &mut w,
-            WINDOW as u64,
-            |k| 16_000 + (k % 40) * 1_000,
-            |_| 15_000,
-        );
-        assert!(at_budget(&w, 15_000), "{}", w.spin_ns());
+        run(&mut w, WINDOW as u64, spread, |_| 5_000);
+        assert!(at_budget(&w, 5_000), "{}", w.spin_ns());
     }
 
     #[test]
@@ -568,8 +584,13 @@ mod tests {
         let mut w = AutoWake::new(P, None, None);
         run(&mut w, WINDOW as u64, |_| 5_000, |_| 3_000);
         let (lead, spin) = (w.lead_ns(), w.spin_ns());
-        // A burst: every sample 60 µs late for a window.
-        run(&mut w, WINDOW as u64, |_| 60_000, |_| 3_000);
+        // A burst: the samples 5 to 55 µs late for a window.
+        run(
+            &mut w,
+            WINDOW as u64,
+            |k| 5_000 + (k % 50) * 1_000,
+            |_| 3_000,
+        );
         assert!(at_budget(&w, 3_000), "{}", w.spin_ns());
         let burst = w.spin_ns();
         // Quiet again: back where it was after one window.

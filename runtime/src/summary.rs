@@ -30,8 +30,8 @@ use std::path::{Path, PathBuf};
 pub enum NodeReports {
     /// The plant's.
     Plant(NodeReport<PlantNodeCounters>),
-    /// A controller's.
-    Controller(NodeReport<ControllerNodeCounters>),
+    /// A controller's (boxed: its wake-up report makes it the largest by far).
+    Controller(Box<NodeReport<ControllerNodeCounters>>),
     /// The estimator's.
     Estimator(NodeReport<EstimatorNodeCounters>),
 }
@@ -45,7 +45,7 @@ impl NodeReports {
         let parsed = match role {
             Role::Plant => serde_json::from_str(&text).map(NodeReports::Plant),
             Role::Estimator => serde_json::from_str(&text).map(NodeReports::Estimator),
-            _ => serde_json::from_str(&text).map(NodeReports::Controller),
+            _ => serde_json::from_str(&text).map(|r| NodeReports::Controller(Box::new(r))),
         };
         parsed
             .map_err(|e| eprintln!("hysteron: warning: {} does not parse: {e}", path.display()))

@@ -604,8 +604,8 @@ struct LoopVariant {
 
 /// The configured loop with the controller's inverse filter replaced by the 32×32 thermal
 /// Newton inverse of the compute rows (same density, the thermal parameters of the model, the
-/// actuator, or the bench's default): what a user who picks the thermal kernel for fast
-/// scanning runs.
+/// actuator, or the bench's default), without the estimator: what a user who picks the
+/// thermal kernel for fast scanning runs.
 fn thermal_loop_variant(cfg: &RunConfig) -> Result<LoopVariant> {
     let variants = compute::variants(&cfg.controller, cfg.plant.actuator.as_ref())?;
     let v = variants
@@ -618,7 +618,12 @@ fn thermal_loop_variant(cfg: &RunConfig) -> Result<LoopVariant> {
         .as_ref()
         .ok_or_else(|| anyhow!("`{THERMAL_LOOP_VARIANT}` has no inverse filter"))?;
     let table = toml::Value::try_from(inverse).context("writing the thermal inverse as TOML")?;
-    let mut sets = vec![format!("controller.kind=\"{}\"", v.controller.kind.name())];
+    // The estimator would run the same 32×32 thermal model on every sample, on no core of its
+    // own: the row is about the controller's inverse, so it runs without it.
+    let mut sets = vec![
+        format!("controller.kind=\"{}\"", v.controller.kind.name()),
+        "estimator.enabled=false".into(),
+    ];
     flatten_sets("controller.inverse", &table, &mut sets);
     Ok(LoopVariant {
         name: "thermal 32x32 newton inverse".into(),

@@ -372,9 +372,11 @@ mod tests {
 
     #[test]
     fn plots_are_written_from_the_file() {
-        let dir = std::env::temp_dir().join(format!("hysteron-params-plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        assert!(write_plots(&dir, 1000.0, &[]).unwrap().is_empty());
+        // A fresh folder: one left by an earlier run whose process had this pid holds a
+        // parameters.csv, and then there is something to plot.
+        let dir = tempfile::tempdir().unwrap();
+        let dir = dir.path();
+        assert!(write_plots(dir, 1000.0, &[]).unwrap().is_empty());
         let mut rec = ParameterRecorder::create(&dir.join(PARAMETERS_FILE), 3).unwrap();
         for k in 1..200u64 {
             let mut p = ParameterUpdate::new();
@@ -390,7 +392,7 @@ mod tests {
             rec.push(&p).unwrap();
         }
         rec.finish().unwrap();
-        let plots = write_plots(&dir, 1000.0, &[0.5]).unwrap();
+        let plots = write_plots(dir, 1000.0, &[0.5]).unwrap();
         assert_eq!(plots.len(), 2);
         for (file, _) in plots {
             assert!(std::fs::metadata(dir.join(file)).unwrap().len() > 1000);

@@ -26,7 +26,7 @@ use plant::hem::DensityParams;
 use plant::{ActuatorParams, Hem, KernelKind};
 
 use crate::nnls::nnls;
-use crate::{data_p_sat, simulate, FitError, InitialGuess, Trajectory};
+use crate::{data_p_sat, simulate, Estimate, FitError, InitialGuess, Trajectory};
 
 /// What a Galerkin fit needs besides the data.
 pub struct GalerkinOptions<'a> {
@@ -51,6 +51,9 @@ pub struct GalerkinFit {
     pub coefficients: Vec<f64>,
     /// ρ = P_R·η, V/m.
     pub product: f64,
+    /// 95 % intervals of P_R, η and every positive coefficient, from the Jacobian at the
+    /// optimum (see [`estimates`]); a coefficient at its bound 0 has none.
+    pub estimates: Vec<Estimate>,
     pub evaluations: usize,
     pub termination: String,
     pub seconds: f64,
@@ -392,6 +395,55 @@ fn search_shape(
     ))
 }
 
+/// Standard errors at the optimum, by the Gauss–Newton covariance s²(JᵀJ)⁻¹ of the unknowns
+/// x = (Θ'_F, ρ) over the free set F (the positive coefficients: those at the bound 0 are held
+/// there, as the active set holds them), with J = [A(ρ)_F, −A_h·Θ'] and s² the residual
+/// variance on n − |F| − 1 degrees of freedom, carried to the reported P_R = ρ·m, η = 1/m and
+/// Θ_i = Θ'_i/m (m = ΣΘ') by their gradients (the delta method), and written as log-normal
+/// intervals (every reported value is positive). With `search_basis` the intervals are
+/// conditional on the basis found.
+fn estimates(reg: &Regressors, rho: f64, theta_p: &DVector<f64>) -> Vec<Estimate> {
+    let free: Vec<usize> = (0..theta_p.len()).filter(|&i| theta_p[i] > 0.0).collect();
+    let (n, k) = (reg.b.len(), free.len() + 1);
+    if n <= k {
+        return Vec::new();
+    }
+    let a = &reg.ae - &reg.ah * rho;
+    let residual = &a * theta_p - &reg.b;
+    let s2 = residual.norm_squared() / (n - k) as f64;
+    let mut j = DMatrix::zeros(n, k);
+    for (c, &i) in free.iter().enumerate() {
+        j.set_column(c, &a.column(i));
+    }
+    j.set_column(k - 1, &(-(&reg.ah * theta_p)));
+    let Some(inv) = (j.transpose() * &j).try_inverse() else {
+        return Vec::new();
+    };
+    let cov = inv * s2;
+    let m: f64 = theta_p.sum();
+    let std = |g: &DVector<f64>| (g.transpose() * &cov * g)[(0, 0)].max(0.0).sqrt();
+    let mut out = Vec::new();
+    let mut push = |name: String, value: f64, g: DVector<f64>| {
+        out.push(Estimate::new(&name, value.ln(), std(&g) / value));
+    };
+    // P_R = ρ·m: ∂/∂Θ'_j = ρ, ∂/∂ρ = m.
+    let mut g = DVector::from_element(k, rho);
+    g[k - 1] = m;
+    push("remanence".into(), rho * m, g);
+    // η = 1/m: ∂/∂Θ'_j = −1/m².
+    let mut g = DVector::from_element(k, -1.0 / (m * m));
+    g[k - 1] = 0.0;
+    push("reciprocal_slope".into(), 1.0 / m, g);
+    // Θ_i = Θ'_i/m: ∂/∂Θ'_j = δ_ij/m − Θ'_i/m².
+    for (c, &i) in free.iter().enumerate() {
+        let mut g = DVector::from_element(k, -theta_p[i] / (m * m));
+        g[c] += 1.0 / m;
+        g[k - 1] = 0.0;
+        push(format!("density.coefficients[{i}]"), theta_p[i] / m, g);
+    }
+    out
+}
+
 /// Fits Θ and ρ to the data; see the module docs.
 pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<GalerkinFit, FitError> {
     let started = Instant::now();
@@ -441,6 +493,7 @@ pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<Galer
             reason: "every coefficient is zero".into(),
         });
     }
+    let estimates = estimates(&reg, rho, &theta_p);
     let coefficients: Vec<f64> = theta_p.iter().map(|v| v / mass).collect();
     let eta = 1.0 / mass;
     let mut params = base;
@@ -461,6 +514,7 @@ pub fn fit_galerkin(data: &[Trajectory], opts: &GalerkinOptions) -> Result<Galer
         params,
         coefficients,
         product: rho,
+        estimates,
         evaluations,
         termination,
         seconds: started.elapsed().as_secs_f64(),

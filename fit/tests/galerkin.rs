@@ -125,3 +125,55 @@ fn the_basis_search_fits_to_the_noise() {
     assert!(pct(&searched) < 0.52, "{}", pct(&searched));
     assert!(pct(&fixed) > 0.6, "{}", pct(&fixed));
 }
+
+/// 0.05 % noise on the true basis: P_R, η and every coefficient lie within the 95 % intervals
+/// the fit reports (from the Jacobian at the optimum), which are not degenerate. (At 0.5 %
+/// noise the six coefficients are too poorly separated: NNLS puts one at its bound 0 and the
+/// linearized intervals, conditional on that active set, no longer cover the others.)
+#[test]
+fn noisy_data_are_recovered_within_the_reported_intervals() {
+    let theta = vec![0.3, 0.05, 0.2, 0.1, 0.15, 0.2];
+    let p = truth(KernelKind::Boundary, theta.clone());
+    let data = vec![
+        common::make(&p, common::minor_loops(p.field_max, 5000), 0.0005, 3),
+        common::make(&p, common::decaying(p.field_max, 3000), 0.0005, 4),
+    ];
+    let mut base = p.clone();
+    if let DensityParams::Galerkin { coefficients, .. } = &mut base.density {
+        *coefficients = None;
+    }
+    let fit = fit_galerkin(
+        &data,
+        &GalerkinOptions {
+            base,
+            init_product: None,
+            search_basis: false,
+            progress: None,
+        },
+    )
+    .unwrap();
+    let truth_of = |name: &str| match name {
+        "remanence" => p.remanence,
+        "reciprocal_slope" => p.reciprocal_slope,
+        coefficient => {
+            let i: usize = coefficient
+                .trim_start_matches("density.coefficients[")
+                .trim_end_matches(']')
+                .parse()
+                .unwrap();
+            theta[i]
+        }
+    };
+    assert_eq!(fit.estimates.len(), 2 + theta.len(), "{:?}", fit.estimates);
+    for e in &fit.estimates {
+        let want = truth_of(&e.name);
+        eprintln!(
+            "{}: {:.6e} in [{:.6e}, {:.6e}], true {want:.6e}",
+            e.name, e.value, e.ci_low, e.ci_high
+        );
+        assert!(e.ci_low < e.value && e.value < e.ci_high, "{e:?}");
+        assert!(e.contains(want), "{}: {want} outside {e:?}", e.name);
+        // Informative: the small coefficient (0.05) is the least separated, within a factor 10.
+        assert!(e.ci_high / e.ci_low < 10.0, "{e:?}");
+    }
+}

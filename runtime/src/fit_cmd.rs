@@ -340,6 +340,18 @@ fn default_basis(data: &[fit::Trajectory]) -> Result<DensityParams, fit::FitErro
     })
 }
 
+/// One row per estimate of the report's `| parameter | value | 95 % CI |` table.
+fn estimate_rows(md: &mut String, estimates: &[fit::Estimate]) {
+    for e in estimates {
+        writeln!(
+            md,
+            "| `{}` | {:.6e} | [{:.6e}, {:.6e}] |",
+            e.name, e.value, e.ci_low, e.ci_high
+        )
+        .expect("String");
+    }
+}
+
 /// The fitted table as TOML, with a header stating what was identified.
 fn params_toml(o: &Outcome) -> Result<String> {
     let mut s = String::new();
@@ -349,9 +361,14 @@ fn params_toml(o: &Outcome) -> Result<String> {
          # unit-mass density. Usable as `hysteron model --params`, [plant.actuator] and\n\
          # [controller.inverse.model].\n",
     );
-    if let Outcome::Lognormal(f) = o {
+    let estimates = match o {
+        Outcome::Lognormal(f) => &f.estimates[..],
+        Outcome::Galerkin(f) => &f.estimates[..],
+        Outcome::General(_) => &[],
+    };
+    if !estimates.is_empty() {
         s.push_str("# 95 % confidence intervals (from the Jacobian at the optimum):\n");
-        for e in &f.estimates {
+        for e in estimates {
             writeln!(
                 s,
                 "#   {} = {:e} in [{:e}, {:e}]",
@@ -498,14 +515,7 @@ fn write_report(
                 f.evaluations, f.termination
             )
             .expect("String");
-            for e in &f.estimates {
-                writeln!(
-                    md,
-                    "| `{}` | {:.6e} | [{:.6e}, {:.6e}] |",
-                    e.name, e.value, e.ci_low, e.ci_high
-                )
-                .expect("String");
-            }
+            estimate_rows(&mut md, &f.estimates);
             md.push_str("\nPoorly separated pairs (|correlation| > 0.9):\n\n");
             let mut any = false;
             let n = f.estimates.len();
@@ -531,10 +541,15 @@ fn write_report(
         Outcome::Galerkin(f) => {
             writeln!(
                 md,
-                "Variable projection: {} NNLS solves, {}; P_R·η = {:.6e} V/m.\n\nΘ (Σ = 1, coercive index major): {:?}\n\n(No intervals: the coefficients are the exact NNLS solution for the fitted P_R·η.)",
+                "Variable projection: {} NNLS solves, {}; P_R·η = {:.6e} V/m.\n\nΘ (Σ = 1, coercive index major): {:?}\n\n| parameter | value | 95 % CI |\n|---|---|---|",
                 f.evaluations, f.termination, f.product, f.coefficients
             )
             .expect("String");
+            estimate_rows(&mut md, &f.estimates);
+            md.push_str(
+                "\nIntervals from the Jacobian at the optimum over the positive coefficients (a \
+                 coefficient at its bound 0 has none), conditional on the basis.\n",
+            );
         }
     }
     if let Outcome::General(f) = o {

@@ -231,6 +231,13 @@ pub trait ControlLaw {
     fn handover_bandwidth(&self) -> f64 {
         DEFAULT_HANDOVER_BANDWIDTH
     }
+    /// Whether the last `step` gave a command of this law. Only a law in another process (the
+    /// external law, whose program may not answer in time) can fail to; then the controller
+    /// sends no command for the period, and the plant counts the miss as for any controller
+    /// that did not answer in time. The default, for every law of this crate, is `true`.
+    fn answered(&self) -> bool {
+        true
+    }
     /// Back to the state right after `build`.
     fn reset(&mut self);
     /// Number of values `export_state` writes.

@@ -274,9 +274,16 @@ fn a_live_swap_goes_from_l1_to_the_python_controller_and_back() {
             .filter(|r| r.parse::<u32>("controller_id") == 2)
             .count();
         let missed = python_rows.iter().filter(|r| r.flag("missed")).count();
+        // A period the candidate answered late, while the old controller still ran, is the
+        // old one's (the plant's fallback, flagged), not a miss.
+        let fallback = python_rows
+            .iter()
+            .filter(|r| r.parse::<u32>("flags") & runtime::swap::trace_bits::FALLBACK != 0)
+            .count();
         eprintln!(
             "{mode}: L1 -> Python at seq {} (jump {}), Python -> L1 at seq {} (jump {}); \
-             {by_python} of {} periods between driven by Python, {missed} missed",
+             {by_python} of {} periods between driven by Python, {missed} missed, {fallback} \
+             fallbacks",
             at(0),
             sw[0]["jump"],
             at(1),
@@ -284,9 +291,10 @@ fn a_live_swap_goes_from_l1_to_the_python_controller_and_back() {
             python_rows.len()
         );
         assert_eq!(
-            by_python + missed,
+            by_python + missed + fallback,
             python_rows.len(),
-            "{mode}: between the swaps every period is the Python controller's or a counted miss"
+            "{mode}: between the swaps every period is the Python controller's, a counted \
+             miss or a flagged fallback"
         );
         assert!(
             by_python * 2 >= python_rows.len(),

@@ -14,8 +14,10 @@
 //! Contract of [`ControlLaw::step`] here: one observation out, then wait for the answer to
 //! that sequence — at most [`ANSWER_PERIODS`] periods in realtime (a late answer still goes
 //! out, and the plant counts the miss it caused), [`LOCKSTEP_ANSWER_TIMEOUT`] in lockstep.
-//! No answer is a non-finite command, which the plant rejects and counts; a program that has
-//! exited ends the node with its exit status, so the launcher's restart policy applies. The
+//! Without an answer the law reports [`ControlLaw::answered`] false and the node sends no
+//! command for the period, which the plant counts as a miss (during a live swap, a miss of
+//! the candidate, not an invalid command); a program that has exited ends the node with its
+//! exit status, so the launcher's restart policy applies. The
 //! wait is the one wait of `wake` (a `ppoll` on the answer event), the only syscalls the
 //! period adds.
 
@@ -71,6 +73,7 @@ pub struct ExternalLaw {
     period_s: f64,
     answer_timeout_ns: u64,
     last: Command,
+    answered: bool,
     counters: Arc<SharedCounters>,
 }
 
@@ -148,6 +151,7 @@ impl ExternalLaw {
                 ym: f64::NAN,
                 sigma: f64::NAN,
             },
+            answered: true,
             counters: Arc::default(),
         };
         law.await_hello()?;
@@ -257,6 +261,7 @@ impl ControlLaw for ExternalLaw {
             answer.is_some()
         });
         self.counters.dropped.fetch_add(dropped, Ordering::Relaxed);
+        self.answered = answer.is_some();
         match answer {
             Some(a) => {
                 self.counters.answered.fetch_add(1, Ordering::Relaxed);
@@ -280,12 +285,14 @@ impl ControlLaw for ExternalLaw {
                     );
                     std::process::exit(1);
                 }
-                Command {
-                    v: f64::NAN,
-                    ..self.last
-                }
+                // Not a command of this law: the period sends none (`answered`).
+                self.last
             }
         }
+    }
+
+    fn answered(&self) -> bool {
+        self.answered
     }
 
     fn track(&mut self, obs: &Observation, applied: &Applied) {

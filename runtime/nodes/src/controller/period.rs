@@ -222,6 +222,9 @@ where
         // a shadow candidate keeps the state to re-run this period on the applied command
         swap.before_step(&*self.law, &obs);
         let mut c = self.law.step(&obs);
+        if !self.law.answered() {
+            return None;
+        }
         swap.after_step(
             &*self.law,
             &s,

@@ -14,7 +14,7 @@
 //!   lead sleeps past the deadline: it is worth it when the sample is always later than the
 //!   waiter's own wake-up);
 //! - `spin = lead + p99.8(a) + margin`, so the spin that starts at `T` covers all but the
-//!   latest arrival of the window; at most [`spin_budget_ns`] plus `p10(woke − T)`: the spin window is
+//!   latest arrival of the window; at most [`SPIN_BUDGET`] of the period plus `p10(woke − T)`: the spin window is
 //!   counted from `T`, and the part the sleep overshoots is not spun, so the CPU budget holds
 //!   for the spin actually done after most wake-ups (past the window the waiter blocks);
 //!
@@ -81,20 +81,6 @@ pub const SPIN_MARGIN_NS: i64 = 1_000;
 /// bound (arrivals p99 44 µs), 1.8 % of the periods blocked and the loop missed 254 of 30 000
 /// periods against 174 with a fixed 80 µs spin, while the mean spin was 4.6 µs per period.
 pub const SPIN_BUDGET: f64 = 0.4;
-/// Longest spin after the wake-up in µs, whatever the period. A spin at SCHED_FIFO holds its
-/// core against every thread of the same priority there, and during a live swap the two
-/// controllers share one core: at 1 kHz two fifths of the period is 400 µs, most of the
-/// 500 µs command window of the other controller. (A same-kind swap test at 1 kHz once saw 6
-/// misses around the switch that the plant's timer did not explain, with the candidate in
-/// its start window, which spins the whole budget.) 100 µs is the spin before `auto`, which
-/// the swaps were built and tested with; the cap binds below 4 kHz only.
-pub const MAX_SPIN_US: f64 = 100.0;
-
-/// The longest spin after the wake-up at `period_ns`: [`SPIN_BUDGET`] of the period, at most
-/// [`MAX_SPIN_US`].
-pub fn spin_budget_ns(period_ns: u64) -> u64 {
-    ((SPIN_BUDGET * period_ns as f64) as u64).min((MAX_SPIN_US * 1e3) as u64)
-}
 /// Largest lead (either sign), as a fraction of the period.
 pub const MAX_LEAD: f64 = 0.25;
 /// Lead a waiter starts with (and had by default before `auto`), µs, at most a quarter period.
@@ -112,9 +98,9 @@ pub fn start_lead_ns(period_ns: u64) -> u64 {
 }
 
 /// The conservative spin before the first window: the start lead and the whole
-/// [`spin_budget_ns`] after it.
+/// [`SPIN_BUDGET`] after it.
 pub fn start_spin_ns(period_ns: u64) -> u64 {
-    start_lead_ns(period_ns) + spin_budget_ns(period_ns)
+    start_lead_ns(period_ns) + (SPIN_BUDGET * period_ns as f64) as u64
 }
 
 /// [`PLAIN_SPIN_US`], at most half a period.
@@ -316,7 +302,7 @@ impl AutoWake {
                     Some(w) if self.win_overshoot.n >= MIN_OFFSETS => w - self.win_overshoot.bin_ns,
                     _ => 0,
                 };
-                let budget = spin_budget_ns(self.period_ns) as i64 + unspun.max(0);
+                let budget = (SPIN_BUDGET * p) as i64 + unspun.max(0);
                 self.spin_ns = (self.lead_ns + q + SPIN_MARGIN_NS).clamp(0, budget) as u64;
             }
         }
@@ -546,34 +532,8 @@ mod tests {
         run(&mut w, 1, |_| 5_000, |_| 3_000);
         assert!(w.lead_ns() < 1_000, "{}", w.lead_ns());
         assert_eq!(w.report().windows, 1);
-        // At 1 kHz: a 30 µs lead and the 100 µs cap after it, not two fifths of the period.
         let m = AutoWake::new(1_000_000, None, None);
-        assert_eq!((m.lead_ns(), m.spin_ns()), (30_000, 130_000));
-    }
-
-    #[test]
-    fn a_slow_loop_spins_at_most_the_absolute_cap() {
-        // 1 kHz, arrivals spread over 0.5 ms: the quantile asks for far more than 100 µs.
-        let period = 1_000_000;
-        let mut w = AutoWake::new(period, None, None);
-        for k in 0..WINDOW as u64 {
-            let d = 1_000_000_000 + k * period;
-            let (expected, _) = w.plan(d);
-            let target = expected - w.lead_ns().max(0) as u64;
-            let arrival = d + 1_000 + (k % 50) * 10_000;
-            let trace = WaitTrace {
-                found: Found::Spinning,
-                slept: Some((target, target + 1_000)),
-            };
-            w.observe(d, d, arrival, trace, arrival + 500);
-        }
-        let spun = w.spin_ns() as i64 - 1_000;
-        assert!(spun <= spin_budget_ns(period) as i64, "{}", w.spin_ns());
-        assert!(
-            spun >= spin_budget_ns(period) as i64 - 1_000,
-            "{}",
-            w.spin_ns()
-        );
+        assert_eq!((m.lead_ns(), m.spin_ns()), (30_000, 430_000));
     }
 
     #[test]

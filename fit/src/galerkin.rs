@@ -341,18 +341,9 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for ShapeProblem<'_> {
     }
 
     fn jacobian(&self) -> Option<DMatrix<f64>> {
-        const STEP: f64 = 1e-5;
-        let mut j = DMatrix::zeros(self.m, 4);
-        for c in 0..4 {
-            let (mut hi, mut lo) = (self.phi.clone(), self.phi.clone());
-            hi[c] += STEP;
-            lo[c] -= STEP;
-            j.set_column(
-                c,
-                &((self.residual_at(&hi) - self.residual_at(&lo)) / (2.0 * STEP)),
-            );
-        }
-        Some(j)
+        Some(crate::central_difference_jacobian(&self.phi, self.m, |x| {
+            self.residual_at(x)
+        }))
     }
 }
 

@@ -211,6 +211,30 @@ pub fn identified_pair(p: &ActuatorParams) -> (f64, f64) {
     }
 }
 
+/// Central-difference step in the log parameters the fits search.
+pub(crate) const DIFFERENCE_STEP: f64 = 1e-5;
+
+/// The Jacobian of `residual` (`m` values) at `x` by central differences of
+/// [`DIFFERENCE_STEP`] in each parameter: the fits' kernels have no analytic derivative in
+/// their shape parameters.
+pub(crate) fn central_difference_jacobian(
+    x: &nalgebra::DVector<f64>,
+    m: usize,
+    residual: impl Fn(&nalgebra::DVector<f64>) -> nalgebra::DVector<f64>,
+) -> nalgebra::DMatrix<f64> {
+    let mut j = nalgebra::DMatrix::zeros(m, x.len());
+    for c in 0..x.len() {
+        let (mut hi, mut lo) = (x.clone(), x.clone());
+        hi[c] += DIFFERENCE_STEP;
+        lo[c] -= DIFFERENCE_STEP;
+        j.set_column(
+            c,
+            &((residual(&hi) - residual(&lo)) / (2.0 * DIFFERENCE_STEP)),
+        );
+    }
+    j
+}
+
 /// One identified parameter with its standard error and 95 % confidence interval.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Estimate {

@@ -189,9 +189,6 @@ impl Problem<'_> {
     }
 }
 
-/// Central-difference step in θ = ln q̃.
-const STEP: f64 = 1e-5;
-
 impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
     type ResidualStorage = Owned<f64, Dyn>;
     type JacobianStorage = Owned<f64, Dyn, Dyn>;
@@ -211,17 +208,11 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
     }
 
     fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let n = self.theta.len();
-        let mut j = DMatrix::zeros(self.m, n);
-        for c in 0..n {
-            let mut hi = self.theta.clone();
-            let mut lo = self.theta.clone();
-            hi[c] += STEP;
-            lo[c] -= STEP;
-            let d = (self.residual_at(&hi) - self.residual_at(&lo)) / (2.0 * STEP);
-            j.set_column(c, &d);
-        }
-        Some(j)
+        Some(crate::central_difference_jacobian(
+            &self.theta,
+            self.m,
+            |x| self.residual_at(x),
+        ))
     }
 }
 

@@ -12,7 +12,7 @@
 use crate::hist::Distribution;
 use crate::rt::{self, ThreadSetup};
 use hysteron_base::clock::{now_ns, sleep_until};
-use hysteron_base::rt::sched_other;
+use hysteron_base::rt::{sched_other, thread_cpu_ns};
 
 #[derive(Clone, Debug)]
 pub struct TimerConfig {
@@ -34,6 +34,9 @@ pub struct TimerResult {
     /// Wake-ups that came at or after the *next* deadline: the timer itself lost a whole period
     /// (cyclictest's notion of an overrun; for a control loop, a period with no chance to act).
     pub overruns: u64,
+    /// CPU time the timer thread used over the run (user + system): the cost of waking up at
+    /// this rate alone, with no work, which every timer-paced process of the loop pays too.
+    pub cpu_ns: u64,
     pub rt: ThreadSetup,
 }
 
@@ -43,6 +46,16 @@ impl TimerResult {
             0.0
         } else {
             self.overruns as f64 / self.cycles as f64
+        }
+    }
+
+    /// The thread's CPU use over its run, % of one core (100 = one core busy).
+    pub fn cpu_percent_of_core(&self) -> f64 {
+        let wall_ns = self.cycles as f64 * self.period_ns as f64;
+        if wall_ns > 0.0 {
+            100.0 * self.cpu_ns as f64 / wall_ns
+        } else {
+            0.0
         }
     }
 }
@@ -66,6 +79,7 @@ fn timer_loop_on_this_thread(cfg: &TimerConfig) -> TimerResult {
     let mut overruns = 0u64;
     // Start one period from now so the first deadline is not already in the past.
     let start = now_ns() + period_ns;
+    let cpu_start = thread_cpu_ns();
     // Like cyclictest, every period gets one iteration: after a stall the following deadlines
     // are already past and return at once, each counted with its own lateness.
     for k in 0..cycles {
@@ -77,6 +91,7 @@ fn timer_loop_on_this_thread(cfg: &TimerConfig) -> TimerResult {
             overruns += 1;
         }
     }
+    let cpu_ns = thread_cpu_ns().saturating_sub(cpu_start);
     if rt.sched_fifo {
         sched_other();
     }
@@ -86,6 +101,7 @@ fn timer_loop_on_this_thread(cfg: &TimerConfig) -> TimerResult {
         cycles,
         wake_latency,
         overruns,
+        cpu_ns,
         rt,
     }
 }
@@ -106,6 +122,13 @@ mod tests {
         assert_eq!(r.wake_latency.len(), 50);
         assert_eq!(r.period_ns, 1_000_000);
         assert!(r.overruns <= r.cycles);
+        // 50 wake-ups cost some CPU, and a thread that sleeps most of 50 ms uses far less than
+        // its wall time.
+        assert!(
+            r.cpu_ns > 0 && r.cpu_percent_of_core() < 100.0,
+            "{}",
+            r.cpu_ns
+        );
         assert!(r.rt.pinned);
         assert!(!r.rt.sched_fifo);
     }

@@ -115,6 +115,7 @@ pub fn to_json(r: &BenchResults) -> Value {
                 },
                 "overruns": t.overruns,
                 "overrun_rate": t.overrun_rate(),
+                "cpu_percent_of_core": round3(t.cpu_percent_of_core()),
                 "cycles": t.cycles,
                 "period_us": round3(t.period_ns as f64 / 1000.0),
                 "pinned": t.rt.pinned, "sched_fifo": t.rt.sched_fifo,

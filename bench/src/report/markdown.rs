@@ -284,6 +284,19 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
                     .join(" | ")
             );
         }
+        // What waking up alone costs here: the plant and the controller each wait on a timer
+        // once per period, so twice the bare timer loop's CPU is spent before any work.
+        for t in &r.timers {
+            let floor = 2.0 * t.cpu_percent_of_core();
+            let _ = writeln!(
+                o,
+                "\nFloor at {} Hz: the bare timer loop (below) takes {} % of a core, so the two timer-paced nodes (plant, controller) spend {} % of a core ({} % of the machine) waking up before any work.",
+                t.rate_hz,
+                f(t.cpu_percent_of_core()),
+                f(floor),
+                f(floor / r.machine.cores.max(1) as f64)
+            );
+        }
     }
 
     let _ = writeln!(
@@ -292,13 +305,13 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
     );
     let _ = writeln!(
         o,
-        "| rate (Hz) | cycles | wake p50 | p99 | p99.9 | p99.99 | max | overruns | overrun rate | later than the command window | rate | SCHED_FIFO |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|"
+        "| rate (Hz) | cycles | wake p50 | p99 | p99.9 | p99.99 | max | overruns | overrun rate | later than the command window | rate | CPU % of one core | SCHED_FIFO |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|"
     );
     for t in &r.timers {
         let (threshold, late) = r.timer_late_beyond_window(t.rate_hz).unwrap_or((0.0, 0));
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {} | {} | {} (> {} µs) | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} (> {} µs) | {} | {} | {} |",
             t.rate_hz,
             t.cycles,
             dist_cells(&t.wake_latency),
@@ -307,6 +320,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
             late,
             f(threshold),
             sci(late as f64 / t.cycles.max(1) as f64),
+            f(t.cpu_percent_of_core()),
             t.rt.sched_fifo
         );
     }

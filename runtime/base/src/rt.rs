@@ -95,6 +95,25 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time the calling thread has used (user + system), ns: what a periodic thread costs,
+/// its wake-ups included, independent of how busy the rest of the machine is.
+///
+/// ```
+/// let t0 = hysteron_base::rt::thread_cpu_ns();
+/// let mut x = 0u64;
+/// for i in 0..100_000u64 { x = x.wrapping_add(std::hint::black_box(i)); }
+/// assert!(hysteron_base::rt::thread_cpu_ns() >= t0, "{x}");
+/// ```
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer; CLOCK_THREAD_CPUTIME_ID always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Set the calling thread's timer slack (how late the kernel may fire its timers to batch
 /// wake-ups; SCHED_FIFO threads have none). Inherited by threads and processes it starts.
 pub fn set_timer_slack_ns(ns: u64) {

@@ -272,7 +272,11 @@ pub fn inverse_mills(z: f64) -> f64 {
 /// `exp_neg_sq`, so the lanes reproduce `inverse_mills` exactly.
 #[inline(always)]
 fn exp_lanes<V: Lanes>(t: V) -> V {
-    V::from_array(t.to_array().map(f64::exp))
+    let mut a = t.to_array();
+    for v in &mut a[..V::N] {
+        *v = v.exp();
+    }
+    V::from_array(a)
 }
 
 /// `erf_small_parts` in every lane (the same operations).
@@ -464,26 +468,52 @@ mod tests {
 
     #[test]
     fn lane_mills_ratio_matches_the_scalar_one() {
+        use super::super::lanes::MAX_LANES;
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2")]
-        unsafe fn in_avx2(z: [f64; LANES]) -> [f64; LANES] {
+        unsafe fn in_avx2(z: [f64; MAX_LANES]) -> [f64; MAX_LANES] {
             inverse_mills_lanes(super::super::lanes::Avx2::from_array(z)).to_array()
         }
         #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn in_avx512(z: [f64; MAX_LANES]) -> [f64; MAX_LANES] {
+            inverse_mills_lanes(super::super::lanes::Avx512::from_array(z)).to_array()
+        }
+        #[cfg(target_arch = "x86_64")]
         let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f");
         let check = |z: [f64; LANES]| {
             let g = inverse_mills_lanes(Scalar(z)).0;
             for l in 0..LANES {
                 assert_eq!(g[l].to_bits(), inverse_mills(z[l]).to_bits(), "{z:?}");
             }
             #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: AVX2 is present (checked above).
-                let v = unsafe { in_avx2(z) };
-                assert!(
-                    v.iter().zip(&g).all(|(a, b)| a.to_bits() == b.to_bits()),
-                    "{z:?}"
-                );
+            {
+                let mut wide = [0.0; MAX_LANES];
+                wide[..LANES].copy_from_slice(&z);
+                // the upper four lanes: the same values reversed and negated
+                for l in 0..LANES {
+                    wide[LANES + l] = -z[LANES - 1 - l];
+                }
+                if avx2 {
+                    // SAFETY: AVX2 is present (checked above).
+                    let v = unsafe { in_avx2(wide) };
+                    assert!(
+                        v[..LANES]
+                            .iter()
+                            .zip(&g)
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{z:?}"
+                    );
+                }
+                if avx512 {
+                    // SAFETY: AVX-512F is present (checked above).
+                    let v = unsafe { in_avx512(wide) };
+                    for l in 0..MAX_LANES {
+                        assert_eq!(v[l].to_bits(), inverse_mills(wide[l]).to_bits(), "{wide:?}");
+                    }
+                }
             }
         };
         // lanes in one range, and lanes spread over all of them

@@ -47,8 +47,8 @@
 
 use super::error::HemError;
 #[cfg(target_arch = "x86_64")]
-use super::lanes::Avx2;
-use super::lanes::{Lanes, Scalar, LANES};
+use super::lanes::{Avx2, Avx512};
+use super::lanes::{Lanes, Scalar, MAX_LANES};
 use super::params::{ActuatorParams, RateBeyondCoercive};
 use super::special::{inverse_mills, inverse_mills_lanes, MILLS_FLUSH};
 use super::state::{initial_fraction, poling_field, Grid};
@@ -75,8 +75,8 @@ pub struct ThermalKernel {
     /// at the last exactly evaluated iterate (the anchor; 0 where flushed).
     anchor_p: Vec<f64>,
     anchor_m: Vec<f64>,
-    /// Whether the sweeps of the Newton inverse may use AVX2 (the same bits as without).
-    avx2: bool,
+    /// The lanes the sweeps of the Newton inverse run in (the same bits in any of them).
+    simd: Simd,
     /// Whether the Newton inverse uses Taylor iterates about an exact anchor (`ANCHOR`, then
     /// `NEAR` lane sweeps) or the lazy scalar `sweep` at every iterate. The former pays when
     /// most wells need their g at the rest field (a wide well spread, every g costs an erfcx); when most are flushed or far
@@ -103,6 +103,38 @@ const TAIL: usize = 9;
 /// exact kernel: 100 times below the 1e-12·P_sat the kernel is held to, far below the Newton
 /// tolerance (1e-10·P_sat by default).
 const TAYLOR_BUDGET: f64 = 1e-14;
+
+/// The widest lanes the processor runs, found at run time (see `super::lanes`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Simd {
+    Scalar,
+    Avx2,
+    Avx512,
+}
+
+impl Simd {
+    fn detect() -> Simd {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Simd::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Scalar
+    }
+
+    /// This processor's lanes and every narrower one, widest first.
+    #[cfg(test)]
+    fn available() -> Vec<Simd> {
+        [Simd::Avx512, Simd::Avx2, Simd::Scalar]
+            .into_iter()
+            .filter(|s| *s <= Simd::detect())
+            .collect()
+    }
+}
 
 /// Where each well's g of a Newton lane sweep comes from (see `lane_sweep`).
 const ANCHOR: u8 = 0;
@@ -183,10 +215,7 @@ impl ThermalKernel {
             t_x: vec![0.0; nc * ni],
             anchor_p: vec![0.0; nc * ni],
             anchor_m: vec![0.0; nc * ni],
-            #[cfg(target_arch = "x86_64")]
-            avx2: std::arch::is_x86_feature_detected!("avx2"),
-            #[cfg(not(target_arch = "x86_64"))]
-            avx2: false,
+            simd: Simd::detect(),
             taylor: false,
             slope: 0.0,
             offset: 0.0,
@@ -449,7 +478,7 @@ impl ThermalKernel {
     /// - `NEAR`: the anchor's quintic Taylor polynomial in h = z − z_a (no erfcx, no
     ///   exponential), e near e_a (see `inverse_newton` for the radius).
     ///
-    /// The cells go by groups of `LANES`, branch-free within a group (a range of the closed
+    /// The cells go by groups of `V::N`, branch-free within a group (a range of the closed
     /// form is evaluated for the whole group when one of its cells is in it). Each lane does
     /// the operations of one cell in scalars, in the same order (an `ANCHOR` sweep gives the
     /// bits of the scalar `sweep`), and P and dP/dE are summed cell by cell: the result does
@@ -484,25 +513,25 @@ impl ThermalKernel {
         let mut g_max = zero;
         let mut base = 0;
         while base < n {
-            let m = (n - base).min(LANES);
+            let m = (n - base).min(V::N);
             let cells = base..base + m;
             // a group past the last cell is padded with weightless cells, both wells flushed
             let load = |s: &[f64], pad: f64| {
-                if m == LANES {
-                    V::load(&s[base..base + LANES])
+                if m == V::N {
+                    V::load(&s[base..base + V::N])
                 } else {
-                    let mut a = [pad; LANES];
+                    let mut a = [pad; MAX_LANES];
                     a[..m].copy_from_slice(&s[base..base + m]);
                     V::load(&a)
                 }
             };
             let zp = load(&self.zp0, PAD_Z) - ke;
             let zm = load(&self.zm0, PAD_Z) + ke;
-            let (zp, zm) = if m == LANES {
+            let (zp, zm) = if m == V::N {
                 (zp, zm)
             } else {
-                let mut a = [PAD_Z; LANES];
-                let mut b = [PAD_Z; LANES];
+                let mut a = [PAD_Z; MAX_LANES];
+                let mut b = [PAD_Z; MAX_LANES];
                 a[..m].copy_from_slice(&zp.to_array()[..m]);
                 b[..m].copy_from_slice(&zm.to_array()[..m]);
                 (V::load(&a), V::load(&b))
@@ -535,7 +564,7 @@ impl ThermalKernel {
                     forced_m = V::and(far_m, x.ge(one));
                     let nan = V::splat(f64::NAN);
                     let (ap, am) = (V::select(forced_p, nan, gp), V::select(forced_m, nan, gm));
-                    if m == LANES {
+                    if m == V::N {
                         ap.store(&mut self.anchor_p[cells.clone()]);
                         am.store(&mut self.anchor_m[cells.clone()]);
                     } else {
@@ -588,7 +617,7 @@ impl ThermalKernel {
             );
             let yn = one - xn;
             let dx = kd * (drm * yn + xn * drp) * inv;
-            if m == LANES {
+            if m == V::N {
                 xn.store(&mut self.t_x[cells]);
             } else {
                 self.t_x[cells].copy_from_slice(&xn.to_array()[..m]);
@@ -608,9 +637,10 @@ impl ThermalKernel {
                 p += cp[l];
                 d += cd[l];
             }
-            base += LANES;
+            base += V::N;
         }
-        (p, d, g_max.to_array().into_iter().fold(0.0, f64::max))
+        let g_max = g_max.to_array();
+        (p, d, g_max[..V::N].iter().fold(0.0, |a, &b| f64::max(a, b)))
     }
 
     /// `lane_sweep` in AVX2 registers.
@@ -628,15 +658,33 @@ impl ThermalKernel {
         self.lane_sweep::<Avx2, SRC>(e, e_a, delta)
     }
 
-    /// `lane_sweep` in AVX2 registers where the processor has them, else in scalars: the
-    /// same bits either way.
+    /// `lane_sweep` in AVX-512 registers.
+    ///
+    /// # Safety
+    /// The processor must support AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn lane_sweep_avx512<const SRC: u8>(
+        &mut self,
+        e: f64,
+        e_a: f64,
+        delta: f64,
+    ) -> (f64, f64, f64) {
+        self.lane_sweep::<Avx512, SRC>(e, e_a, delta)
+    }
+
+    /// `lane_sweep` in the widest registers the processor has (AVX-512, AVX2), else in
+    /// scalars: the same bits either way.
     fn newton_sweep<const SRC: u8>(&mut self, e: f64, e_a: f64, delta: f64) -> (f64, f64, f64) {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is set only where the processor reports AVX2.
-            return unsafe { self.lane_sweep_avx2::<SRC>(e, e_a, delta) };
+        match self.simd {
+            // SAFETY: `simd` is `Avx512` only where the processor reports AVX-512F.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { self.lane_sweep_avx512::<SRC>(e, e_a, delta) },
+            // SAFETY: `simd` is `Avx2` only where the processor reports AVX2.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { self.lane_sweep_avx2::<SRC>(e, e_a, delta) },
+            _ => self.lane_sweep::<Scalar, SRC>(e, e_a, delta),
         }
-        self.lane_sweep::<Scalar, SRC>(e, e_a, delta)
     }
 
     /// Bracketed, safeguarded Newton on the one-step map, committed. Returns (field, saturated).
@@ -1111,8 +1159,8 @@ mod tests {
         ] {
             let p = params(n, spread, tau, rate);
             let mut k = ThermalKernel::new(&p);
-            for avx2 in [k.avx2, false] {
-                k.avx2 = avx2;
+            for simd in Simd::available() {
+                k.simd = simd;
                 for i in 0..400 {
                     let e = 1.5 * p.field_max * (i as f64 * 0.037).sin() * (i as f64 * 0.011).cos();
                     let delta = 1e-3 / tau;
@@ -1132,8 +1180,9 @@ mod tests {
         }
     }
 
-    /// The lane sweeps give the same bits in AVX2 registers as in scalars: the committed
-    /// fields and states of a run agree exactly, so a model inverts the same on any x86-64.
+    /// The lane sweeps give the same bits in AVX-512 and AVX2 registers as in scalars: the
+    /// committed fields and states of a run agree exactly, so a model inverts the same on any
+    /// x86-64.
     #[test]
     fn vector_and_scalar_sweeps_agree_bit_for_bit() {
         let capped = RateBeyondCoercive::Capped;
@@ -1147,21 +1196,30 @@ mod tests {
         ] {
             let p = params(n, spread, tau, rate);
             let fresh = ThermalKernel::new(&p);
-            if !fresh.avx2 {
-                println!("no AVX2 and FMA here: nothing to compare");
+            let vectors: Vec<Simd> = Simd::available()
+                .into_iter()
+                .filter(|s| *s != Simd::Scalar)
+                .collect();
+            if vectors.is_empty() {
+                println!("no AVX2 or AVX-512 here: nothing to compare");
                 return;
             }
             let tol = p.newton_tolerance * 0.05;
             let reach = fresh.evaluate(p.field_max, 1e-3);
-            for (name, targets) in trajectories(reach) {
+            for (name, targets) in vectors
+                .into_iter()
+                .flat_map(|simd| trajectories(reach).into_iter().map(move |t| (simd, t)))
+                .map(|(simd, (name, t))| ((simd, name), t))
+            {
                 let mut v = fresh.clone();
+                v.simd = name.0;
                 let mut s = fresh.clone();
-                s.avx2 = false;
+                s.simd = Simd::Scalar;
                 for &t in targets.iter().take(300) {
                     let a = v.inverse_newton(t, 1e-3, p.field_max, tol);
                     let b = s.inverse_newton(t, 1e-3, p.field_max, tol);
-                    assert_eq!(a.0.to_bits(), b.0.to_bits(), "{n} {spread} {name}: field");
-                    assert_eq!(v.pol.to_bits(), s.pol.to_bits(), "{n} {spread} {name}: P");
+                    assert_eq!(a.0.to_bits(), b.0.to_bits(), "{n} {spread} {name:?}: field");
+                    assert_eq!(v.pol.to_bits(), s.pol.to_bits(), "{n} {spread} {name:?}: P");
                     assert!(v
                         .x
                         .iter()

@@ -53,7 +53,14 @@ pub trait Lanes:
     fn any(m: Self::Mask) -> bool;
     /// m ? a : b, per lane.
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// 2^k per lane for integral lanes k in [−1022, 1023] (exact): the bits of
+    /// k + 2^52 + 1023 shifted left by 52, i.e. the biased exponent k + 1023 over a zero
+    /// mantissa.
+    fn pow2i(self) -> Self;
 }
+
+/// 2^52 + 1023: added to an integral k in [−1022, 1023], its low mantissa bits are k + 1023.
+pub const POW2I_MAGIC: f64 = 4_503_599_627_371_519.0;
 
 /// Four scalars.
 #[derive(Clone, Copy, Debug)]
@@ -152,6 +159,13 @@ impl Lanes for Scalar {
     fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         Scalar(std::array::from_fn(|l| if m[l] { a.0[l] } else { b.0[l] }))
     }
+    #[inline(always)]
+    fn pow2i(self) -> Self {
+        Scalar(
+            self.0
+                .map(|k| f64::from_bits((k + POW2I_MAGIC).to_bits() << 52)),
+        )
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -161,7 +175,7 @@ pub use avx512::Avx512;
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Lanes, LANES};
+    use super::{Lanes, LANES, POW2I_MAGIC};
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -278,12 +292,20 @@ mod avx2 {
             // SAFETY: see the type's docs.
             Avx2(unsafe { _mm256_blendv_pd(b.0, a.0, m) })
         }
+        #[inline(always)]
+        fn pow2i(self) -> Self {
+            // SAFETY: see the type's docs.
+            Avx2(unsafe {
+                let v = _mm256_add_pd(self.0, _mm256_set1_pd(POW2I_MAGIC));
+                _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_castpd_si256(v)))
+            })
+        }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::Lanes;
+    use super::{Lanes, POW2I_MAGIC};
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -406,6 +428,14 @@ mod avx512 {
             // lanes whose bit is set from the second operand
             // SAFETY: see the type's docs.
             Avx512(unsafe { _mm512_mask_blend_pd(m, b.0, a.0) })
+        }
+        #[inline(always)]
+        fn pow2i(self) -> Self {
+            // SAFETY: see the type's docs.
+            Avx512(unsafe {
+                let v = _mm512_add_pd(self.0, _mm512_set1_pd(POW2I_MAGIC));
+                _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_castpd_si512(v)))
+            })
         }
     }
 }

@@ -234,7 +234,8 @@ pub const MILLS_FLUSH: f64 = -12.5;
 ///   (y ≤ 5.9 on this branch) costs at most 4e-15 of g, where g ≤ φ(0.66) and β·g is far
 ///   below 1e-12·P_sat.
 ///
-/// Agrees with √(2/π)/erfcx(z/√2) to a few ulp (tested to 1e-14 relative).
+/// Each e^{−y²} is `exp_nonpos` (the lanes' exponential, so `inverse_mills_lanes` gives the
+/// same bits). Agrees with √(2/π)/erfcx(z/√2) to a few ulp (tested to 1e-14 relative).
 #[inline]
 pub fn inverse_mills(z: f64) -> f64 {
     if z < MILLS_FLUSH {
@@ -243,12 +244,12 @@ pub fn inverse_mills(z: f64) -> f64 {
     let x = z * std::f64::consts::FRAC_1_SQRT_2;
     if z < -8.3 {
         // Q(z) = 1 − Q(|z|) rounds to 1 here (Q(8.3) = 5e-17).
-        return FRAC_1_SQRT_2PI * exp_neg_sq(x);
+        return FRAC_1_SQRT_2PI * mills_exp_neg_sq(x);
     }
     let y = x.abs();
     if y <= THRESH {
         let (num, den) = erf_small_parts(x);
-        return SQRT_2_OVER_PI * exp_neg_sq(x) * den / (den - num);
+        return SQRT_2_OVER_PI * mills_exp_neg_sq(x) * den / (den - num);
     }
     if x > 0.0 {
         if y <= 4.0 {
@@ -258,7 +259,7 @@ pub fn inverse_mills(z: f64) -> f64 {
             SQRT_2_OVER_PI / erfcx_large(y)
         }
     } else {
-        let e = exp_neg_sq(y);
+        let e = mills_exp_neg_sq(y);
         if y <= 4.0 {
             let (num, den) = erfcx_mid_parts(y);
             SQRT_2_OVER_PI * e * den / (2.0 * den - e * num)
@@ -268,15 +269,69 @@ pub fn inverse_mills(z: f64) -> f64 {
     }
 }
 
-/// e^t in every lane by the scalar `exp` (a library call per lane): the same bits as
-/// `exp_neg_sq`, so the lanes reproduce `inverse_mills` exactly.
+/// Lower end of `exp_nonpos`'s argument: e^t stays a normal number above it.
+const EXP_MIN_ARG: f64 = -708.0;
+/// ln 2 split as fdlibm does: `LN2_HI` has 32 significant bits, so k·LN2_HI is exact for
+/// |k| < 2^21 and t − k·LN2_HI is exact near t.
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+/// 1.5·2^52: (u + SHIFT) − SHIFT rounds u to the nearest integer (|u| < 2^51).
+const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
+/// 1/n! for n = 0..=13: the Taylor polynomial of e^r on |r| ≤ ln2/2, whose remainder
+/// (ln2/2)^14/14! < 5e-18 is far below the rounding of its Horner evaluation.
+const EXP_TAYLOR: [f64; 14] = [
+    1.0,
+    1.0,
+    0.5,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 6_227_020_800.0,
+];
+
+/// e^t for t ≤ 0 (t below −708 is taken as −708), in every lane by the same IEEE operations:
+/// t = k·ln2 + r with k = round(t/ln2), |r| ≤ ln2/2, e^t = 2^k·e^r with e^r by its degree-13
+/// Taylor polynomial. No library call and no fused multiply-add, so scalars and any vector
+/// width give the same bits; within a few ulp of the correctly rounded e^t (tested).
+/// The thermal kernel's inverse Mills ratio evaluates it for every live well at every exact
+/// Newton iterate, where a library call per lane cost about a third of the sweep.
 #[inline(always)]
-fn exp_lanes<V: Lanes>(t: V) -> V {
-    let mut a = t.to_array();
-    for v in &mut a[..V::N] {
-        *v = v.exp();
+pub fn exp_nonpos_lanes<V: Lanes>(t: V) -> V {
+    let t = t.max(V::splat(EXP_MIN_ARG));
+    let shift = V::splat(ROUND_SHIFT);
+    let k = (t * V::splat(std::f64::consts::LOG2_E) + shift) - shift;
+    let r = (t - k * V::splat(LN2_HI)) - k * V::splat(LN2_LO);
+    let mut p = V::splat(EXP_TAYLOR[13]);
+    for c in EXP_TAYLOR[..13].iter().rev() {
+        p = p * r + V::splat(*c);
     }
-    V::from_array(a)
+    p * k.pow2i()
+}
+
+/// `exp_nonpos_lanes` for one value (the same operations, so the same bits).
+#[inline]
+pub fn exp_nonpos(t: f64) -> f64 {
+    let t = if t > EXP_MIN_ARG { t } else { EXP_MIN_ARG };
+    let k = (t * std::f64::consts::LOG2_E + ROUND_SHIFT) - ROUND_SHIFT;
+    let r = (t - k * LN2_HI) - k * LN2_LO;
+    let mut p = EXP_TAYLOR[13];
+    for c in EXP_TAYLOR[..13].iter().rev() {
+        p = p * r + *c;
+    }
+    p * f64::from_bits((k + super::lanes::POW2I_MAGIC).to_bits() << 52)
+}
+
+/// e^{−y²} of the inverse Mills ratio, by `exp_nonpos` (the lanes' exponential).
+#[inline(always)]
+fn mills_exp_neg_sq(y: f64) -> f64 {
+    exp_nonpos(-y * y)
 }
 
 /// `erf_small_parts` in every lane (the same operations).
@@ -333,7 +388,7 @@ pub fn inverse_mills_lanes<V: Lanes>(z: V) -> V {
     let one = V::splat(1.0);
     // e^{−x²} enters only the small range and x < 0 (a group of vanished wells needs none)
     let e = if V::any(V::or(in_small, neg)) {
-        exp_lanes(-x * x)
+        exp_nonpos_lanes(-x * x)
     } else {
         one
     };
@@ -464,6 +519,35 @@ mod tests {
         }
         println!("max relative difference {worst:.3e}");
         assert!(worst <= 1e-14, "{worst:e}");
+    }
+
+    /// The kernel's exponential is within 4 ulp of the library's on its whole domain, and
+    /// clamps below it.
+    #[test]
+    fn nonpositive_exp_is_within_a_few_ulp() {
+        let mut worst: f64 = 0.0;
+        let mut t = 0.0;
+        while t > -708.0 {
+            let (a, b) = (exp_nonpos(t), t.exp());
+            worst = worst.max((a - b).abs() / b);
+            let g = exp_nonpos_lanes(Scalar([t, t * 0.5, t * 0.1, -t * t * 1e-3])).0;
+            assert_eq!(g[0].to_bits(), a.to_bits());
+            t -= 1.0 / 512.0 + 1e-9;
+        }
+        for t in [
+            -0.0,
+            -1e-300,
+            -f64::EPSILON,
+            -0.346_573_590_279_972_6,
+            -78.125,
+        ] {
+            let (a, b) = (exp_nonpos(t), t.exp());
+            worst = worst.max((a - b).abs() / b);
+        }
+        println!("max relative difference {worst:.3e}");
+        assert!(worst <= 4.0 * f64::EPSILON, "{worst:e}");
+        assert_eq!(exp_nonpos(-1e6), exp_nonpos(-708.0));
+        assert!(exp_nonpos(-708.0) > f64::MIN_POSITIVE);
     }
 
     #[test]

@@ -2,8 +2,7 @@
 //! processor has AVX-512F (`Avx512`), else one AVX2 register of four (`Avx2`), both chosen at
 //! run time, else four scalars (`Scalar`). All do exactly the same IEEE operations lane by lane
 //! as the scalar code they stand for (no fused multiply-add; `max` with the x86 semantics
-//! `a > b ? a : b`), so a sweep gives the same bits on any of them, and the same as the
-//! scalar kernel.
+//! `a > b ? a : b`), so a sweep gives the same bits on any of them.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 

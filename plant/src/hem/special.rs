@@ -234,8 +234,7 @@ pub const MILLS_FLUSH: f64 = -12.5;
 ///   (y ≤ 5.9 on this branch) costs at most 4e-15 of g, where g ≤ φ(0.66) and β·g is far
 ///   below 1e-12·P_sat.
 ///
-/// Each e^{−y²} is `exp_nonpos` (the lanes' exponential, so `inverse_mills_lanes` gives the
-/// same bits). Agrees with √(2/π)/erfcx(z/√2) to a few ulp (tested to 1e-14 relative).
+/// Agrees with √(2/π)/erfcx(z/√2) to a few ulp (tested to 1e-14 relative).
 #[inline]
 pub fn inverse_mills(z: f64) -> f64 {
     if z < MILLS_FLUSH {
@@ -244,12 +243,12 @@ pub fn inverse_mills(z: f64) -> f64 {
     let x = z * std::f64::consts::FRAC_1_SQRT_2;
     if z < -8.3 {
         // Q(z) = 1 − Q(|z|) rounds to 1 here (Q(8.3) = 5e-17).
-        return FRAC_1_SQRT_2PI * mills_exp_neg_sq(x);
+        return FRAC_1_SQRT_2PI * exp_neg_sq(x);
     }
     let y = x.abs();
     if y <= THRESH {
         let (num, den) = erf_small_parts(x);
-        return SQRT_2_OVER_PI * mills_exp_neg_sq(x) * den / (den - num);
+        return SQRT_2_OVER_PI * exp_neg_sq(x) * den / (den - num);
     }
     if x > 0.0 {
         if y <= 4.0 {
@@ -259,7 +258,7 @@ pub fn inverse_mills(z: f64) -> f64 {
             SQRT_2_OVER_PI / erfcx_large(y)
         }
     } else {
-        let e = mills_exp_neg_sq(y);
+        let e = exp_neg_sq(y);
         if y <= 4.0 {
             let (num, den) = erfcx_mid_parts(y);
             SQRT_2_OVER_PI * e * den / (2.0 * den - e * num)
@@ -299,9 +298,9 @@ const EXP_TAYLOR: [f64; 14] = [
 /// e^t for t ≤ 0 (t below −708 is taken as −708), in every lane by the same IEEE operations:
 /// t = k·ln2 + r with k = round(t/ln2), |r| ≤ ln2/2, e^t = 2^k·e^r with e^r by its degree-13
 /// Taylor polynomial. No library call and no fused multiply-add, so scalars and any vector
-/// width give the same bits; within a few ulp of the correctly rounded e^t (tested).
-/// The thermal kernel's inverse Mills ratio evaluates it for every live well at every exact
-/// Newton iterate, where a library call per lane cost about a third of the sweep.
+/// width give the same bits; within an ulp or two of the library's e^t (tested to 4 ulp).
+/// The Newton inverse's lane sweeps evaluate it for every live well at every exact iterate,
+/// where a library call per lane cost about a third of the sweep.
 #[inline(always)]
 pub fn exp_nonpos_lanes<V: Lanes>(t: V) -> V {
     let t = t.max(V::splat(EXP_MIN_ARG));
@@ -316,8 +315,8 @@ pub fn exp_nonpos_lanes<V: Lanes>(t: V) -> V {
 }
 
 /// `exp_nonpos_lanes` for one value (the same operations, so the same bits).
-#[inline]
-pub fn exp_nonpos(t: f64) -> f64 {
+#[cfg(test)]
+fn exp_nonpos(t: f64) -> f64 {
     let t = if t > EXP_MIN_ARG { t } else { EXP_MIN_ARG };
     let k = (t * std::f64::consts::LOG2_E + ROUND_SHIFT) - ROUND_SHIFT;
     let r = (t - k * LN2_HI) - k * LN2_LO;
@@ -326,12 +325,6 @@ pub fn exp_nonpos(t: f64) -> f64 {
         p = p * r + *c;
     }
     p * f64::from_bits((k + super::lanes::POW2I_MAGIC).to_bits() << 52)
-}
-
-/// e^{−y²} of the inverse Mills ratio, by `exp_nonpos` (the lanes' exponential).
-#[inline(always)]
-fn mills_exp_neg_sq(y: f64) -> f64 {
-    exp_nonpos(-y * y)
 }
 
 /// `erf_small_parts` in every lane (the same operations).
@@ -375,9 +368,11 @@ fn erfcx_large_lanes<V: Lanes>(y: V) -> V {
     V::select(y.ge(V::splat(6.71e7)), far, near)
 }
 
-/// `inverse_mills` in every lane: the same closed forms in the same operation order, so the
-/// same bits, each range's rational evaluated for the group only when one of its lanes is in
-/// it (neighbouring cells have neighbouring z, so most groups use one or two ranges).
+/// `inverse_mills` in every lane: the same closed forms in the same operation order, each
+/// range's rational evaluated for the group only when one of its lanes is in it (neighbouring
+/// cells have neighbouring z, so most groups use one or two ranges). The exponential is
+/// `exp_nonpos_lanes` instead of the library's, so g agrees with `inverse_mills` to a few ulp
+/// (tested to 1e-15 relative), and gives the same bits in any lane width.
 #[inline(always)]
 pub fn inverse_mills_lanes<V: Lanes>(z: V) -> V {
     let x = z * V::splat(std::f64::consts::FRAC_1_SQRT_2);
@@ -550,6 +545,9 @@ mod tests {
         assert!(exp_nonpos(-708.0) > f64::MIN_POSITIVE);
     }
 
+    /// The lanes' g is within 1e-15 relative of the scalar `inverse_mills` (their exponentials
+    /// differ by an ulp or two), and the same bits in AVX2 and AVX-512 registers as in scalar
+    /// lanes.
     #[test]
     fn lane_mills_ratio_matches_the_scalar_one() {
         use super::super::lanes::MAX_LANES;
@@ -567,10 +565,20 @@ mod tests {
         let avx2 = std::arch::is_x86_feature_detected!("avx2");
         #[cfg(target_arch = "x86_64")]
         let avx512 = std::arch::is_x86_feature_detected!("avx512f");
-        let check = |z: [f64; LANES]| {
+        let mut worst: f64 = 0.0;
+        let mut check = |z: [f64; LANES]| {
             let g = inverse_mills_lanes(Scalar(z)).0;
             for l in 0..LANES {
-                assert_eq!(g[l].to_bits(), inverse_mills(z[l]).to_bits(), "{z:?}");
+                let s = inverse_mills(z[l]);
+                let rel = if g[l] == s {
+                    0.0
+                } else if s == 0.0 {
+                    g[l].abs()
+                } else {
+                    (g[l] - s).abs() / s
+                };
+                assert!(rel <= 1e-15, "{z:?}: {rel:e}");
+                worst = worst.max(rel);
             }
             #[cfg(target_arch = "x86_64")]
             {
@@ -594,9 +602,16 @@ mod tests {
                 if avx512 {
                     // SAFETY: AVX-512F is present (checked above).
                     let v = unsafe { in_avx512(wide) };
-                    for l in 0..MAX_LANES {
-                        assert_eq!(v[l].to_bits(), inverse_mills(wide[l]).to_bits(), "{wide:?}");
-                    }
+                    let mut upper = [0.0; LANES];
+                    upper.copy_from_slice(&wide[LANES..]);
+                    let gu = inverse_mills_lanes(Scalar(upper)).0;
+                    let scalar_lanes = g.iter().chain(&gu);
+                    assert!(
+                        v.iter()
+                            .zip(scalar_lanes)
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{wide:?}"
+                    );
                 }
             }
         };
@@ -617,5 +632,6 @@ mod tests {
         ] {
             check([zb - 1e-12, zb, zb + 1e-12, 0.0]);
         }
+        println!("max relative difference to the scalar g {worst:.3e}");
     }
 }

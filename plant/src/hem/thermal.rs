@@ -480,9 +480,11 @@ impl ThermalKernel {
     ///
     /// The cells go by groups of `V::N`, branch-free within a group (a range of the closed
     /// form is evaluated for the whole group when one of its cells is in it). Each lane does
-    /// the operations of one cell in scalars, in the same order (an `ANCHOR` sweep gives the
-    /// bits of the scalar `sweep`), and P and dP/dE are summed cell by cell: the result does
-    /// not depend on the vector width.
+    /// the operations of one cell in scalars, in the same order, and P and dP/dE are summed
+    /// cell by cell: the result does not depend on the vector width. An `ANCHOR` sweep agrees
+    /// with the scalar `sweep` to rounding (its e^t is `exp_nonpos_lanes`, within an ulp or two
+    /// of the library's: tested to 1e-14·P_sat), so the inverse's iterates differ from the
+    /// scalar kernel's only within the Newton tolerance, and the forward kernel is untouched.
     #[inline(always)]
     fn lane_sweep<V: Lanes, const SRC: u8>(
         &mut self,
@@ -630,7 +632,7 @@ impl ThermalKernel {
             // d⟨P±⟩/dE = (1 − g'(z±))/η, g' = g(g − z); the 1/η part is in `slope`
             let slope_p = xn * gp * (gp - zp) * inv_eta;
             let slope_m = yn * gm * (gm - zm) * inv_eta;
-            // summed cell by cell in order, as the scalar sweep: the same bits
+            // summed cell by cell in order, as the scalar sweep: independent of the width
             let cp = (w * (up - down)).to_array();
             let cd = (w * (jump - slope_p - slope_m)).to_array();
             for l in 0..m {
@@ -1055,9 +1057,10 @@ mod tests {
         ]
     }
 
-    /// The Newton inverse with Taylor iterates and the rearranged g gives the polarization of
-    /// the reference kernel (exact sweeps, g = √(2/π)/erfcx) to 1e-12·P_sat, and meets the
-    /// same residual tolerance, on control-rate trajectories in both regimes the benches time:
+    /// The Newton inverse with Taylor iterates, the rearranged g and the lanes' exponential
+    /// gives the polarization of the reference kernel (exact sweeps, g = √(2/π)/erfcx) to
+    /// 1e-12·P_sat, and meets the same residual tolerance (its iterates, and so the field it
+    /// stops at, may differ from the reference's within that tolerance), on control-rate trajectories in both regimes the benches time:
     /// a narrow well spread (most cells flushed or capped, `hysteron bench`'s criterion bench)
     /// and a wide one (every cell switching, the `hysteron bench` compute default).
     #[test]
@@ -1106,6 +1109,8 @@ mod tests {
                 for &t in &targets {
                     let x0 = k.x.clone();
                     let (e, sat) = k.inverse_newton(t, dt, e_max, tol);
+                    // bracketed: never fails, never leaves [−E_max, E_max]
+                    assert!(e.abs() <= e_max && k.pol.is_finite(), "{name}: field {e}");
                     // the reference kernel from the same state at the field chosen
                     let (pr, _) = reference::sweep(&k, &x0, e, delta, &mut out);
                     step_dp = step_dp.max((k.pol - pr).abs());
@@ -1146,10 +1151,11 @@ mod tests {
         println!("max |ΔP|/P_sat over all cases: {worst_all:.3e}");
     }
 
-    /// An exact lane sweep (`ANCHOR`) gives the bits of the scalar `sweep`: P, dP/dE
-    /// and every stepped fraction, along runs that switch, saturate and creep.
+    /// An exact lane sweep (`ANCHOR`) gives the scalar `sweep`'s P to 1e-14·P_sat, its dP/dE
+    /// to 1e-9 relative and every stepped fraction to 1e-14, along runs that switch,
+    /// saturate and creep (the two differ only by the lanes' exponential, an ulp or two).
     #[test]
-    fn exact_lane_sweeps_give_the_scalar_sweep_bit_for_bit() {
+    fn exact_lane_sweeps_match_the_scalar_sweep() {
         let wide = 0.05 * 0.045;
         for (n, spread, tau, rate) in [
             (8, 2e-5, 1e-6, RateBeyondCoercive::Capped),
@@ -1159,6 +1165,9 @@ mod tests {
         ] {
             let p = params(n, spread, tau, rate);
             let mut k = ThermalKernel::new(&p);
+            let mass: f64 = k.grid.w.iter().sum();
+            let p_sat = mass * (p.remanence + p.field_max / p.reciprocal_slope);
+            let (mut worst_p, mut worst_d, mut worst_x): (f64, f64, f64) = (0.0, 0.0, 0.0);
             for simd in Simd::available() {
                 k.simd = simd;
                 for i in 0..400 {
@@ -1167,16 +1176,21 @@ mod tests {
                     let (ps, ds) = k.sweep::<true, true>(e, delta);
                     let xs = k.t_x.clone();
                     let (pl, dl, _) = k.newton_sweep::<ANCHOR>(e, e, delta);
-                    assert_eq!(pl.to_bits(), ps.to_bits(), "{n} {spread} P at {e}");
-                    assert_eq!(dl.to_bits(), ds.to_bits(), "{n} {spread} dP/dE at {e}");
-                    assert!(xs
-                        .iter()
-                        .zip(&k.t_x)
-                        .all(|(a, b)| a.to_bits() == b.to_bits()));
+                    worst_p = worst_p.max((pl - ps).abs() / p_sat);
+                    worst_d = worst_d.max((dl - ds).abs() / ds.abs());
+                    let dx = xs.iter().zip(&k.t_x).map(|(a, b)| (a - b).abs());
+                    worst_x = worst_x.max(dx.fold(0.0, f64::max));
                     // move on along the run (the scalar sweep's fractions)
                     k.forward(e, 1e-3);
                 }
             }
+            println!(
+                "{n}x{n} β {spread:e}: |ΔP|/P_sat {worst_p:.2e}, dP/dE {worst_d:.2e} relative, \
+                 fractions {worst_x:.2e}"
+            );
+            assert!(worst_p <= 1e-14, "{n} {spread}: P {worst_p:e}");
+            assert!(worst_d <= 1e-9, "{n} {spread}: dP/dE {worst_d:e}");
+            assert!(worst_x <= 1e-14, "{n} {spread}: fractions {worst_x:e}");
         }
     }
 

@@ -175,6 +175,17 @@ fn horner_lanes<V: Lanes>(c: &[V; 6], h: V) -> V {
     c[0] + h * (c[1] + h * (c[2] + h * (c[3] + h * (c[4] + h * c[5]))))
 }
 
+/// The `MAX_LANES` partial sums of a lane sweep (cell index modulo `MAX_LANES`, held in
+/// `MAX_LANES / V::N` registers) added in one fixed order, whatever the width.
+#[inline(always)]
+fn combine_partial_sums<V: Lanes>(acc: &[V; 2]) -> f64 {
+    let mut s = [0.0; MAX_LANES];
+    for (r, v) in acc.iter().take(MAX_LANES / V::N).enumerate() {
+        s[r * V::N..(r + 1) * V::N].copy_from_slice(&v.to_array()[..V::N]);
+    }
+    ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]))
+}
+
 /// min(v, 1) per lane as x86's `minpd(v, 1)`: v < 1 ? v : 1 (v is never NaN here).
 #[inline(always)]
 fn min_one<V: Lanes>(v: V) -> V {
@@ -480,8 +491,9 @@ impl ThermalKernel {
     ///
     /// The cells go by groups of `V::N`, branch-free within a group (a range of the closed
     /// form is evaluated for the whole group when one of its cells is in it). Each lane does
-    /// the operations of one cell in scalars, in the same order, and P and dP/dE are summed
-    /// cell by cell: the result does not depend on the vector width. An `ANCHOR` sweep agrees
+    /// the operations of one cell in scalars, in the same order, and P and dP/dE are summed in
+    /// `MAX_LANES` partial sums combined in a fixed order: the result does not depend on the
+    /// vector width. An `ANCHOR` sweep agrees
     /// with the scalar `sweep` to rounding (its e^t is `exp_nonpos_lanes`, within an ulp or two
     /// of the library's: tested to 1e-14·P_sat), so the inverse's iterates differ from the
     /// scalar kernel's only within the Newton tolerance, and the forward kernel is untouched.
@@ -513,6 +525,7 @@ impl ThermalKernel {
         let mut p = self.slope * e + self.offset;
         let mut d = self.slope;
         let mut g_max = zero;
+        let (mut acc_p, mut acc_d) = ([zero; 2], [zero; 2]);
         let mut base = 0;
         while base < n {
             let m = (n - base).min(V::N);
@@ -632,15 +645,17 @@ impl ThermalKernel {
             // d⟨P±⟩/dE = (1 − g'(z±))/η, g' = g(g − z); the 1/η part is in `slope`
             let slope_p = xn * gp * (gp - zp) * inv_eta;
             let slope_m = yn * gm * (gm - zm) * inv_eta;
-            // summed cell by cell in order, as the scalar sweep: independent of the width
-            let cp = (w * (up - down)).to_array();
-            let cd = (w * (jump - slope_p - slope_m)).to_array();
-            for l in 0..m {
-                p += cp[l];
-                d += cd[l];
-            }
+            // Summed into `MAX_LANES` partial sums by cell index modulo `MAX_LANES` (a type of
+            // fewer lanes alternates between registers): the same additions at any width, and
+            // no chain of one scalar addition per cell. Padded lanes add w = 0 times a finite
+            // value, +0, which leaves a partial sum unchanged.
+            let slot = (base / V::N) % (MAX_LANES / V::N);
+            acc_p[slot] = acc_p[slot] + w * (up - down);
+            acc_d[slot] = acc_d[slot] + w * (jump - slope_p - slope_m);
             base += V::N;
         }
+        p += combine_partial_sums::<V>(&acc_p);
+        d += combine_partial_sums::<V>(&acc_d);
         let g_max = g_max.to_array();
         (p, d, g_max[..V::N].iter().fold(0.0, |a, &b| f64::max(a, b)))
     }

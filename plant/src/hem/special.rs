@@ -268,11 +268,63 @@ pub fn inverse_mills(z: f64) -> f64 {
     }
 }
 
-/// e^t in every lane by the scalar `exp` (a library call per lane): the same bits as
-/// `exp_neg_sq`, so the lanes reproduce `inverse_mills` exactly.
+/// Lower end of `exp_nonpos`'s argument: e^t stays a normal number above it.
+const EXP_MIN_ARG: f64 = -708.0;
+/// ln 2 split as fdlibm does: `LN2_HI` has 32 significant bits, so k·LN2_HI is exact for
+/// |k| < 2^21 and t − k·LN2_HI is exact near t.
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+/// 1.5·2^52: (u + SHIFT) − SHIFT rounds u to the nearest integer (|u| < 2^51).
+const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
+/// 1/n! for n = 0..=13: the Taylor polynomial of e^r on |r| ≤ ln2/2, whose remainder
+/// (ln2/2)^14/14! < 5e-18 is far below the rounding of its Horner evaluation.
+const EXP_TAYLOR: [f64; 14] = [
+    1.0,
+    1.0,
+    0.5,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 6_227_020_800.0,
+];
+
+/// e^t for t ≤ 0 (t below −708 is taken as −708), in every lane by the same IEEE operations:
+/// t = k·ln2 + r with k = round(t/ln2), |r| ≤ ln2/2, e^t = 2^k·e^r with e^r by its degree-13
+/// Taylor polynomial. No library call and no fused multiply-add, so scalars and any vector
+/// width give the same bits; within an ulp or two of the library's e^t (tested to 4 ulp).
+/// The Newton inverse's lane sweeps evaluate it for every live well at every exact iterate,
+/// where a library call per lane cost about a third of the sweep.
 #[inline(always)]
-fn exp_lanes<V: Lanes>(t: V) -> V {
-    V::from_array(t.to_array().map(f64::exp))
+pub fn exp_nonpos_lanes<V: Lanes>(t: V) -> V {
+    let t = t.max(V::splat(EXP_MIN_ARG));
+    let shift = V::splat(ROUND_SHIFT);
+    let k = (t * V::splat(std::f64::consts::LOG2_E) + shift) - shift;
+    let r = (t - k * V::splat(LN2_HI)) - k * V::splat(LN2_LO);
+    let mut p = V::splat(EXP_TAYLOR[13]);
+    for c in EXP_TAYLOR[..13].iter().rev() {
+        p = p * r + V::splat(*c);
+    }
+    p * k.pow2i()
+}
+
+/// `exp_nonpos_lanes` for one value (the same operations, so the same bits).
+#[cfg(test)]
+fn exp_nonpos(t: f64) -> f64 {
+    let t = if t > EXP_MIN_ARG { t } else { EXP_MIN_ARG };
+    let k = (t * std::f64::consts::LOG2_E + ROUND_SHIFT) - ROUND_SHIFT;
+    let r = (t - k * LN2_HI) - k * LN2_LO;
+    let mut p = EXP_TAYLOR[13];
+    for c in EXP_TAYLOR[..13].iter().rev() {
+        p = p * r + *c;
+    }
+    p * f64::from_bits((k + super::lanes::POW2I_MAGIC).to_bits() << 52)
 }
 
 /// `erf_small_parts` in every lane (the same operations).
@@ -316,9 +368,11 @@ fn erfcx_large_lanes<V: Lanes>(y: V) -> V {
     V::select(y.ge(V::splat(6.71e7)), far, near)
 }
 
-/// `inverse_mills` in every lane: the same closed forms in the same operation order, so the
-/// same bits, each range's rational evaluated for the group only when one of its lanes is in
-/// it (neighbouring cells have neighbouring z, so most groups use one or two ranges).
+/// `inverse_mills` in every lane: the same closed forms in the same operation order, each
+/// range's rational evaluated for the group only when one of its lanes is in it (neighbouring
+/// cells have neighbouring z, so most groups use one or two ranges). The exponential is
+/// `exp_nonpos_lanes` instead of the library's, so g agrees with `inverse_mills` to a few ulp
+/// (tested to 1e-15 relative), and gives the same bits in any lane width.
 #[inline(always)]
 pub fn inverse_mills_lanes<V: Lanes>(z: V) -> V {
     let x = z * V::splat(std::f64::consts::FRAC_1_SQRT_2);
@@ -329,7 +383,7 @@ pub fn inverse_mills_lanes<V: Lanes>(z: V) -> V {
     let one = V::splat(1.0);
     // e^{−x²} enters only the small range and x < 0 (a group of vanished wells needs none)
     let e = if V::any(V::or(in_small, neg)) {
-        exp_lanes(-x * x)
+        exp_nonpos_lanes(-x * x)
     } else {
         one
     };
@@ -462,28 +516,103 @@ mod tests {
         assert!(worst <= 1e-14, "{worst:e}");
     }
 
+    /// The kernel's exponential is within 4 ulp of the library's on its whole domain, and
+    /// clamps below it.
+    #[test]
+    fn nonpositive_exp_is_within_a_few_ulp() {
+        let mut worst: f64 = 0.0;
+        let mut t = 0.0;
+        while t > -708.0 {
+            let (a, b) = (exp_nonpos(t), t.exp());
+            worst = worst.max((a - b).abs() / b);
+            let g = exp_nonpos_lanes(Scalar([t, t * 0.5, t * 0.1, -t * t * 1e-3])).0;
+            assert_eq!(g[0].to_bits(), a.to_bits());
+            t -= 1.0 / 512.0 + 1e-9;
+        }
+        for t in [
+            -0.0,
+            -1e-300,
+            -f64::EPSILON,
+            -0.346_573_590_279_972_6,
+            -78.125,
+        ] {
+            let (a, b) = (exp_nonpos(t), t.exp());
+            worst = worst.max((a - b).abs() / b);
+        }
+        println!("max relative difference {worst:.3e}");
+        assert!(worst <= 4.0 * f64::EPSILON, "{worst:e}");
+        assert_eq!(exp_nonpos(-1e6), exp_nonpos(-708.0));
+        assert!(exp_nonpos(-708.0) > f64::MIN_POSITIVE);
+    }
+
+    /// The lanes' g is within 1e-15 relative of the scalar `inverse_mills` (their exponentials
+    /// differ by an ulp or two), and the same bits in AVX2 and AVX-512 registers as in scalar
+    /// lanes.
     #[test]
     fn lane_mills_ratio_matches_the_scalar_one() {
+        use super::super::lanes::MAX_LANES;
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2")]
-        unsafe fn in_avx2(z: [f64; LANES]) -> [f64; LANES] {
+        unsafe fn in_avx2(z: [f64; MAX_LANES]) -> [f64; MAX_LANES] {
             inverse_mills_lanes(super::super::lanes::Avx2::from_array(z)).to_array()
         }
         #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn in_avx512(z: [f64; MAX_LANES]) -> [f64; MAX_LANES] {
+            inverse_mills_lanes(super::super::lanes::Avx512::from_array(z)).to_array()
+        }
+        #[cfg(target_arch = "x86_64")]
         let avx2 = std::arch::is_x86_feature_detected!("avx2");
-        let check = |z: [f64; LANES]| {
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+        let mut worst: f64 = 0.0;
+        let mut check = |z: [f64; LANES]| {
             let g = inverse_mills_lanes(Scalar(z)).0;
             for l in 0..LANES {
-                assert_eq!(g[l].to_bits(), inverse_mills(z[l]).to_bits(), "{z:?}");
+                let s = inverse_mills(z[l]);
+                let rel = if g[l] == s {
+                    0.0
+                } else if s == 0.0 {
+                    g[l].abs()
+                } else {
+                    (g[l] - s).abs() / s
+                };
+                assert!(rel <= 1e-15, "{z:?}: {rel:e}");
+                worst = worst.max(rel);
             }
             #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: AVX2 is present (checked above).
-                let v = unsafe { in_avx2(z) };
-                assert!(
-                    v.iter().zip(&g).all(|(a, b)| a.to_bits() == b.to_bits()),
-                    "{z:?}"
-                );
+            {
+                let mut wide = [0.0; MAX_LANES];
+                wide[..LANES].copy_from_slice(&z);
+                // the upper four lanes: the same values reversed and negated
+                for l in 0..LANES {
+                    wide[LANES + l] = -z[LANES - 1 - l];
+                }
+                if avx2 {
+                    // SAFETY: AVX2 is present (checked above).
+                    let v = unsafe { in_avx2(wide) };
+                    assert!(
+                        v[..LANES]
+                            .iter()
+                            .zip(&g)
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{z:?}"
+                    );
+                }
+                if avx512 {
+                    // SAFETY: AVX-512F is present (checked above).
+                    let v = unsafe { in_avx512(wide) };
+                    let mut upper = [0.0; LANES];
+                    upper.copy_from_slice(&wide[LANES..]);
+                    let gu = inverse_mills_lanes(Scalar(upper)).0;
+                    let scalar_lanes = g.iter().chain(&gu);
+                    assert!(
+                        v.iter()
+                            .zip(scalar_lanes)
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{wide:?}"
+                    );
+                }
             }
         };
         // lanes in one range, and lanes spread over all of them
@@ -503,5 +632,6 @@ mod tests {
         ] {
             check([zb - 1e-12, zb, zb + 1e-12, 0.0]);
         }
+        println!("max relative difference to the scalar g {worst:.3e}");
     }
 }

@@ -1,0 +1,220 @@
+//! The MCAP writer: a thread of its own that takes [`Record`]s over a bounded channel and never
+//! drops one (a full channel blocks the sender, as a full disk buffer would).
+
+use crate::{fox, Publisher, Record, RunShape, TelemetryError};
+use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender};
+use foxglove::{Context, McapCompression, McapWriteOptions};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// File name in the run folder.
+pub const MCAP_FILE: &str = "trace.mcap";
+
+/// Records the channel holds before the sender blocks: about 16 s at 1 kHz, 0.8 s at 20 kHz.
+const CAPACITY: usize = 1 << 14;
+
+/// The chunk bound in bytes; the time bounds (a second of plant or wall time) close a chunk
+/// sooner at every rate this runtime runs (a 1 kHz trace message is about 500 B).
+const CHUNK_BYTES: u64 = 4 << 20;
+
+/// The longest a chunk stays open, in plant time and in wall time alike.
+const CHUNK_SPAN: Duration = Duration::from_secs(1);
+
+enum Msg {
+    Record(Record),
+    Attach {
+        name: String,
+        media_type: String,
+        data: Vec<u8>,
+    },
+    Metadata {
+        name: String,
+        map: BTreeMap<String, String>,
+    },
+    Finish,
+}
+
+/// What the writer wrote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct McapStats {
+    /// Records written (rows, updates, events).
+    pub records: u64,
+    /// Chunks closed by the time bound (the last one, closed by `finish`, not counted).
+    pub chunks_flushed: u64,
+}
+
+/// An MCAP file being written by its own thread.
+pub struct McapFile {
+    tx: Sender<Msg>,
+    join: Option<JoinHandle<Result<McapStats, TelemetryError>>>,
+    path: PathBuf,
+}
+
+impl McapFile {
+    /// Create `path` (replacing it) and start the writer; `rate_hz` places parameter updates
+    /// in plant time.
+    pub fn create(path: &Path, shape: RunShape, rate_hz: f64) -> Result<Self, TelemetryError> {
+        let io = |source| TelemetryError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let file = File::create(path).map_err(io)?;
+        let ctx = Context::new();
+        let options = McapWriteOptions::new()
+            .compression(None::<McapCompression>)
+            .chunk_size(Some(CHUNK_BYTES))
+            .library(format!("hysteron {}", env!("CARGO_PKG_VERSION")));
+        let handle = ctx
+            .mcap_writer_with_options(options)
+            .create(BufWriter::with_capacity(1 << 16, file))
+            .map_err(fox("mcap writer"))?;
+        let publisher = Publisher::new(&ctx, shape)?;
+        let (tx, rx) = bounded(CAPACITY);
+        let shown = path.display().to_string();
+        let join = std::thread::Builder::new()
+            .name("mcap".into())
+            .spawn(move || run(ctx, handle, publisher, rx, rate_hz, shown))
+            .map_err(io)?;
+        Ok(McapFile {
+            tx,
+            join: Some(join),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The file written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Queue one record; blocks while the channel is full. An error means the writer has
+    /// stopped: [`Self::finish`] says why.
+    pub fn send(&self, r: Record) -> Result<(), TelemetryError> {
+        self.tx
+            .send(Msg::Record(r))
+            .map_err(|_| TelemetryError::Stopped("MCAP"))
+    }
+
+    /// Attach a file (the resolved config, a node report) to the recording.
+    pub fn attach(
+        &self,
+        name: &str,
+        media_type: &str,
+        data: Vec<u8>,
+    ) -> Result<(), TelemetryError> {
+        self.tx
+            .send(Msg::Attach {
+                name: name.into(),
+                media_type: media_type.into(),
+                data,
+            })
+            .map_err(|_| TelemetryError::Stopped("MCAP"))
+    }
+
+    /// Write a metadata record.
+    pub fn metadata(
+        &self,
+        name: &str,
+        map: BTreeMap<String, String>,
+    ) -> Result<(), TelemetryError> {
+        self.tx
+            .send(Msg::Metadata {
+                name: name.into(),
+                map,
+            })
+            .map_err(|_| TelemetryError::Stopped("MCAP"))
+    }
+
+    /// Write what is queued, the summary section and the footer; the file is complete.
+    pub fn finish(mut self) -> Result<McapStats, TelemetryError> {
+        let _ = self.tx.send(Msg::Finish);
+        self.join
+            .take()
+            .expect("finished once")
+            .join()
+            .unwrap_or(Err(TelemetryError::Stopped("MCAP")))
+    }
+}
+
+impl Drop for McapFile {
+    fn drop(&mut self) {
+        if let Some(j) = self.join.take() {
+            let _ = self.tx.send(Msg::Finish);
+            let _ = j.join();
+        }
+    }
+}
+
+fn run(
+    ctx: std::sync::Arc<Context>,
+    handle: foxglove::McapWriterHandle<BufWriter<File>>,
+    mut publisher: Publisher,
+    rx: Receiver<Msg>,
+    rate_hz: f64,
+    path: String,
+) -> Result<McapStats, TelemetryError> {
+    let mut stats = McapStats::default();
+    let mut last_flush = Instant::now();
+    let mut flushed_plant_s = 0u64;
+    let mut dirty = false;
+    let span_ns = CHUNK_SPAN.as_nanos() as u64;
+    loop {
+        let msg = match rx.recv_timeout(CHUNK_SPAN) {
+            Ok(m) => Some(m),
+            Err(RecvTimeoutError::Timeout) => None,
+            // Every sender is gone without a Finish: close the file all the same.
+            Err(RecvTimeoutError::Disconnected) => Some(Msg::Finish),
+        };
+        let mut plant_boundary = false;
+        match msg {
+            Some(Msg::Record(r)) => {
+                if let Record::Row(row) = &r {
+                    let slot = crate::channels::log_time(row.t) / span_ns;
+                    plant_boundary = slot > flushed_plant_s;
+                    if plant_boundary {
+                        flushed_plant_s = slot;
+                    }
+                }
+                publisher.log(&r, rate_hz);
+                stats.records += 1;
+                dirty = true;
+            }
+            Some(Msg::Attach {
+                name,
+                media_type,
+                data,
+            }) => {
+                let a = foxglove::McapAttachment {
+                    log_time: 0,
+                    create_time: 0,
+                    name,
+                    media_type,
+                    data: std::borrow::Cow::Owned(data),
+                };
+                handle.attach(&a).map_err(fox(&path))?;
+            }
+            Some(Msg::Metadata { name, map }) => {
+                handle.write_metadata(&name, map).map_err(fox(&path))?;
+            }
+            Some(Msg::Finish) => break,
+            None => {}
+        }
+        if dirty && (plant_boundary || last_flush.elapsed() >= CHUNK_SPAN) {
+            handle.flush().map_err(fox(&path))?;
+            stats.chunks_flushed += 1;
+            last_flush = Instant::now();
+            dirty = false;
+        }
+    }
+    let mut w = handle.close().map_err(fox(&path))?;
+    std::io::Write::flush(&mut w).map_err(|source| TelemetryError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    drop(ctx);
+    Ok(stats)
+}

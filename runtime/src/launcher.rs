@@ -18,7 +18,7 @@ use crate::config::group::{GroupConfig, Mode, Policy, RestartPolicy};
 use crate::config::{self, Loaded, RunConfig};
 use crate::estimation::ParameterRecorder;
 use crate::process::{describe, log_block, signal, spawn_node, NodeSpawn};
-use crate::record::{RecordStats, Recorder};
+use crate::record::{Outlets, RecordStats, Recorder};
 use crate::samples::{
     control_kind, trace_flags, ActuatorCommand, Control, ExternalAnswer, ExternalObservation,
     ParameterUpdate, Sample, SensorSample, TraceRow,
@@ -50,6 +50,8 @@ pub struct UpOptions {
     pub out: Option<PathBuf>,
     /// `--set key.path=value`.
     pub sets: Vec<String>,
+    /// `--live [ADDR]`: serve the record over the Foxglove WebSocket protocol on `ADDR`.
+    pub live: Option<String>,
 }
 
 /// How a run ended.
@@ -249,12 +251,8 @@ impl Ports {
         self.drain_trace_watched(rec, |_| {})
     }
 
-    /// Every estimator update waiting → parameters.csv (none: keep the queue empty).
-    fn drain_parameters(&self, rec: Option<&mut ParameterRecorder>) -> Result<()> {
-        self.drain_parameters_watched(rec, |_| {})
-    }
-
-    /// [`Self::drain_parameters`], each update also shown to `watch`.
+    /// Every estimator update waiting → parameters.csv (none: keep the queue empty), each
+    /// also shown to `watch`.
     fn drain_parameters_watched(
         &self,
         rec: Option<&mut ParameterRecorder>,
@@ -401,7 +399,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         stop_all(&mut nodes, &ports, None);
         bail!("{why}");
     }
-    let mut sinks = Sinks::create(cfg, &run.out)?;
+    let mut sinks = Sinks::create(cfg, &run.out, opts.live.as_deref())?;
     ports
         .control
         .send_copy(Control::new(control_kind::START))
@@ -427,11 +425,12 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
             progress.finish();
             stop_all(&mut nodes, &ports, None);
             swaps.shutdown();
+            live_file::remove(&g.name);
             return Err(e);
         }
     };
     let restarts = std::mem::take(&mut sup.restarts);
-    let stats = stop(&mut nodes, &ports, sinks, &mut swaps, &mut progress)?;
+    let (stats, outlets) = stop(&mut nodes, &ports, sinks, &mut swaps, &mut progress)?;
 
     let info = RunInfo {
         out: run.out.clone(),
@@ -442,7 +441,10 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         stale_services_removed: cleanup.services_removed,
         cpu_dma_latency,
     };
-    write_outputs(cfg, &info, &stats, &nodes, &restarts, &swaps)?;
+    let summary = write_outputs(cfg, &info, &stats, &nodes, &restarts, &swaps);
+    let closed = close_outlets(outlets, &run.out, summary.as_ref().ok(), &g.name);
+    summary?;
+    closed?;
     Ok(UpResult {
         out: run.out,
         outcome,
@@ -576,9 +578,29 @@ struct Sinks {
 }
 
 impl Sinks {
-    fn create(cfg: &RunConfig, out: &Path) -> Result<Sinks> {
+    fn create(cfg: &RunConfig, out: &Path, live: Option<&str>) -> Result<Sinks> {
         let path = out.join("trace.csv");
-        let trace = Recorder::create(&path, cfg.group.mode != Mode::Lockstep)
+        let lockstep = cfg.group.mode == Mode::Lockstep;
+        let shape = hysteron_telemetry::RunShape { lockstep };
+        let mut outlets = Outlets::default();
+        if cfg.record.mcap {
+            let p = out.join(hysteron_telemetry::MCAP_FILE);
+            outlets.mcap = Some(
+                hysteron_telemetry::McapFile::create(&p, shape, cfg.group.rate_hz)
+                    .with_context(|| format!("cannot create {}", p.display()))?,
+            );
+        }
+        if let Some(addr) = live {
+            let l = hysteron_telemetry::Live::start(addr, shape, cfg.group.rate_hz)
+                .context("cannot start the live view (--live)")?;
+            println!(
+                "live: {} (Foxglove: open connection, Foxglove WebSocket, this URL; layout examples/foxglove/hysteron.json)",
+                l.url()
+            );
+            live_file::write(&cfg.group.name, &l.url());
+            outlets.live = Some(l);
+        }
+        let trace = Recorder::create_with(&path, !lockstep, outlets)
             .with_context(|| format!("cannot create {}", path.display()))?;
         let params = match cfg.estimator_model().filter(|_| cfg.estimator_enabled()) {
             Some(m) => Some(ParameterRecorder::create(
@@ -769,8 +791,20 @@ impl Supervision<'_> {
                 c.at_seq = rec.seq_end();
                 self.ports.send(c);
             }
+            let mut forward = Ok(());
             self.ports
-                .drain_parameters_watched(self.sinks.params.as_mut(), |p| watchdog.update(p))?;
+                .drain_parameters_watched(self.sinks.params.as_mut(), |p| {
+                    watchdog.update(p);
+                    if forward.is_ok() {
+                        forward = rec.push_update(p);
+                    }
+                })?;
+            forward.with_context(|| {
+                format!(
+                    "cannot record a parameter update in {}",
+                    self.run.out.display()
+                )
+            })?;
             if rec.saw_last() && !stop_sent {
                 // Every row is here: the plant may release its shared memory and exit.
                 self.ports.send_stop();
@@ -906,7 +940,7 @@ impl Supervision<'_> {
             (n.instance + 1, self.run.config.as_path())
         };
         let (child, log) = spawn(n.role, instance, node_cfg, &self.run.out)?;
-        self.restarts.push(RestartRecord {
+        let record = RestartRecord {
             node: n.role.as_str().to_string(),
             old_instance: n.instance,
             new_instance: instance,
@@ -918,7 +952,12 @@ impl Supervision<'_> {
             cause: p.cause.to_string(),
             down_us: None,
             down_periods: None,
-        });
+        };
+        self.sinks
+            .trace
+            .push_event(restart_event(&record))
+            .context("cannot record a restart")?;
+        self.restarts.push(record);
         // The ended instance: already reaped, so this returns at once.
         let _ = n.replace(child, instance, log).wait();
         n.restarts += 1;
@@ -939,10 +978,17 @@ fn stop(
     mut sinks: Sinks,
     swaps: &mut Supervisor,
     progress: &mut Progress,
-) -> Result<RecordStats> {
+) -> Result<(RecordStats, Outlets)> {
     stop_all(nodes, ports, Some(&mut sinks.trace));
     // A stopped publisher's undelivered updates stay receivable.
-    ports.drain_parameters(sinks.params.as_mut())?;
+    let mut forward = Ok(());
+    let trace = &mut sinks.trace;
+    ports.drain_parameters_watched(sinks.params.as_mut(), |p| {
+        if forward.is_ok() {
+            forward = trace.push_update(p);
+        }
+    })?;
+    forward.context("cannot record a parameter update")?;
     if let Some(p) = sinks.params {
         p.finish()?;
     }
@@ -950,7 +996,7 @@ fn stop(
     let rec = &sinks.trace;
     progress.draw(rec.rows(), rec.misses(), total_restarts(nodes), true);
     progress.finish();
-    Ok(sinks.trace.finish()?)
+    Ok(sinks.trace.finish_parts()?)
 }
 
 /// summary.json, report.md with its plots, the console summary, and once each the real-time
@@ -962,7 +1008,7 @@ fn write_outputs(
     nodes: &[NodeProc],
     restarts: &[RestartRecord],
     swaps: &Supervisor,
-) -> Result<()> {
+) -> Result<Summary> {
     let node_summaries: Vec<NodeSummary> = nodes
         .iter()
         .map(|n| NodeSummary {
@@ -981,7 +1027,153 @@ fn write_outputs(
     }
     summary::print(&summary);
     warn_rt(&summary);
+    Ok(summary)
+}
+
+/// A restart as a record event.
+pub fn restart_event(r: &RestartRecord) -> hysteron_telemetry::Event {
+    hysteron_telemetry::Event {
+        kind: "restart".into(),
+        at_seq: r.at_seq,
+        at_s: r.at_s,
+        text: format!(
+            "{} restarted: instance {} → {} ({}: {})",
+            r.node, r.old_instance, r.new_instance, r.cause, r.reason
+        ),
+        detail: serde_json::to_value(r).unwrap_or_default(),
+    }
+}
+
+/// A swap as a record event (`None`: the new controller never drove).
+pub fn swap_event(s: &crate::swap::record::SwapRecord) -> Option<hysteron_telemetry::Event> {
+    let at_seq = s.at_seq?;
+    let detail = serde_json::to_value(s).unwrap_or_default();
+    let at_s = detail.get("at_s").and_then(|v| v.as_f64()).unwrap_or(0.0);
+    Some(hysteron_telemetry::Event {
+        kind: "swap".into(),
+        at_seq,
+        at_s,
+        text: format!(
+            "swap {}: {} → {} ({})",
+            s.swap_id,
+            s.from,
+            s.to,
+            detail.get("outcome").and_then(|v| v.as_str()).unwrap_or("")
+        ),
+        detail,
+    })
+}
+
+/// The run's files the MCAP carries as attachments: the resolved config, the node reports and
+/// the summary (when the run wrote one).
+pub fn attach_run_files(mcap: &hysteron_telemetry::McapFile, out: &Path) -> Result<()> {
+    let mut files = vec![
+        (out.join("config.toml"), "application/toml"),
+        (out.join("summary.json"), "application/json"),
+    ];
+    if let Ok(dir) = std::fs::read_dir(out.join("nodes")) {
+        let mut reports: Vec<PathBuf> = dir
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "json"))
+            .collect();
+        reports.sort();
+        files.extend(reports.into_iter().map(|p| (p, "application/json")));
+    }
+    for (path, media) in files {
+        let Ok(data) = std::fs::read(&path) else {
+            continue;
+        };
+        let name = path
+            .strip_prefix(out)
+            .unwrap_or(&path)
+            .display()
+            .to_string();
+        mcap.attach(&name, media, data)?;
+    }
     Ok(())
+}
+
+/// Add the swaps and the run's files to the MCAP and close it; stop the live view.
+fn close_outlets(
+    outlets: Outlets,
+    out: &Path,
+    summary: Option<&Summary>,
+    group: &str,
+) -> Result<()> {
+    if let Some(live) = outlets.live {
+        if let Some(s) = summary {
+            for e in s.swaps.iter().filter_map(swap_event) {
+                live.offer(hysteron_telemetry::Record::Event(e));
+            }
+        }
+        let st = live.finish();
+        live_file::remove(group);
+        if st.dropped > 0 {
+            eprintln!(
+                "hysteron: the live view dropped {} of {} records (a client or the feed was behind; the files have every one)",
+                st.dropped,
+                st.dropped + st.sent
+            );
+        }
+    }
+    let Some(mcap) = outlets.mcap else {
+        return Ok(());
+    };
+    let path = mcap.path().to_path_buf();
+    let fill = (|| -> Result<()> {
+        if let Some(s) = summary {
+            for e in s.swaps.iter().filter_map(swap_event) {
+                mcap.send(hysteron_telemetry::Record::Event(e))?;
+            }
+            let mut meta = std::collections::BTreeMap::new();
+            meta.insert("group".to_string(), s.group.clone());
+            meta.insert("controller".to_string(), s.controller.clone());
+            meta.insert("mode".to_string(), s.mode.clone());
+            meta.insert("rate_hz".to_string(), s.rate_hz.to_string());
+            meta.insert("outcome".to_string(), s.outcome.clone());
+            mcap.metadata("hysteron.run", meta)?;
+        }
+        attach_run_files(&mcap, out)
+    })();
+    let finished = mcap.finish();
+    fill.with_context(|| format!("cannot complete {}", path.display()))?;
+    finished.with_context(|| format!("cannot complete {}", path.display()))?;
+    Ok(())
+}
+
+/// Where a running group's live address is kept for `hysteron status`: a file per group in
+/// the user's IPC folder, written when the live view starts and removed when it stops.
+pub mod live_file {
+    use std::path::PathBuf;
+
+    fn path(group: &str) -> PathBuf {
+        crate::transport::root::location()
+            .dir
+            .join("live")
+            .join(group)
+    }
+
+    /// Best effort: `status` then does not show the address.
+    pub fn write(group: &str, url: &str) {
+        let p = path(group);
+        if let Some(d) = p.parent() {
+            let _ = std::fs::create_dir_all(d);
+        }
+        let _ = std::fs::write(p, url);
+    }
+
+    /// Forget the address.
+    pub fn remove(group: &str) {
+        let _ = std::fs::remove_file(path(group));
+    }
+
+    /// The address of `group`'s live view, if one was started.
+    pub fn read(group: &str) -> Option<String> {
+        std::fs::read_to_string(path(group))
+            .ok()
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+    }
 }
 
 /// The nodes' real-time set-up went to their logs; say once here what was not granted.
@@ -1056,6 +1248,9 @@ pub fn status() -> Result<String> {
     }
     for (group, nodes) in groups {
         s.push_str(&format!("group {group}\n"));
+        if let Some(url) = live_file::read(&group) {
+            s.push_str(&format!("  live        {url}\n"));
+        }
         for n in nodes {
             s.push_str(&format!(
                 "  {:<11} instance {:<3} pid {}\n",

@@ -29,4 +29,5 @@ pub mod rowtime;
 pub mod schema_cmd;
 pub mod summary;
 pub mod swap;
+pub mod telemetry_cmd;
 pub mod util;

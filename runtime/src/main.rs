@@ -37,6 +37,10 @@ enum Cmd {
         /// Override any key by its dotted path, e.g. --set group.mode=lockstep.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+        /// Serve the run live over the Foxglove WebSocket protocol on ADDR (HOST:PORT; port 0:
+        /// any free port, printed).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = hysteron_telemetry::DEFAULT_LIVE_ADDR)]
+        live: Option<String>,
     },
     /// Validate a config without starting anything (exit 2 when invalid); report the real-time
     /// rights of the current user and where its groups live.
@@ -62,6 +66,10 @@ enum Cmd {
     Bench(runtime::bench_cmd::BenchArgs),
     /// Run a group in realtime and inject faults one after another; write chaos.json and chaos.md.
     Chaos(runtime::chaos::ChaosArgs),
+    /// Serve a finished run (its trace.mcap, exported first if it has none) to a Foxglove viewer.
+    Replay(runtime::telemetry_cmd::ReplayArgs),
+    /// Write a run folder's record in another format (trace.mcap for runs recorded without one).
+    Export(runtime::telemetry_cmd::ExportArgs),
     /// Write the samples as a Python module (ctypes structures for iceoryx2's Python package).
     Schema(runtime::schema_cmd::SchemaArgs),
     /// Check every quantitative claim of the seed in lockstep; write reproduce.md and reproduce.json.
@@ -82,6 +90,7 @@ fn main() -> ExitCode {
             duration,
             out,
             sets,
+            live,
         } => (
             "hysteron".to_string(),
             up(UpOptions {
@@ -89,6 +98,7 @@ fn main() -> ExitCode {
                 duration,
                 out,
                 sets,
+                live,
             }),
         ),
         Cmd::Check {
@@ -126,6 +136,14 @@ fn main() -> ExitCode {
         Cmd::Chaos(args) => (
             "hysteron chaos".into(),
             runtime::chaos::run(&args).map(|code| ExitCode::from(code.clamp(0, 255) as u8)),
+        ),
+        Cmd::Replay(args) => (
+            "hysteron replay".into(),
+            runtime::telemetry_cmd::replay(&args).map(|()| ExitCode::SUCCESS),
+        ),
+        Cmd::Export(args) => (
+            "hysteron export".into(),
+            runtime::telemetry_cmd::export(&args).map(|()| ExitCode::SUCCESS),
         ),
         Cmd::Schema(args) => (
             "hysteron schema".into(),

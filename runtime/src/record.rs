@@ -1,9 +1,17 @@
-//! The recorder: trace rows → `trace.csv`, plus the wall-clock distributions
-//! (hdrhistogram) that a lockstep trace deliberately leaves out.
+//! The recorder: trace rows → `trace.csv` (and, through its outlets, `trace.mcap` and the live
+//! view), plus the wall-clock distributions (hdrhistogram) that a lockstep trace deliberately
+//! leaves out.
 //!
 //! `trace.csv` has one row per period. In lockstep the timing columns are empty, so two
 //! lockstep runs of one config give byte-identical files; the distributions still go to
 //! `summary.json`.
+//!
+//! Fan-out: [`Recorder::push`] counts a row on the caller's thread and hands it to each writer
+//! over a bounded `crossbeam` channel, each writer on a thread of its own. The CSV and MCAP
+//! writers never drop a row (a full channel blocks the push, as a slow disk blocked it when
+//! the CSV was written inline: the plant's trace buffer absorbs it, as before); the live feed
+//! never blocks (a full channel drops the row for the viewer and counts it). A writer that
+//! failed makes the next push (or `finish`) return its error.
 //!
 //! ```
 //! use runtime::record::Recorder;
@@ -19,15 +27,21 @@
 //! assert_eq!(stats.latency.len(), 1);
 //! ```
 
-use crate::samples::{trace_flags, TraceRow};
+use crate::samples::{trace_flags, ParameterUpdate, TraceRow};
+use crossbeam_channel::{bounded, Sender};
 use hdrhistogram::Histogram;
+use hysteron_telemetry::{Event, Live, McapFile, Record};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
 
 /// The columns of `trace.csv`, in order (never renamed; new ones go at the end).
 pub const COLUMNS: &str = "seq,t,r,ym,y,ydot,u_d,v,u,sigma,controller_id,latency_us,missed,safe_state,compute_us,wake_late_us,parameter_version,flags";
+
+/// Rows between the recorder and the CSV thread before a push blocks: 16 s at 1 kHz.
+const CSV_CAPACITY: usize = 1 << 14;
 
 /// Counts and distributions of one recording.
 #[derive(Debug)]
@@ -62,11 +76,73 @@ pub struct RecordStats {
     pub wake_late: Histogram<u64>,
 }
 
-/// Writes `trace.csv` as rows arrive.
+/// The CSV writer's thread: rows in, `trace.csv` out.
+struct CsvThread {
+    tx: Option<Sender<TraceRow>>,
+    join: Option<JoinHandle<io::Result<()>>>,
+}
+
+impl CsvThread {
+    fn start(out: BufWriter<File>, timing_columns: bool) -> io::Result<Self> {
+        let (tx, rx) = bounded::<TraceRow>(CSV_CAPACITY);
+        let join = std::thread::Builder::new()
+            .name("trace.csv".into())
+            .spawn(move || {
+                let mut out = out;
+                for row in rx {
+                    write_row(&mut out, &row, timing_columns)?;
+                }
+                out.flush()
+            })?;
+        Ok(CsvThread {
+            tx: Some(tx),
+            join: Some(join),
+        })
+    }
+
+    /// The thread's own error, once it has ended.
+    fn end(&mut self) -> io::Result<()> {
+        self.tx.take();
+        match self.join.take() {
+            Some(j) => j
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("the trace.csv writer panicked"))),
+            None => Ok(()),
+        }
+    }
+
+    fn send(&mut self, row: TraceRow) -> io::Result<()> {
+        let sent = self.tx.as_ref().is_some_and(|tx| tx.send(row).is_ok());
+        if sent {
+            return Ok(());
+        }
+        // The thread ended early: it failed to write; say why.
+        self.end()?;
+        Err(io::Error::other("the trace.csv writer has stopped"))
+    }
+}
+
+impl Drop for CsvThread {
+    /// A recorder dropped without `finish` (a failed run) still leaves every row it took.
+    fn drop(&mut self) {
+        let _ = self.end();
+    }
+}
+
+/// The writers beside `trace.csv` a recorder fans each row out to.
+#[derive(Default)]
+pub struct Outlets {
+    /// `trace.mcap`, never dropping.
+    pub mcap: Option<McapFile>,
+    /// The live view, dropping for a slow viewer.
+    pub live: Option<Live>,
+}
+
+/// Writes `trace.csv` (and its outlets) as rows arrive.
 pub struct Recorder {
-    out: BufWriter<File>,
+    csv: CsvThread,
+    outlets: Outlets,
     path: PathBuf,
-    timing_columns: bool,
     stats: RecordStats,
     next_seq: u64,
 }
@@ -80,15 +156,58 @@ fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
 }
 
+fn telemetry_io(e: hysteron_telemetry::TelemetryError) -> io::Error {
+    io::Error::other(e.to_string())
+}
+
+/// One row of `trace.csv`, as it has always been written.
+fn write_row(o: &mut impl Write, row: &TraceRow, timing_columns: bool) -> io::Result<()> {
+    let missed = row.has(trace_flags::MISSED);
+    let safe = row.has(trace_flags::SAFE_STATE);
+    write!(
+        o,
+        "{},{},{},{},{},{},{},{},{},{},{},",
+        row.seq,
+        row.t,
+        row.r,
+        row.ym,
+        row.y,
+        row.ydot,
+        row.u_d,
+        row.v,
+        row.u,
+        row.sigma,
+        row.controller_id
+    )?;
+    if timing_columns && row.latency_ns != u64::MAX {
+        write!(o, "{}", us(row.latency_ns))?;
+    }
+    write!(o, ",{},{},", missed as u8, safe as u8)?;
+    if timing_columns {
+        if row.compute_ns != u64::MAX {
+            write!(o, "{}", us(row.compute_ns))?;
+        }
+        write!(o, ",{}", us(row.wake_late_ns))?;
+    } else {
+        write!(o, ",")?;
+    }
+    writeln!(o, ",{},{}", row.parameter_version, row.flags)
+}
+
 impl Recorder {
     /// Create `path`; `timing_columns = false` (lockstep) leaves the wall-clock columns empty.
     pub fn create(path: &Path, timing_columns: bool) -> io::Result<Self> {
+        Self::create_with(path, timing_columns, Outlets::default())
+    }
+
+    /// [`Self::create`], each row also going to `outlets`.
+    pub fn create_with(path: &Path, timing_columns: bool, outlets: Outlets) -> io::Result<Self> {
         let mut out = BufWriter::with_capacity(1 << 16, File::create(path)?);
         writeln!(out, "{COLUMNS}")?;
         Ok(Recorder {
-            out,
+            csv: CsvThread::start(out, timing_columns)?,
+            outlets,
             path: path.to_path_buf(),
-            timing_columns,
             stats: RecordStats {
                 rows: 0,
                 seq_end: 0,
@@ -134,6 +253,11 @@ impl Recorder {
         self.stats.seq_end
     }
 
+    /// The live view, when one is served.
+    pub fn live(&self) -> Option<&Live> {
+        self.outlets.live.as_ref()
+    }
+
     /// Append one row; rows must come in sequence order (gaps are counted, not filled).
     pub fn push(&mut self, row: &TraceRow) -> io::Result<()> {
         let s = &mut self.stats;
@@ -143,10 +267,8 @@ impl Recorder {
         self.next_seq = self.next_seq.max(row.seq + 1);
         s.seq_end = s.seq_end.max(row.seq + 1);
         s.rows += 1;
-        let missed = row.has(trace_flags::MISSED);
-        let safe = row.has(trace_flags::SAFE_STATE);
-        s.misses += missed as u64;
-        s.safe_state_rows += safe as u64;
+        s.misses += row.has(trace_flags::MISSED) as u64;
+        s.safe_state_rows += row.has(trace_flags::SAFE_STATE) as u64;
         s.invalid_commands += row.has(trace_flags::INVALID_COMMAND) as u64;
         s.overruns += row.has(trace_flags::OVERRUN) as u64;
         s.skipped += row.has(trace_flags::SKIPPED) as u64;
@@ -161,41 +283,50 @@ impl Recorder {
         }
         let _ = s.wake_late.record(row.wake_late_ns.max(1));
 
-        let o = &mut self.out;
-        write!(
-            o,
-            "{},{},{},{},{},{},{},{},{},{},{},",
-            row.seq,
-            row.t,
-            row.r,
-            row.ym,
-            row.y,
-            row.ydot,
-            row.u_d,
-            row.v,
-            row.u,
-            row.sigma,
-            row.controller_id
-        )?;
-        if self.timing_columns && row.latency_ns != u64::MAX {
-            write!(o, "{}", us(row.latency_ns))?;
-        }
-        write!(o, ",{},{},", missed as u8, safe as u8)?;
-        if self.timing_columns {
-            if row.compute_ns != u64::MAX {
-                write!(o, "{}", us(row.compute_ns))?;
-            }
-            write!(o, ",{}", us(row.wake_late_ns))?;
-        } else {
-            write!(o, ",")?;
-        }
-        writeln!(o, ",{},{}", row.parameter_version, row.flags)
+        self.csv.send(*row)?;
+        self.fan_out(Record::Row(*row))
     }
 
-    /// Flush and return the counts.
-    pub fn finish(mut self) -> io::Result<RecordStats> {
-        self.out.flush()?;
-        Ok(self.stats)
+    /// An estimator update, for the outlets (`parameters.csv` is the estimation module's).
+    pub fn push_update(&mut self, p: &ParameterUpdate) -> io::Result<()> {
+        if self.outlets.mcap.is_none() && self.outlets.live.is_none() {
+            return Ok(());
+        }
+        self.fan_out(Record::Update(Box::new(*p)))
+    }
+
+    /// A restart or a swap, for the outlets.
+    pub fn push_event(&mut self, e: Event) -> io::Result<()> {
+        self.fan_out(Record::Event(e))
+    }
+
+    fn fan_out(&mut self, r: Record) -> io::Result<()> {
+        if let Some(live) = &self.outlets.live {
+            live.offer(r.clone());
+        }
+        if let Some(m) = &self.outlets.mcap {
+            m.send(r).map_err(telemetry_io)?;
+        }
+        Ok(())
+    }
+
+    /// Flush `trace.csv` and return the counts with the outlets, still open (a run adds its
+    /// events and attachments before it closes them).
+    pub fn finish_parts(mut self) -> io::Result<(RecordStats, Outlets)> {
+        self.csv.end()?;
+        Ok((self.stats, self.outlets))
+    }
+
+    /// Flush and return the counts; the outlets are closed.
+    pub fn finish(self) -> io::Result<RecordStats> {
+        let (stats, outlets) = self.finish_parts()?;
+        if let Some(m) = outlets.mcap {
+            m.finish().map_err(telemetry_io)?;
+        }
+        if let Some(l) = outlets.live {
+            l.finish();
+        }
+        Ok(stats)
     }
 }
 

@@ -672,6 +672,9 @@ pub struct RecordConfig {
     pub dir: String,
     /// Write the PNG plots and report.md.
     pub plots: bool,
+    /// Write `trace.mcap` beside `trace.csv` (the same rows, the estimator's updates and the
+    /// run's events, for Foxglove, PlotJuggler and the other MCAP readers).
+    pub mcap: bool,
 }
 
 impl Default for RecordConfig {
@@ -679,6 +682,7 @@ impl Default for RecordConfig {
         RecordConfig {
             dir: "runs".into(),
             plots: true,
+            mcap: true,
         }
     }
 }

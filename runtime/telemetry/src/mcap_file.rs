@@ -6,7 +6,7 @@ use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender};
 use foxglove::{Context, McapCompression, McapWriteOptions};
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{self, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -70,7 +70,7 @@ impl McapFile {
             .library(format!("hysteron {}", env!("CARGO_PKG_VERSION")));
         let handle = ctx
             .mcap_writer_with_options(options)
-            .create(BufWriter::with_capacity(1 << 16, file))
+            .create(Committing::new(file))
             .map_err(fox("mcap writer"))?;
         let publisher = Publisher::new(&ctx, shape)?;
         let (tx, rx) = bounded(CAPACITY);
@@ -151,7 +151,7 @@ impl Drop for McapFile {
 
 fn run(
     ctx: std::sync::Arc<Context>,
-    handle: foxglove::McapWriterHandle<BufWriter<File>>,
+    handle: foxglove::McapWriterHandle<Committing>,
     mut publisher: Publisher,
     rx: Receiver<Msg>,
     rate_hz: f64,
@@ -211,10 +211,106 @@ fn run(
         }
     }
     let mut w = handle.close().map_err(fox(&path))?;
-    std::io::Write::flush(&mut w).map_err(|source| TelemetryError::Io {
+    w.flush().map_err(|source| TelemetryError::Io {
         path: path.clone(),
         source,
     })?;
     drop(ctx);
     Ok(stats)
+}
+
+/// The file as the MCAP writer sees it: bytes reach the disk only at a flush, which the
+/// writer issues after a complete chunk (and at the end). The writer seeks back to patch the
+/// length of the chunk it is writing; kept in memory until the flush, so a killed launcher's
+/// file ends after its last complete chunk (with its message indexes), never inside a chunk
+/// whose length field is still the writer's placeholder.
+pub(crate) struct Committing {
+    file: File,
+    /// Bytes on disk.
+    committed: u64,
+    /// Bytes after `committed`, not yet written.
+    tail: Vec<u8>,
+    /// The writer's position, absolute.
+    pos: u64,
+}
+
+impl Committing {
+    fn new(file: File) -> Self {
+        Committing {
+            file,
+            committed: 0,
+            tail: Vec::with_capacity(1 << 20),
+            pos: 0,
+        }
+    }
+
+    fn end(&self) -> u64 {
+        self.committed + self.tail.len() as u64
+    }
+}
+
+impl Write for Committing {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if self.pos < self.committed {
+            return Err(io::Error::other(
+                "the MCAP writer went back into bytes already on disk",
+            ));
+        }
+        let at = (self.pos - self.committed) as usize;
+        let overlap = buf.len().min(self.tail.len().saturating_sub(at));
+        self.tail[at..at + overlap].copy_from_slice(&buf[..overlap]);
+        self.tail.extend_from_slice(&buf[overlap..]);
+        self.pos += buf.len() as u64;
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.file.write_all(&self.tail)?;
+        self.committed += self.tail.len() as u64;
+        self.tail.clear();
+        Ok(())
+    }
+}
+
+impl Seek for Committing {
+    fn seek(&mut self, to: SeekFrom) -> io::Result<u64> {
+        let target = match to {
+            SeekFrom::Start(p) => p as i128,
+            SeekFrom::End(d) => self.end() as i128 + d as i128,
+            SeekFrom::Current(d) => self.pos as i128 + d as i128,
+        };
+        if target < self.committed as i128 || target > self.end() as i128 {
+            return Err(io::Error::other(format!(
+                "the MCAP writer seeks to {target}, outside the unwritten bytes {}..{}",
+                self.committed,
+                self.end()
+            )));
+        }
+        self.pos = target as u64;
+        Ok(self.pos)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_flush_reaches_the_file_and_patches_stay_in_memory() {
+        let dir = std::env::temp_dir().join(format!("hysteron-committing-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.bin");
+        let mut c = Committing::new(File::create(&p).unwrap());
+        c.write_all(b"head....tail").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap().len(), 0);
+        c.seek(SeekFrom::Start(4)).unwrap();
+        c.write_all(b"LEN!").unwrap();
+        c.seek(SeekFrom::End(0)).unwrap();
+        c.flush().unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"headLEN!tail");
+        assert!(c.seek(SeekFrom::Start(0)).is_err(), "on disk: fixed");
+        c.write_all(b"+").unwrap();
+        c.flush().unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"headLEN!tail+");
+    }
 }

@@ -23,7 +23,7 @@ pub struct ReplayArgs {
     /// Pace: 2 plays twice as fast as recorded.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
-    /// Start at once instead of waiting for the first client to connect.
+    /// Start at once instead of waiting for the first client to subscribe.
     #[arg(long)]
     pub no_wait: bool,
 }
@@ -66,7 +66,7 @@ pub fn replay(args: &ReplayArgs) -> Result<(), CliError> {
                 mcap.display()
             );
             if !args.no_wait {
-                println!("replay: waiting for a client to connect");
+                println!("replay: waiting for a client to subscribe");
             }
         },
         crate::signals::stop_requested,

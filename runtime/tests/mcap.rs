@@ -132,7 +132,10 @@ async def main(url, seconds):
         assert info["op"] == "serverInfo", info
         end = None
         while end is None or time.monotonic() < end:
-            frame = await asyncio.wait_for(ws.recv(), 10)
+            try:
+                frame = await asyncio.wait_for(ws.recv(), 10)
+            except websockets.ConnectionClosed:
+                break  # a replay that ended
             if isinstance(frame, str):
                 m = json.loads(frame)
                 if m["op"] == "advertise":
@@ -353,4 +356,50 @@ fn a_killed_launcher_leaves_an_mcap_readable_up_to_its_last_chunk() {
         .filter(|m| m.topic == hysteron_telemetry::channels::TRACE_TOPIC)
         .count();
     assert_eq!(trace as u64, r["mcap_rows"].as_u64().unwrap());
+}
+
+#[test]
+fn replay_serves_a_finished_run_in_order() {
+    let Some(py) = python() else { return };
+    let dir = tempdir();
+    let out = dir.path().join("run");
+    let mut sets = base_sets(&group("mcap-replay"), 2.0);
+    sets.push("group.mode=lockstep".into());
+    let o = up(&out, &sets);
+    assert!(o.status.success(), "{}", show(&o));
+    let mut child = hysteron()
+        .arg("replay")
+        .arg(&out)
+        .args(["--live", "127.0.0.1:0", "--speed", "2"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let url = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| {
+            l.strip_prefix("replay: ")
+                .and_then(|r| r.split_whitespace().next())
+                .filter(|u| u.starts_with("ws://"))
+                .map(String::from)
+        })
+        .expect("replay printed its address");
+    let client = script(dir.path(), "ws_client.py", WS_CLIENT);
+    let o = Command::new(&py)
+        .arg(&client)
+        .arg(&url)
+        .arg("5")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "client failed: {}", show(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    eprintln!("replay client: {r}");
+    assert_eq!(r["in_order"], true, "{r}");
+    // The replay waits for the client, which subscribes before the first row.
+    assert_eq!(r["first"], 0, "{r}");
+    assert_eq!(r["last"], 1999, "{r}");
+    let status = child.wait().unwrap();
+    assert!(status.success());
 }

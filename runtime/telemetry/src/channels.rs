@@ -501,4 +501,42 @@ mod tests {
         assert_eq!(v["counts"][1], 2);
         assert_eq!(v["counts"][LATENCY_BUCKETS - 1], 1);
     }
+
+    /// The layout in the repository plots only fields the channels have.
+    #[test]
+    fn the_foxglove_layout_names_only_fields_of_the_channels() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../examples/foxglove/hysteron.json"
+        );
+        let layout: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let schemas = [
+            (TRACE_TOPIC, TraceCodec::schema()),
+            (PARAMETERS_TOPIC, ParameterCodec::schema()),
+            (LATENCY_TOPIC, LatencyHistogram::schema()),
+            (EVENTS_TOPIC, Event::schema()),
+        ];
+        let mut seen = 0;
+        for panel in layout["configById"].as_object().unwrap().values() {
+            let paths = panel["paths"]
+                .as_array()
+                .map(|ps| ps.iter().map(|p| p["value"].as_str().unwrap()).collect())
+                .unwrap_or_else(|| vec![panel["topicPath"].as_str().unwrap()]);
+            for p in paths {
+                let (topic, field) = match p.split_once('.') {
+                    Some((t, f)) => (t, Some(f.split('[').next().unwrap())),
+                    None => (p, None),
+                };
+                let (_, schema) = schemas
+                    .iter()
+                    .find(|(t, _)| *t == topic)
+                    .unwrap_or_else(|| panic!("{p}: no channel {topic}"));
+                if let Some(f) = field {
+                    assert!(schema["properties"].get(f).is_some(), "{p}: no field {f}");
+                }
+                seen += 1;
+            }
+        }
+        assert!(seen >= 8, "{seen} paths");
+    }
 }

@@ -58,9 +58,14 @@ pub(crate) fn parse_addr(addr: &str) -> Result<(String, u16), TelemetryError> {
 pub(crate) fn serve(
     ctx: &Arc<Context>,
     addr: &str,
+    listener: Option<Arc<dyn foxglove::websocket::ServerListener>>,
 ) -> Result<(WebSocketServerHandle, SocketAddr), TelemetryError> {
     let (host, port) = parse_addr(addr)?;
-    let server = WebSocketServer::new()
+    let mut server = WebSocketServer::new();
+    if let Some(l) = listener {
+        server = server.listener(l);
+    }
+    let server = server
         .context(ctx)
         .name("hysteron")
         .bind(host.clone(), port)
@@ -80,7 +85,7 @@ impl Live {
     pub fn start(addr: &str, shape: RunShape, rate_hz: f64) -> Result<Live, TelemetryError> {
         let ctx = Context::new();
         let mut publisher = Publisher::new(&ctx, shape)?;
-        let (server, bound) = serve(&ctx, addr)?;
+        let (server, bound) = serve(&ctx, addr, None)?;
         let (tx, rx): (Sender<Record>, Receiver<Record>) = bounded(CAPACITY);
         let join = std::thread::Builder::new()
             .name("live".into())

@@ -5,6 +5,7 @@ use crate::{channel, live, TelemetryError};
 use foxglove::{Context, PartialMetadata, RawChannel};
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -73,6 +74,20 @@ pub fn read(path: &Path) -> Result<(Vec<RecordedChannel>, Vec<Recorded>), Teleme
     Ok((channels, out))
 }
 
+/// Set once a client subscribed to any channel.
+#[derive(Default)]
+struct Subscribed(AtomicBool);
+
+impl foxglove::websocket::ServerListener for Subscribed {
+    fn on_subscribe(
+        &self,
+        _client: foxglove::websocket::Client,
+        _channel: foxglove::websocket::ChannelView,
+    ) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
 /// What a replay did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReplayStats {
@@ -82,8 +97,8 @@ pub struct ReplayStats {
 
 /// Serve `path` on `addr` at `speed` times its recorded pace; `ready` is told the bound
 /// address before the first message, `wait_for_client` holds the first message until a
-/// client is connected (so one who connects sees the run from its start), `stop` is polled
-/// between messages.
+/// client has subscribed (so a viewer sees the run from its start), `stop` is polled between
+/// messages.
 pub fn serve(
     path: &Path,
     addr: &str,
@@ -103,17 +118,18 @@ pub fn serve(
             channel(&ctx, &c.topic, &c.schema_name, schema)?,
         );
     }
-    let (server, bound) = live::serve(&ctx, addr)?;
+    let subscribed = Arc::new(Subscribed::default());
+    let (server, bound) = live::serve(&ctx, addr, Some(subscribed.clone()))?;
     ready(bound);
-    while wait_for_client && server.client_count() == 0 {
+    while wait_for_client && !subscribed.0.load(Ordering::Acquire) {
         if stop() {
             return Ok(ReplayStats { messages: 0 });
         }
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(20));
     }
-    // Give a client that just connected time to subscribe.
+    // A viewer subscribes to its panels' channels one after another: give the rest a moment.
     if wait_for_client {
-        std::thread::sleep(Duration::from_millis(500));
+        std::thread::sleep(Duration::from_millis(300));
     }
     let speed = if speed > 0.0 { speed } else { 1.0 };
     let t0 = messages.first().map_or(0, |m| m.log_time);

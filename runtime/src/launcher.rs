@@ -1116,7 +1116,7 @@ fn close_outlets(
             );
         }
     }
-    let Some(mcap) = outlets.mcap else {
+    let Some(mut mcap) = outlets.mcap else {
         return Ok(());
     };
     let path = mcap.path().to_path_buf();

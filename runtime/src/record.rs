@@ -304,7 +304,7 @@ impl Recorder {
         if let Some(live) = &self.outlets.live {
             live.offer(r.clone());
         }
-        if let Some(m) = &self.outlets.mcap {
+        if let Some(m) = &mut self.outlets.mcap {
             m.send(r).map_err(telemetry_io)?;
         }
         Ok(())

@@ -186,7 +186,7 @@ pub fn export_mcap(out: &Path) -> Result<PathBuf> {
         lockstep: cfg.group.mode == Mode::Lockstep,
     };
     let path = out.join(MCAP_FILE);
-    let mcap = McapFile::create(&path, shape, cfg.group.rate_hz)?;
+    let mut mcap = McapFile::create(&path, shape, cfg.group.rate_hz)?;
     let file = std::io::BufReader::new(
         std::fs::File::open(&trace).with_context(|| format!("cannot open {}", trace.display()))?,
     );

@@ -45,7 +45,7 @@ fn main() {
     let mut runs = Vec::new();
     for _ in 0..5 {
         let start = Instant::now();
-        let mcap = McapFile::create(&path, RunShape { lockstep: false }, 1000.0).unwrap();
+        let mut mcap = McapFile::create(&path, RunShape { lockstep: false }, 1000.0).unwrap();
         for seq in 0..ROWS {
             mcap.send(Record::Row(row(seq))).unwrap();
             if seq % 100 == 0 {

@@ -92,11 +92,15 @@ impl McapFile {
     }
 
     /// Queue one record; blocks while the channel is full. An error means the writer has
-    /// stopped: [`Self::finish`] says why.
-    pub fn send(&self, r: Record) -> Result<(), TelemetryError> {
-        self.tx
-            .send(Msg::Record(r))
-            .map_err(|_| TelemetryError::Stopped("MCAP"))
+    /// stopped, and is the writer's own error (a full disk names the file) when it had one.
+    pub fn send(&mut self, r: Record) -> Result<(), TelemetryError> {
+        if self.tx.send(Msg::Record(r)).is_ok() {
+            return Ok(());
+        }
+        match self.join.take().map(|j| j.join()) {
+            Some(Ok(Err(e))) => Err(e),
+            _ => Err(TelemetryError::Stopped("MCAP")),
+        }
     }
 
     /// Attach a file (the resolved config, a node report) to the recording.
@@ -132,11 +136,11 @@ impl McapFile {
     /// Write what is queued, the summary section and the footer; the file is complete.
     pub fn finish(mut self) -> Result<McapStats, TelemetryError> {
         let _ = self.tx.send(Msg::Finish);
-        self.join
-            .take()
-            .expect("finished once")
-            .join()
-            .unwrap_or(Err(TelemetryError::Stopped("MCAP")))
+        match self.join.take() {
+            Some(j) => j.join().unwrap_or(Err(TelemetryError::Stopped("MCAP"))),
+            // `send` already returned the writer's error.
+            None => Err(TelemetryError::Stopped("MCAP")),
+        }
     }
 }
 
@@ -312,5 +316,28 @@ mod tests {
         c.write_all(b"+").unwrap();
         c.flush().unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"headLEN!tail+");
+    }
+
+    /// A full disk stops the writer, and the sender learns the writer's own error.
+    #[test]
+    fn a_full_disk_is_the_senders_error() {
+        let full = Path::new("/dev/full");
+        if !full.exists() {
+            eprintln!("skipping: no /dev/full");
+            return;
+        }
+        let mut m = McapFile::create(full, RunShape { lockstep: true }, 1000.0).unwrap();
+        let mut err = None;
+        for seq in 0..20_000u64 {
+            let mut row = hysteron_base::samples::TraceRow::new();
+            row.seq = seq;
+            row.t = seq as f64 * 1e-3;
+            if let Err(e) = m.send(Record::Row(row)) {
+                err = Some(e);
+                break;
+            }
+        }
+        let e = err.unwrap_or_else(|| m.finish().unwrap_err()).to_string();
+        assert!(e.contains("/dev/full"), "{e}");
     }
 }

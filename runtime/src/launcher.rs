@@ -1044,15 +1044,18 @@ pub fn restart_event(r: &RestartRecord) -> hysteron_telemetry::Event {
     }
 }
 
-/// A swap as a record event (`None`: the new controller never drove).
-pub fn swap_event(s: &crate::swap::record::SwapRecord) -> Option<hysteron_telemetry::Event> {
+/// A swap as a record event (`None`: the new controller never drove); `rate_hz` places a
+/// record without its plant time.
+pub fn swap_event(
+    s: &crate::swap::record::SwapRecord,
+    rate_hz: f64,
+) -> Option<hysteron_telemetry::Event> {
     let at_seq = s.at_seq?;
     let detail = serde_json::to_value(s).unwrap_or_default();
-    let at_s = detail.get("at_s").and_then(|v| v.as_f64()).unwrap_or(0.0);
     Some(hysteron_telemetry::Event {
         kind: "swap".into(),
         at_seq,
-        at_s,
+        at_s: s.at_s.unwrap_or(at_seq as f64 / rate_hz),
         text: format!(
             "swap {}: {} → {} ({})",
             s.swap_id,
@@ -1102,7 +1105,7 @@ fn close_outlets(
 ) -> Result<()> {
     if let Some(live) = outlets.live {
         if let Some(s) = summary {
-            for e in s.swaps.iter().filter_map(swap_event) {
+            for e in s.swaps.iter().filter_map(|w| swap_event(w, s.rate_hz)) {
                 live.offer(hysteron_telemetry::Record::Event(e));
             }
         }
@@ -1122,7 +1125,7 @@ fn close_outlets(
     let path = mcap.path().to_path_buf();
     let fill = (|| -> Result<()> {
         if let Some(s) = summary {
-            for e in s.swaps.iter().filter_map(swap_event) {
+            for e in s.swaps.iter().filter_map(|w| swap_event(w, s.rate_hz)) {
                 mcap.send(hysteron_telemetry::Record::Event(e))?;
             }
             let mut meta = std::collections::BTreeMap::new();
@@ -1264,6 +1267,47 @@ pub fn status() -> Result<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn swaps_and_restarts_become_events_at_their_plant_time() {
+        let mut s = crate::swap::record::SwapRecord {
+            at_seq: Some(1500),
+            swap_id: 2,
+            from: "l1".into(),
+            to: "mrac".into(),
+            ..Default::default()
+        };
+        let e = swap_event(&s, 1000.0).expect("a swap that drove is an event");
+        assert_eq!((e.kind.as_str(), e.at_seq, e.at_s), ("swap", 1500, 1.5));
+        assert!(e.text.contains("l1 → mrac"), "{}", e.text);
+        s.at_s = Some(1.25);
+        assert_eq!(
+            swap_event(&s, 1000.0).unwrap().at_s,
+            1.25,
+            "its own time first"
+        );
+        s.at_seq = None;
+        assert!(
+            swap_event(&s, 1000.0).is_none(),
+            "a swap that never drove has no time"
+        );
+        let r = RestartRecord {
+            node: "controller".into(),
+            old_instance: 1,
+            new_instance: 2,
+            old_pid: 10,
+            new_pid: 11,
+            at_seq: 700,
+            at_s: 0.7,
+            reason: "signal 9".into(),
+            cause: RestartRecord::CRASHED.to_string(),
+            down_us: None,
+            down_periods: None,
+        };
+        let e = restart_event(&r);
+        assert_eq!((e.kind.as_str(), e.at_seq, e.at_s), ("restart", 700, 0.7));
+        assert_eq!(e.detail["new_pid"], 11);
+    }
 
     /// The default config's watchdog, judging after 5 periods.
     fn watchdog_of_5() -> Watchdog {

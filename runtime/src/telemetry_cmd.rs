@@ -147,7 +147,7 @@ pub fn parse_trace_line(line: &str) -> Option<TraceRow> {
 }
 
 /// The events summary.json records (restarts, swaps that drove).
-fn summary_events(out: &Path) -> Vec<Event> {
+fn summary_events(out: &Path, rate_hz: f64) -> Vec<Event> {
     let Ok(text) = std::fs::read_to_string(out.join("summary.json")) else {
         return Vec::new();
     };
@@ -165,7 +165,7 @@ fn summary_events(out: &Path) -> Vec<Event> {
     if let Some(ss) = v.get("swaps").and_then(|r| r.as_array()) {
         for s in ss {
             if let Ok(rec) = serde_json::from_value::<crate::swap::record::SwapRecord>(s.clone()) {
-                events.extend(crate::launcher::swap_event(&rec));
+                events.extend(crate::launcher::swap_event(&rec, rate_hz));
             }
         }
     }
@@ -213,7 +213,7 @@ pub fn export_mcap(out: &Path) -> Result<PathBuf> {
             mcap.send(Record::Update(Box::new(u)))?;
         }
     }
-    for e in summary_events(out) {
+    for e in summary_events(out, cfg.group.rate_hz) {
         mcap.send(Record::Event(e))?;
     }
     crate::launcher::attach_run_files(&mcap, out)?;

@@ -15,6 +15,7 @@
 //! assert_eq!(err.key, "group.rate_hz");
 //! ```
 
+pub mod bridge;
 pub mod group;
 pub mod source;
 pub mod swap;
@@ -29,13 +30,14 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
 
 /// Root tables, in the order they are documented.
-pub const ROOT_TABLES: [&str; 6] = [
+pub const ROOT_TABLES: [&str; 7] = [
     "group",
     "plant",
     "controller",
     "estimator",
     "reference",
     "record",
+    "bridge",
 ];
 
 /// The whole run config.
@@ -59,12 +61,20 @@ pub struct RunConfig {
     /// `[[swap]]`: scheduled live swaps of the controller process.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub swap: Vec<crate::swap::SwapSpec>,
+    /// `[bridge]`: the group's Zenoh bridge; absent = none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<bridge::BridgeConfig>,
 }
 
 impl RunConfig {
     /// True when an estimator process runs.
     pub fn estimator_enabled(&self) -> bool {
         self.estimator.as_ref().is_some_and(|e| e.enabled)
+    }
+
+    /// The bridge's table when a bridge process runs.
+    pub fn bridge(&self) -> Option<&bridge::BridgeConfig> {
+        self.bridge.as_ref().filter(|b| b.enabled)
     }
 
     /// The actuator model the estimator runs (its own, or the inverse filter's).
@@ -159,6 +169,9 @@ pub fn load_path(path: Option<&Path>, sets: &[String]) -> Result<Loaded, ConfigE
 pub fn validate(cfg: &RunConfig) -> Result<(), ParamError> {
     cfg.group.validate()?;
     cfg.record.validate()?;
+    if let Some(b) = &cfg.bridge {
+        b.validate()?;
+    }
     cfg.plant.validate().map_err(|e| normalize(e, "plant"))?;
     cfg.reference
         .validate("reference")

@@ -291,27 +291,28 @@ const PUBSUB_CATALOGUE: [(&str, PubSubShape); 10] = [
             safe_overflow: true,
         },
     ),
-    // estimator → controllers (2), plant (lockstep pacing) and the launcher's recorder
-    // (`parameters.csv`, which needs the deep buffer); history 1 so a restarted controller
-    // starts from the newest coefficients.
+    // estimator → controllers (2), plant (lockstep pacing), the launcher's recorder
+    // (`parameters.csv`, which needs the deep buffer) and the Zenoh bridge; history 1 so a
+    // restarted controller starts from the newest coefficients.
     (
         ParameterUpdate::SERVICE,
         PubSubShape {
             publishers: 3,
-            subscribers: 6,
+            subscribers: 7,
             buffer: Buffer::Fixed(PARAMETER_RECORD_BUFFER),
             history: 1,
             safe_overflow: true,
         },
     ),
-    // plant → the launcher's recorder. Flow control is ours (see `Qos::lossless_trace`):
+    // plant → the launcher's recorder and the Zenoh bridge (one live, one a killed bridge
+    // left until its successor removes it). Flow control is ours (see `Qos::lossless_trace`):
     // iceoryx2's blocking back-pressure is not used, so a publisher can never wedge on a slow
-    // subscriber.
+    // subscriber, and a bridge only ever loses its own rows.
     (
         TraceRow::SERVICE,
         PubSubShape {
             publishers: 2,
-            subscribers: 2,
+            subscribers: 3,
             buffer: Buffer::Trace,
             history: 0,
             safe_overflow: true,

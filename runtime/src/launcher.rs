@@ -14,6 +14,7 @@
 //! The launcher never sits in the loop: the plant publishes one trace row per period and the
 //! launcher drains them into `trace.csv` at normal priority, with a two-second buffer.
 
+use crate::bridge::BridgeProc;
 use crate::config::group::{GroupConfig, Mode, Policy, RestartPolicy};
 use crate::config::{self, Loaded, RunConfig};
 use crate::estimation::ParameterRecorder;
@@ -395,6 +396,8 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
     let ports = Ports::create(&ep, &g.qos())?;
     // Live swaps: requests, scheduled swaps, candidate processes.
     let mut swaps = Supervisor::new(&ep, loaded, &run.config, &run.out)?;
+    // The Zenoh bridge opens the services created above; nothing waits for it.
+    let mut bridge = BridgeProc::start(cfg, &run.config, &run.out)?;
     let mut nodes = start_nodes(cfg, &run)?;
     if let Err(why) = wait_ready(&mut nodes, &ports, g) {
         ports.send_stop();
@@ -418,6 +421,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         sinks: &mut sinks,
         restarts: Vec::new(),
         watchdog: Watchdog::new(cfg),
+        bridge: &mut bridge,
     };
     let outcome = match sup.record_loop(&mut progress) {
         Ok(o) => o,
@@ -443,6 +447,10 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         cpu_dma_latency,
     };
     write_outputs(cfg, &info, &stats, &nodes, &restarts, &swaps)?;
+    // Last: the bridge publishes the summary just written as it ends.
+    if let Some(b) = bridge.as_mut() {
+        b.stop();
+    }
     Ok(UpResult {
         out: run.out,
         outcome,
@@ -601,6 +609,7 @@ struct Supervision<'a> {
     sinks: &'a mut Sinks,
     restarts: Vec<RestartRecord>,
     watchdog: Watchdog,
+    bridge: &'a mut Option<BridgeProc>,
 }
 
 /// The launcher's watch on live nodes that have gone silent, judged from what it records:
@@ -781,6 +790,9 @@ impl Supervision<'_> {
                 return Ok(Outcome::Interrupted);
             }
             self.advance_swaps();
+            if let Some(b) = self.bridge.as_mut() {
+                b.poll();
+            }
             if let Some(outcome) = self.supervise()? {
                 return Ok(outcome);
             }
@@ -1064,6 +1076,33 @@ pub fn status() -> Result<String> {
         }
     }
     Ok(s)
+}
+
+/// `hysteron stop` here: SIGINT to the launcher of `group`, what Ctrl-C in its terminal
+/// does; returns the exit code (0 stopping, 3 no such group).
+pub fn stop_local(group: &str) -> u8 {
+    transport::quiet_iceoryx();
+    let launcher = transport::running_groups()
+        .ok()
+        .and_then(|mut m| m.remove(group))
+        .unwrap_or_default()
+        .into_iter()
+        .find(|n| n.role == Role::Launcher.as_str());
+    match launcher {
+        Some(n) => {
+            // SAFETY: a signal to a process of this user's group.
+            unsafe { libc::kill(n.pid, libc::SIGINT) };
+            println!(
+                "hysteron stop: group {group} is stopping (launcher pid {})",
+                n.pid
+            );
+            0
+        }
+        None => {
+            eprintln!("hysteron stop: group {group:?} is not running (see `hysteron status`)");
+            3
+        }
+    }
 }
 
 #[cfg(test)]

@@ -15,6 +15,7 @@ pub use hysteron_config as config;
 pub use hysteron_nodes as node;
 
 pub mod bench_cmd;
+pub mod bridge;
 pub mod chaos;
 pub mod error;
 pub mod estimation;
@@ -23,6 +24,7 @@ pub mod launcher;
 pub mod model_cmd;
 pub mod process;
 pub mod record;
+pub mod remote_cmd;
 pub mod report;
 pub mod reproduce;
 pub mod rowtime;

@@ -50,8 +50,27 @@ enum Cmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
-    /// List your running groups and their nodes (each user sees only its own).
-    Status,
+    /// List your running groups and their nodes (each user sees only its own), or with
+    /// --remote those whose Zenoh bridges answer at an endpoint.
+    Status {
+        #[command(flatten)]
+        remote: runtime::remote_cmd::RemoteArgs,
+        /// Only this group (with --remote).
+        #[arg(long)]
+        group: Option<String>,
+        /// Print the bridges' status JSON (with --remote).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stop a running group as Ctrl-C in its terminal does (SIGINT to its launcher), here or
+    /// with --remote through its Zenoh bridge.
+    Stop {
+        /// The group (its group.name).
+        #[arg(long, default_value = "default")]
+        group: String,
+        #[command(flatten)]
+        remote: runtime::remote_cmd::RemoteArgs,
+    },
     /// Swap the controller process of a running group live (bumpless, with rollback).
     Swap(runtime::swap::cli::SwapArgs),
     /// Evaluate or invert the HEM actuator model on a CSV of fields or targets.
@@ -69,6 +88,19 @@ enum Cmd {
     /// A node process (started by `up`).
     #[command(hide = true)]
     Node(NodeArgs),
+    /// The group's Zenoh bridge process (started by `up` when the config has `[bridge]`).
+    #[command(hide = true, name = "bridge-node")]
+    BridgeNode {
+        /// The resolved config the launcher wrote.
+        #[arg(long)]
+        config: PathBuf,
+        /// The run folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Instance number (1, 2, … across restarts).
+        #[arg(long, default_value_t = 1)]
+        instance: u32,
+    },
     /// The second process of a bench measurement (started by `bench`).
     #[command(hide = true, name = "bench-peer")]
     BenchPeer(runtime::bench_cmd::BenchPeerArgs),
@@ -100,14 +132,44 @@ fn main() -> ExitCode {
             "hysteron swap".into(),
             Ok(ExitCode::from(runtime::swap::cli::run(&args))),
         ),
-        Cmd::Status => (
+        Cmd::Status {
+            remote,
+            group,
+            json,
+        } => (
             "hysteron".into(),
-            launcher::status()
-                .map(|s| {
-                    print!("{s}");
-                    ExitCode::SUCCESS
-                })
-                .map_err(CliError::from),
+            if remote.remote.is_some() {
+                runtime::remote_cmd::status(&remote, group.as_deref(), json)
+            } else {
+                launcher::status()
+            }
+            .map(|s| {
+                print!("{s}");
+                ExitCode::SUCCESS
+            })
+            .map_err(CliError::from),
+        ),
+        Cmd::Stop { group, remote } => (
+            "hysteron stop".into(),
+            Ok(ExitCode::from(if remote.remote.is_some() {
+                runtime::remote_cmd::stop(&remote, &group)
+            } else {
+                launcher::stop_local(&group)
+            })),
+        ),
+        Cmd::BridgeNode {
+            config,
+            out,
+            instance,
+        } => (
+            "hysteron bridge".into(),
+            hysteron_bridge::bridge::run(&hysteron_bridge::bridge::Options {
+                config,
+                out,
+                instance,
+            })
+            .map(|()| ExitCode::SUCCESS)
+            .map_err(|e| CliError::from(anyhow::Error::from(e))),
         ),
         Cmd::Model(args) => (
             "hysteron model".into(),

@@ -28,6 +28,17 @@ pub struct NodeSpawn<'a> {
 
 /// Start a node process; returns it and its log file.
 pub fn spawn_node(s: &NodeSpawn) -> Result<(Child, PathBuf)> {
+    spawn_command(&["node", s.role], s)
+}
+
+/// Start the group's Zenoh bridge (`hysteron bridge-node …`, role `bridge`), as a node is
+/// started: own process group, SIGTERM when the launcher dies, output to its log.
+pub fn spawn_bridge(s: &NodeSpawn) -> Result<(Child, PathBuf)> {
+    spawn_command(&["bridge-node"], s)
+}
+
+/// `hysteron <subcommand…> --config … --out … --instance …` for `s`.
+fn spawn_command(subcommand: &[&str], s: &NodeSpawn) -> Result<(Child, PathBuf)> {
     let exe = std::env::current_exe().context("cannot find the hysteron executable")?;
     let logs = s.out.join("logs");
     std::fs::create_dir_all(&logs)
@@ -36,8 +47,7 @@ pub fn spawn_node(s: &NodeSpawn) -> Result<(Child, PathBuf)> {
     let file =
         File::create(&log).with_context(|| format!("cannot create the log {}", log.display()))?;
     let mut cmd = Command::new(exe);
-    cmd.arg("node")
-        .arg(s.role)
+    cmd.args(subcommand)
         .arg("--config")
         .arg(s.config)
         .arg("--out")

@@ -69,6 +69,10 @@ pub struct SwapArgs {
     /// Print the swap record as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Ask the group's Zenoh bridge at this endpoint (tcp/<host>:<port>) instead of a local
+    /// launcher.
+    #[command(flatten)]
+    pub remote: crate::remote_cmd::RemoteArgs,
     /// Test aid: make the new controller fail from its N-th command on (crash_at_start:0,
     /// nan:N, inf:N, stall:N, late:N[:FRACTION], stale_seq:N, duplicate:N).
     #[arg(long, hide = true)]
@@ -115,6 +119,9 @@ pub fn run(args: &SwapArgs) -> u8 {
             return EXIT_REFUSED;
         }
     };
+    if args.remote.remote.is_some() {
+        return crate::remote_cmd::swap(args, &spec);
+    }
     let text = match toml::to_string(&spec) {
         Ok(t) => t,
         Err(e) => {
@@ -209,20 +216,26 @@ fn shown<T: serde::Serialize>(x: &Option<T>) -> String {
 }
 
 fn report(args: &SwapArgs, r: &Exchange) -> u8 {
+    report_outcome(args, r.outcome().ok(), r.text())
+}
+
+/// Say a swap's result — its outcome (`None`: a code this version does not know) and the
+/// launcher's text, the swap record as JSON or the reason — as `hysteron swap` does, locally
+/// or through a bridge; returns the exit code.
+pub fn report_outcome(args: &SwapArgs, outcome: Option<Outcome>, text: &str) -> u8 {
     // An outcome code this version does not know is said as "unknown" (and exits as an
     // abandoned swap): the old controller is the one known to drive.
-    let outcome = r.outcome().ok();
     let label = outcome.map_or("unknown", Outcome::label);
     if outcome == Some(Outcome::Refused) {
-        eprintln!("hysteron swap: refused: {}", r.text());
+        eprintln!("hysteron swap: refused: {text}");
         return EXIT_REFUSED;
     }
     // The launcher sends the record as JSON; a text that is not one is the reason itself.
-    let rec: Option<SwapRecord> = serde_json::from_str(r.text()).ok();
+    let rec: Option<SwapRecord> = serde_json::from_str(text).ok();
     if args.json {
         let v = match &rec {
             Some(rec) => serde_json::to_value(rec).unwrap_or_default(),
-            None => serde_json::json!({"outcome": label, "reason": r.text()}),
+            None => serde_json::json!({"outcome": label, "reason": text}),
         };
         println!("{v}");
     }
@@ -246,7 +259,7 @@ fn report(args: &SwapArgs, r: &Exchange) -> u8 {
         }
         EXIT_OK
     } else {
-        let why = rec.map_or_else(|| r.text().to_string(), |rec| rec.reason);
+        let why = rec.map_or_else(|| text.to_string(), |rec| rec.reason);
         eprintln!("hysteron swap: {label}: {why}");
         EXIT_ABANDONED
     }

@@ -28,37 +28,10 @@ fn repo() -> PathBuf {
 fn python() -> Option<PathBuf> {
     static PYTHON: OnceLock<Result<PathBuf, String>> = OnceLock::new();
     let r = PYTHON.get_or_init(|| {
-        let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-venv");
-        let py = venv.join("bin").join("python");
-        let run = |c: &mut Command, what: &str| -> Result<(), String> {
-            let o = c.output().map_err(|e| format!("{what}: {e}"))?;
-            if o.status.success() {
-                Ok(())
-            } else {
-                Err(format!(
-                    "{what} failed: {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                ))
-            }
-        };
-        if !py.exists() {
-            run(
-                Command::new("python3").args(["-m", "venv"]).arg(&venv),
-                "python3 -m venv",
-            )?;
-        }
-        run(
-            Command::new(&py).args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-                ICEORYX2_PYTHON,
-            ]),
-            &format!("pip install {ICEORYX2_PYTHON}"),
-        )?;
-        Ok(py)
+        common::python_venv(
+            &Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-venv"),
+            &[ICEORYX2_PYTHON],
+        )
     });
     match r {
         Ok(p) => Some(p.clone()),

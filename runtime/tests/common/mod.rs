@@ -146,3 +146,40 @@ pub fn wait_rows(out: &Path, rows: usize) {
     }
     panic!("the run did not reach {rows} rows");
 }
+
+/// A virtual environment at `venv` (made once, kept between runs) with `packages` installed
+/// from the registry; its interpreter, or why this machine cannot have it (no `python3`, no
+/// `venv`, no registry). Callers keep the result in a `OnceLock` (one install per binary).
+pub fn python_venv(venv: &Path, packages: &[&str]) -> Result<PathBuf, String> {
+    let py = venv.join("bin").join("python");
+    let run = |c: &mut Command, what: &str| -> Result<(), String> {
+        let o = c.output().map_err(|e| format!("{what}: {e}"))?;
+        if o.status.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "{what} failed: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            ))
+        }
+    };
+    if !py.exists() {
+        run(
+            Command::new("python3").args(["-m", "venv"]).arg(venv),
+            "python3 -m venv",
+        )?;
+    }
+    run(
+        Command::new(&py)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+            ])
+            .args(packages),
+        &format!("pip install {}", packages.join(" ")),
+    )?;
+    Ok(py)
+}

@@ -1,0 +1,345 @@
+//! The Zenoh bridge of a group (`[bridge]`) as real processes, on loopback only: a remote
+//! `status` and `swap` from another process, the bridge killed mid-run (restarted; the loop
+//! does not notice), commands turned off, and a Python `eclipse-zenoh` client reading the
+//! telemetry. Each test has its own group and port; the tests that start a group take a lock
+//! so they do not share the two cores.
+
+mod common;
+use common::{group, hysteron, show, summary, tempdir, trace_rows, wait_rows};
+use runtime::samples::{Sample, TraceRow};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+/// The version of the Python package that speaks to this build's `zenoh` crate (1.10.2).
+const ZENOH_PYTHON: &str = "eclipse-zenoh==1.10.2";
+
+static REALTIME: Mutex<()> = Mutex::new(());
+
+fn realtime_lock() -> std::sync::MutexGuard<'static, ()> {
+    REALTIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A loopback endpoint no other test (or concurrent run) uses.
+fn endpoint(k: u16) -> String {
+    let port = 20_000 + (std::process::id() % 8_000) as u16 * 4 + k;
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// The default config with a bridge listening at `ep` and `extra` TOML in its table.
+fn config(dir: &Path, ep: &str, extra: &str) -> PathBuf {
+    let path = dir.join("cfg.toml");
+    let text = format!(
+        "{}\n[bridge]\nzenoh = {{ listen = [\"{ep}\"] }}\n{extra}\n",
+        runtime::config::DEFAULT_CONFIG
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn spawn_up(cfg: &Path, out: &Path, sets: &[String]) -> Child {
+    let mut c = hysteron();
+    c.arg("up").arg(cfg).arg("--out").arg(out);
+    for s in sets {
+        c.arg("--set").arg(s);
+    }
+    c.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn hysteron up")
+}
+
+fn run(args: &[&str]) -> Output {
+    hysteron().args(args).output().expect("run hysteron")
+}
+
+/// The remote status of `g` as JSON, once its bridge answers and lists the controller.
+fn remote_status(ep: &str, g: &str) -> Value {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let o = run(&["status", "--remote", ep, "--group", g, "--json"]);
+        if o.status.success() {
+            let v: Value = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
+            if let Some(s) = v.as_array().and_then(|a| a.first()) {
+                let nodes = s["nodes"].as_array().cloned().unwrap_or_default();
+                if nodes.iter().any(|n| n["role"] == "controller") {
+                    return s.clone();
+                }
+            }
+        }
+        assert!(
+            Instant::now() < until,
+            "no remote status of {g} at {ep}: {}",
+            show(&o)
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// The pid of the group's bridge of `instance`, from the local `hysteron status`.
+fn bridge_pid(g: &str, instance: u32) -> Option<i32> {
+    let o = run(&["status"]);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let mut in_group = false;
+    for line in text.lines() {
+        if let Some(name) = line.strip_prefix("group ") {
+            in_group = name.trim() == g;
+            continue;
+        }
+        let w: Vec<&str> = line.split_whitespace().collect();
+        if in_group && w.len() == 5 && w[0] == "bridge" && w[2] == instance.to_string() {
+            return w[4].parse().ok();
+        }
+    }
+    None
+}
+
+#[test]
+fn a_remote_status_and_swap_from_another_process_go_through_the_bridge() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("zenoh-swap");
+    let ep = endpoint(0);
+    let out = dir.path().join("run");
+    let up = spawn_up(
+        &config(dir.path(), &ep, ""),
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=6".into()],
+    );
+    wait_rows(&out, 500);
+    let s = remote_status(&ep, &g);
+    assert_eq!(s["group"], g.as_str());
+    assert_eq!(s["controller"], "l1");
+    assert_eq!(s["bridge"]["commands"], true, "loopback: commands on");
+    let roles: Vec<&str> = s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["role"].as_str().unwrap())
+        .collect();
+    for r in ["launcher", "plant", "controller"] {
+        assert!(roles.contains(&r), "{r} missing from {s}");
+    }
+    let text = run(&["status", "--remote", &ep, "--group", &g]);
+    let text = String::from_utf8_lossy(&text.stdout).to_string();
+    assert!(text.contains(&format!("group {g} (via {ep}")), "{text}");
+    assert!(text.contains("plant") && text.contains("bridge"), "{text}");
+
+    // The launcher's own validation, across the bridge: an unknown key is refused.
+    let o = run(&[
+        "swap",
+        "--remote",
+        &ep,
+        "--group",
+        &g,
+        "--controller",
+        "l1",
+        "--set",
+        "controller.l1.no_such_key=1",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("refused"),
+        "{}",
+        show(&o)
+    );
+
+    let t0 = Instant::now();
+    let o = run(&[
+        "swap",
+        "--remote",
+        &ep,
+        "--group",
+        &g,
+        "--controller",
+        "l1",
+        "--json",
+    ]);
+    let wall = t0.elapsed();
+    assert!(o.status.success(), "{}", show(&o));
+    let rec: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rec["outcome"], "confirmed", "{rec}");
+    eprintln!(
+        "remote swap l1 → l1: {:.0} ms wall, handover {} µs, jump {}, misses during {}",
+        wall.as_secs_f64() * 1e3,
+        rec["handover_us"],
+        rec["jump"],
+        rec["misses_during"]
+    );
+    let o = up.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", show(&o));
+    let s = summary(&out);
+    assert_eq!(s["swaps"].as_array().unwrap().len(), 1, "{s}");
+    assert_eq!(s["swaps"][0]["outcome"], "confirmed");
+    assert_eq!(s["swaps"][0]["trigger"], "live");
+    assert_eq!(s["samples"]["lost"], 0);
+    // Nobody left at the endpoint: said, exit 0 for status, 3 for a swap.
+    let o = run(&["status", "--remote", &ep, "--group", &g]);
+    assert!(
+        !o.status.success() || String::from_utf8_lossy(&o.stdout).contains("no hysteron bridge"),
+        "{}",
+        show(&o)
+    );
+    let o = run(&["swap", "--remote", &ep, "--group", &g, "--controller", "l1"]);
+    assert_eq!(o.status.code(), Some(3), "{}", show(&o));
+}
+
+#[test]
+fn a_killed_bridge_is_restarted_and_the_loop_does_not_notice() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("zenoh-kill");
+    let ep = endpoint(1);
+    let out = dir.path().join("run");
+    let mut up = spawn_up(
+        &config(dir.path(), &ep, ""),
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=30".into()],
+    );
+    wait_rows(&out, 1000);
+    let before = remote_status(&ep, &g);
+    let pid = bridge_pid(&g, 1).expect("bridge instance 1 in `hysteron status`");
+    assert_eq!(before["bridge"]["pid"], pid);
+    let kill_seq = before["trace"]["last_seq"].as_u64().unwrap();
+    // SAFETY: a process of this test's group.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let until = Instant::now() + Duration::from_secs(20);
+    while bridge_pid(&g, 2).is_none() {
+        assert!(Instant::now() < until, "the bridge was not restarted");
+        assert!(up.try_wait().unwrap().is_none(), "the run ended");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let after = remote_status(&ep, &g);
+    assert_eq!(after["bridge"]["instance"], 2, "{after}");
+    // The restarted bridge serves commands: stop the run as Ctrl-C does.
+    let o = run(&["stop", "--remote", &ep, "--group", &g]);
+    assert!(o.status.success(), "{}", show(&o));
+    let o = up.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "interrupted: {}", show(&o));
+    assert!(out.join("logs/bridge-2.log").exists());
+
+    let s = summary(&out);
+    assert_eq!(s["outcome"], "interrupted");
+    assert_eq!(s["samples"]["lost"], 0, "{s}");
+    let rows = trace_rows(&out);
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r.parse::<u64>("seq"), i as u64, "trace gap at row {i}");
+    }
+    // The periods around the kill and the restart: no miss the plant's own timer does not
+    // explain (an overrun or a skipped period is the VM's, not the bridge's).
+    let window = rows
+        .iter()
+        .filter(|r| {
+            let k = r.parse::<u64>("seq");
+            k >= kill_seq && k < kill_seq + 3000
+        })
+        .collect::<Vec<_>>();
+    let excess = window
+        .iter()
+        .filter(|r| r.flag("missed") && !r.flag("overrun") && !r.flag("skipped"))
+        .count();
+    eprintln!(
+        "bridge killed at seq {kill_seq}: {} periods after it, {excess} misses beyond the timer's; \
+         run: {} misses in {} rows",
+        window.len(),
+        s["deadline"]["misses"],
+        rows.len()
+    );
+    assert!(window.len() >= 2000, "the run went on after the kill");
+    assert!(excess <= 2, "{excess} misses after the bridge was killed");
+}
+
+fn python() -> Option<PathBuf> {
+    static PYTHON: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    let r = PYTHON.get_or_init(|| {
+        common::python_venv(
+            &Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-venv-zenoh"),
+            &[ZENOH_PYTHON],
+        )
+    });
+    match r {
+        Ok(p) => Some(p.clone()),
+        Err(why) => {
+            eprintln!("skipping the Python client: no Python with eclipse-zenoh ({why})");
+            None
+        }
+    }
+}
+
+/// Reads the documented telemetry as a Zenoh client: trace rows, the status query, events.
+const PY_CLIENT: &str = r#"
+import json, sys, time, zenoh
+ep, group = sys.argv[1], sys.argv[2]
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("connect/endpoints", json.dumps([ep]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+with zenoh.open(conf) as s:
+    sub = s.declare_subscriber(f"hysteron/{group}/trace")
+    rows = []
+    until = time.time() + 20
+    while len(rows) < 200 and time.time() < until:
+        sample = sub.try_recv()
+        if sample is None:
+            time.sleep(0.005)
+            continue
+        rows.append(json.loads(sample.payload.to_string()))
+    status = [json.loads(r.ok.payload.to_string()) for r in s.get(f"hysteron/{group}/status") if r.ok]
+    refused = [json.loads(r.err.payload.to_string()) for r in s.get(f"hysteron/{group}/stop") if r.err]
+    seqs = [r["seq"] for r in rows]
+    print(json.dumps({"rows": len(rows), "first": rows[0] if rows else None,
+        "decimated": all((b - a) % 10 == 0 for a, b in zip(seqs, seqs[1:])),
+        "status": status, "refused": refused}))
+"#;
+
+#[test]
+fn commands_off_and_a_python_client_reads_the_telemetry() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("zenoh-py");
+    let ep = endpoint(2);
+    let out = dir.path().join("run");
+    let up = spawn_up(
+        &config(dir.path(), &ep, "allow_commands = false\ntrace_every = 10"),
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=30".into()],
+    );
+    wait_rows(&out, 300);
+    let s = remote_status(&ep, &g);
+    assert_eq!(s["bridge"]["commands"], false);
+    assert_eq!(s["bridge"]["trace_every"], 10);
+    let o = run(&["swap", "--remote", &ep, "--group", &g, "--controller", "pi"]);
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("commands are off"),
+        "{}",
+        show(&o)
+    );
+    let o = run(&["stop", "--remote", &ep, "--group", &g]);
+    assert_eq!(o.status.code(), Some(2), "{}", show(&o));
+
+    if let Some(py) = python() {
+        let o = Command::new(&py)
+            .args(["-c", PY_CLIENT, &ep, &g])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", show(&o));
+        let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert!(v["rows"].as_u64().unwrap() >= 200, "{v}");
+        assert_eq!(v["decimated"], true, "every tenth row: {v}");
+        let first = &v["first"];
+        for f in TraceRow::FIELDS {
+            assert!(first.get(f.name).is_some(), "{} missing: {first}", f.name);
+        }
+        assert_eq!(first["layout"].as_u64(), Some(TraceRow::LAYOUT_HASH));
+        assert_eq!(v["status"][0]["group"], g.as_str(), "{v}");
+        assert_eq!(v["refused"][0]["outcome"], "refused", "{v}");
+    }
+    // Locally the group stops as ever.
+    let o = run(&["stop", "--group", &g]);
+    assert!(o.status.success(), "{}", show(&o));
+    let o = up.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", show(&o));
+}

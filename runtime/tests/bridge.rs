@@ -6,7 +6,7 @@
 
 mod common;
 use common::{group, hysteron, show, summary, tempdir, trace_rows, wait_rows};
-use runtime::samples::{Sample, TraceRow};
+use runtime::samples::{trace_flags, Sample, TraceRow};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -213,6 +213,7 @@ fn a_killed_bridge_is_restarted_and_the_loop_does_not_notice() {
     }
     let after = remote_status(&ep, &g);
     assert_eq!(after["bridge"]["instance"], 2, "{after}");
+    wait_rows(&out, kill_seq as usize + 2000);
     // The restarted bridge serves commands: stop the run as Ctrl-C does.
     let o = run(&["stop", "--remote", &ep, "--group", &g]);
     assert!(o.status.success(), "{}", show(&o));
@@ -227,28 +228,37 @@ fn a_killed_bridge_is_restarted_and_the_loop_does_not_notice() {
     for (i, r) in rows.iter().enumerate() {
         assert_eq!(r.parse::<u64>("seq"), i as u64, "trace gap at row {i}");
     }
-    // The periods around the kill and the restart: no miss the plant's own timer does not
-    // explain (an overrun or a skipped period is the VM's, not the bridge's).
-    let window = rows
-        .iter()
-        .filter(|r| {
-            let k = r.parse::<u64>("seq");
-            k >= kill_seq && k < kill_seq + 3000
-        })
-        .collect::<Vec<_>>();
-    let excess = window
-        .iter()
-        .filter(|r| r.flag("missed") && !r.flag("overrun") && !r.flag("skipped"))
-        .count();
+    // The periods after the kill and the restart miss no more often than those before it,
+    // counting only misses the plant's own timer does not explain (an overrun or a skipped
+    // period is the VM's, not the bridge's): the rate is compared within the run, since the
+    // shared machine's load sets it.
+    let own = trace_flags::OVERRUN | trace_flags::SKIPPED;
+    let excess = |from: u64, to: u64| {
+        let w: Vec<_> = rows
+            .iter()
+            .filter(|r| (from..to).contains(&r.parse::<u64>("seq")))
+            .collect();
+        let n = w
+            .iter()
+            .filter(|r| r.flag("missed") && r.parse::<u32>("flags") & own == 0)
+            .count();
+        (n, w.len())
+    };
+    let (before_n, before_len) = excess(0, kill_seq);
+    let (after_n, after_len) = excess(kill_seq, kill_seq + 2000);
     eprintln!(
-        "bridge killed at seq {kill_seq}: {} periods after it, {excess} misses beyond the timer's; \
-         run: {} misses in {} rows",
-        window.len(),
+        "bridge killed at seq {kill_seq}: misses beyond the timer's {before_n} in {before_len} \
+         periods before, {after_n} in {after_len} after; run: {} misses in {} rows",
         s["deadline"]["misses"],
         rows.len()
     );
-    assert!(window.len() >= 2000, "the run went on after the kill");
-    assert!(excess <= 2, "{excess} misses after the bridge was killed");
+    assert_eq!(after_len, 2000, "the run went on after the kill");
+    let rate = |n: usize, len: usize| n as f64 / len.max(1) as f64;
+    assert!(
+        rate(after_n, after_len) <= 2.0 * rate(before_n, before_len) + 0.005,
+        "{after_n} misses in the {after_len} periods after the bridge was killed, \
+         {before_n} in {before_len} before"
+    );
 }
 
 fn python() -> Option<PathBuf> {

@@ -353,3 +353,57 @@ fn commands_off_and_a_python_client_reads_the_telemetry() {
     let o = up.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130), "{}", show(&o));
 }
+
+#[test]
+fn with_auth_only_a_listed_user_reaches_the_bridge() {
+    let _rt = realtime_lock();
+    let dir = tempdir();
+    let g = group("zenoh-auth");
+    let ep = endpoint(3);
+    let file = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    };
+    let pw = file("stage.pw", "stage-secret\n");
+    let users = file("users", "stage:stage-secret\nlab:lab-secret\n");
+    let lab = file("lab.pw", "lab-secret\n");
+    let bad = file("bad.pw", "guess\n");
+    let out = dir.path().join("run");
+    let up = spawn_up(
+        &config(
+            dir.path(),
+            &ep,
+            &format!("auth = {{ user = \"stage\", password_file = \"{pw}\", dictionary_file = \"{users}\" }}"),
+        ),
+        &out,
+        &[format!("group.name={g}"), "group.duration_s=30".into()],
+    );
+    wait_rows(&out, 300);
+    let with = |extra: &[&str]| {
+        let mut a = vec!["status", "--remote", ep.as_str(), "--group", g.as_str()];
+        a.extend_from_slice(extra);
+        run(&a)
+    };
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        let o = with(&["--user", "lab", "--password-file", &lab]);
+        if String::from_utf8_lossy(&o.stdout).contains(&format!("group {g}")) {
+            break;
+        }
+        assert!(
+            Instant::now() < until,
+            "a listed user is refused: {}",
+            show(&o)
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    for extra in [&[][..], &["--user", "lab", "--password-file", &bad][..]] {
+        let o = with(extra);
+        assert!(!o.status.success(), "{extra:?} got in: {}", show(&o));
+    }
+    let o = run(&["stop", "--group", &g]);
+    assert!(o.status.success(), "{}", show(&o));
+    let o = up.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", show(&o));
+}

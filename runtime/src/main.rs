@@ -240,6 +240,9 @@ fn check(config: &Path, design: bool, sets: &[String]) -> Result<ExitCode, CliEr
     if c.estimator_enabled() {
         nodes.push("estimator");
     }
+    if c.bridge().is_some() {
+        nodes.push("bridge");
+    }
     println!(
         "ok: {}: group {}, {} controller, {} mode, {} Hz for {} s ({} periods), nodes: {}",
         config.display(),
@@ -251,6 +254,20 @@ fn check(config: &Path, design: bool, sets: &[String]) -> Result<ExitCode, CliEr
         c.group.cycles(),
         nodes.join(", ")
     );
+    if let Some(b) = c.bridge() {
+        println!(
+            "bridge: Zenoh {} listening on {:?}, connecting to {:?}; swap/stop queries {}; {}",
+            b.zenoh.mode,
+            b.zenoh.listen,
+            b.zenoh.connect,
+            if b.commands_allowed() { "on" } else { "off" },
+            if b.auth.is_some() {
+                "user/password authentication"
+            } else {
+                "no authentication"
+            }
+        );
+    }
     // What this user gets for real time, and where its groups live: not errors (the run
     // starts without them, with warnings), so the exit code stays 0.
     let g = &c.group;

@@ -112,3 +112,33 @@ mod tests {
         assert_eq!(v["len"], 2);
     }
 }
+
+#[cfg(test)]
+mod doc_tests {
+    use hysteron_base::samples::{ParameterUpdate, Sample, TraceRow};
+
+    /// docs/zenoh.md names every field of the samples on the wire, in layout order.
+    #[test]
+    fn the_wire_doc_lists_every_field_in_order() {
+        let doc = include_str!("../../../docs/zenoh.md");
+        for (name, fields) in [
+            ("Trace row (`TraceRow`)", TraceRow::FIELDS),
+            (
+                "Parameter update (`ParameterUpdate`)",
+                ParameterUpdate::FIELDS,
+            ),
+        ] {
+            let at = doc
+                .find(name)
+                .unwrap_or_else(|| panic!("{name} not in the doc"));
+            let list = &doc[at..];
+            let list = &list[list.find(':').unwrap() + 1..list.find("`.").unwrap()];
+            let names: Vec<String> = list
+                .split(',')
+                .map(|s| s.trim().trim_matches('`').trim().to_string())
+                .collect();
+            let want: Vec<String> = fields.iter().map(|f| f.name.to_string()).collect();
+            assert_eq!(names, want, "{name}: docs/zenoh.md is stale");
+        }
+    }
+}

@@ -59,6 +59,15 @@ pub struct Options {
     pub instance: u32,
 }
 
+/// The keys the bridge publishes on, each with a declared publisher.
+const PUBLISHED: [&str; 5] = [
+    keys::TRACE,
+    keys::PARAMETERS,
+    keys::EVENTS,
+    keys::STATUS,
+    keys::SUMMARY,
+];
+
 /// How often the bridge looks at its subscribers and queryables.
 const POLL: Duration = Duration::from_millis(2);
 
@@ -181,6 +190,7 @@ struct Bridge<'a> {
     q_status: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
     q_swap: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
     q_stop: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
+    publishers: Vec<(&'static str, zenoh::pubsub::Publisher<'static>)>,
     pending: Vec<PendingSwap>,
     requests: u64,
     rows_seen: u64,
@@ -235,7 +245,18 @@ impl<'a> Bridge<'a> {
                 .wait()
                 .map_err(zerr("declare a queryable"))
         };
+        let mut publishers = Vec::new();
+        for leaf in PUBLISHED {
+            let p = session
+                .declare_publisher(key(&g.name, leaf))
+                .encoding(Encoding::APPLICATION_JSON)
+                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                .wait()
+                .map_err(zerr("declare a publisher"))?;
+            publishers.push((leaf, p));
+        }
         Ok(Bridge {
+            publishers,
             group: g.name.clone(),
             cfg,
             b,
@@ -265,14 +286,18 @@ impl<'a> Bridge<'a> {
         })
     }
 
-    /// Put `payload` (JSON text) on `hysteron/<group>/<leaf>`; a failure is counted, never
-    /// fatal (a stalled network must not end the bridge).
+    /// Put `payload` (JSON text) on `hysteron/<group>/<leaf>` (one of [`PUBLISHED`]); a
+    /// failure is counted, never fatal. Zenoh's congestion control is `Drop` for these
+    /// publishers: a stalled network loses samples, it never blocks the bridge.
     fn put(&mut self, leaf: &str, payload: String) {
-        let r = self
-            .session
-            .put(key(&self.group, leaf), payload)
-            .encoding(Encoding::APPLICATION_JSON)
-            .wait();
+        let r = match self.publishers.iter().find(|(l, _)| *l == leaf) {
+            Some((_, p)) => p.put(payload).wait(),
+            None => self
+                .session
+                .put(key(&self.group, leaf), payload)
+                .encoding(Encoding::APPLICATION_JSON)
+                .wait(),
+        };
         if r.is_err() {
             self.put_failures += 1;
         }

@@ -304,6 +304,33 @@ with zenoh.open(conf) as s:
         "status": status, "refused": refused}))
 "#;
 
+/// Waits for the run's end as a Zenoh client: the events, then the summary.
+const PY_END: &str = r#"
+import json, sys, time, zenoh
+ep, group = sys.argv[1], sys.argv[2]
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("connect/endpoints", json.dumps([ep]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+with zenoh.open(conf) as s:
+    ev = s.declare_subscriber(f"hysteron/{group}/events")
+    su = s.declare_subscriber(f"hysteron/{group}/summary")
+    print("ready", flush=True)
+    events, summary = [], None
+    until = time.time() + 30
+    while summary is None and time.time() < until:
+        e = ev.try_recv()
+        if e is not None:
+            events.append(json.loads(e.payload.to_string()))
+        m = su.try_recv()
+        if m is not None:
+            summary = json.loads(m.payload.to_string())
+        time.sleep(0.002)
+    while (e := ev.try_recv()) is not None:
+        events.append(json.loads(e.payload.to_string()))
+    print(json.dumps({"events": events, "summary": summary}))
+"#;
+
 #[test]
 fn commands_off_and_a_python_client_reads_the_telemetry() {
     let _rt = realtime_lock();
@@ -347,11 +374,43 @@ fn commands_off_and_a_python_client_reads_the_telemetry() {
         assert_eq!(v["status"][0]["group"], g.as_str(), "{v}");
         assert_eq!(v["refused"][0]["outcome"], "refused", "{v}");
     }
-    // Locally the group stops as ever.
+    // Locally the group stops as ever; a client sees the end: events, then the summary.
+    let end = python().map(|py| {
+        use std::io::BufRead;
+        let mut c = Command::new(&py)
+            .args(["-c", PY_END, &ep, &g])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        let mut out = std::io::BufReader::new(c.stdout.take().unwrap());
+        out.read_line(&mut line).unwrap();
+        assert_eq!(line.trim(), "ready");
+        (c, out)
+    });
     let o = run(&["stop", "--group", &g]);
     assert!(o.status.success(), "{}", show(&o));
     let o = up.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130), "{}", show(&o));
+    if let Some((mut c, mut out)) = end {
+        use std::io::Read;
+        let mut text = String::new();
+        out.read_to_string(&mut text).unwrap();
+        assert!(c.wait().unwrap().success(), "{text}");
+        let v: Value = serde_json::from_str(text.trim()).unwrap();
+        assert_eq!(v["summary"]["outcome"], "interrupted", "{v}");
+        assert_eq!(v["summary"]["group"], g.as_str(), "{v}");
+        let names: Vec<&str> = v["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|e| e["event"].as_str())
+            .collect();
+        for want in ["run_ended", "node_ended", "bridge_stopped"] {
+            assert!(names.contains(&want), "no {want} in {names:?}");
+        }
+    }
 }
 
 #[test]

@@ -564,8 +564,10 @@ impl<'a> Bridge<'a> {
 
     /// The end: answer what is pending, publish the summary when the run wrote one.
     fn finish(mut self) {
-        // The launcher stops the bridge only after the run's outputs are written.
+        // The launcher stops the bridge only after the run's outputs are written: the last
+        // rows, the nodes' ends, then the summary.
         self.step().ok();
+        self.watch_nodes();
         for p in std::mem::take(&mut self.pending) {
             let v = json!({"group": self.group, "outcome": "interrupted", "exit_code": exit::ABANDONED,
                 "reason": "the bridge stopped before the swap ended"});

@@ -418,6 +418,7 @@ pub fn up(loaded: &Loaded, opts: &UpOptions) -> Result<UpResult> {
         swaps: &mut swaps,
         sinks: &mut sinks,
         restarts: Vec::new(),
+        swaps_recorded: 0,
         watchdog: Watchdog::new(cfg),
         bridge: &mut bridge,
     };
@@ -630,6 +631,9 @@ struct Supervision<'a> {
     swaps: &'a mut Supervisor,
     sinks: &'a mut Sinks,
     restarts: Vec<RestartRecord>,
+    /// Swaps that ended and went to the record's outlets as events (the supervisor's records
+    /// before this index).
+    swaps_recorded: usize,
     watchdog: Watchdog,
     bridge: &'a mut Option<BridgeProc>,
 }
@@ -847,6 +851,16 @@ impl Supervision<'_> {
             self.swaps.retire(old);
             self.watchdog.follow(Role::Controller, ctrl.instance);
         }
+        // A swap that ended (confirmed, abandoned, rolled back) goes to the viewers now, at
+        // its plant time; summary.json and the MCAP's attachment get its final figures.
+        for rec in &self.swaps.records()[self.swaps_recorded..] {
+            if let Some(e) = swap_event(rec, self.g.rate_hz) {
+                // The MCAP writer's failure surfaces at the next row's push, which ends the
+                // run with its message; an event is not worth ending it for here.
+                let _ = self.sinks.trace.push_event(e);
+            }
+        }
+        self.swaps_recorded = self.swaps.records().len();
     }
 
     /// Look at every node: the plant's end is the run's; a controller or estimator that
@@ -1108,7 +1122,8 @@ pub fn attach_run_files(mcap: &hysteron_telemetry::McapFile, out: &Path) -> Resu
     Ok(())
 }
 
-/// Add the swaps and the run's files to the MCAP and close it; stop the live view.
+/// Add the run's files to the MCAP and close it; stop the live view. (The swaps went out as
+/// events when each ended.)
 fn close_outlets(
     outlets: Outlets,
     out: &Path,
@@ -1116,11 +1131,6 @@ fn close_outlets(
     group: &str,
 ) -> Result<()> {
     if let Some(live) = outlets.live {
-        if let Some(s) = summary {
-            for e in s.swaps.iter().filter_map(|w| swap_event(w, s.rate_hz)) {
-                live.offer(hysteron_telemetry::Record::Event(e));
-            }
-        }
         let st = live.finish();
         live_file::remove(group);
         if st.dropped > 0 {
@@ -1131,15 +1141,12 @@ fn close_outlets(
             );
         }
     }
-    let Some(mut mcap) = outlets.mcap else {
+    let Some(mcap) = outlets.mcap else {
         return Ok(());
     };
     let path = mcap.path().to_path_buf();
     let fill = (|| -> Result<()> {
         if let Some(s) = summary {
-            for e in s.swaps.iter().filter_map(|w| swap_event(w, s.rate_hz)) {
-                mcap.send(hysteron_telemetry::Record::Event(e))?;
-            }
             let mut meta = std::collections::BTreeMap::new();
             meta.insert("group".to_string(), s.group.clone());
             meta.insert("controller".to_string(), s.controller.clone());

@@ -50,10 +50,16 @@ pub fn status(args: &RemoteArgs, group: Option<&str>, json: bool) -> Result<Stri
     }
     let mut s = String::new();
     if answers.is_empty() {
-        s.push_str(&format!(
-            "no hysteron bridge answered at {ep}{}\n",
-            group.map_or(String::new(), |g| format!(" for group {g}"))
-        ));
+        // A named group that does not answer is a failure (exit 1), as a swap to it would be;
+        // without a name, "none here" is an answer, as the local status gives it.
+        if let Some(g) = group {
+            anyhow::bail!(
+                "no hysteron bridge of group {g} answered at {ep}: is the group running with \
+                 [bridge] enabled = true, and does its bridge listen at (or connect to) {ep}? \
+                 `hysteron status --remote {ep}` lists the groups that answer there"
+            );
+        }
+        s.push_str(&format!("no hysteron bridge answered at {ep}\n"));
         return Ok(s);
     }
     for a in answers {

@@ -175,10 +175,14 @@ fn a_remote_status_and_swap_from_another_process_go_through_the_bridge() {
     assert_eq!(s["swaps"][0]["outcome"], "confirmed");
     assert_eq!(s["swaps"][0]["trigger"], "live");
     assert_eq!(s["samples"]["lost"], 0);
-    // Nobody left at the endpoint: said, exit 0 for status, 3 for a swap.
+    // Nobody left at the endpoint: the named group's status fails (exit 1, naming it and the
+    // endpoint), and so does a swap (3).
     let o = run(&["status", "--remote", &ep, "--group", &g]);
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        !o.status.success() || String::from_utf8_lossy(&o.stdout).contains("no hysteron bridge"),
+        err.contains(&format!("no hysteron bridge of group {g} answered at {ep}"))
+            || err.contains(&format!("cannot reach a hysteron bridge at {ep}")),
         "{}",
         show(&o)
     );

@@ -114,15 +114,18 @@ print(json.dumps({"rows": checked, "mcap_rows": len(rows), "csv_rows": len(table
                   "truncated": truncated}))
 "#;
 
-/// A foxglove.websocket.v1 client: subscribes to the trace channel once it is advertised and
+/// A foxglove.websocket.v1 client: subscribes to the trace channel (and, when it is offered,
+/// its 100 Hz thinned channel) once it is advertised and
 /// collects `seconds` of message frames (opcode 0x01: u32 subscription id, u64 timestamp, the
 /// payload, little-endian).
 const WS_CLIENT: &str = r#"
 import asyncio, json, struct, sys, time
 import websockets
 
+THINNED = "/hysteron/trace/100Hz"
+
 async def main(url, seconds):
-    seqs, stamps, advertised = [], [], {}
+    seqs, stamps, thinned, advertised = [], [], [], {}
     # The protocol's first name, and the name the SDK's server speaks it under since.
     offered = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
     async with websockets.connect(url, subprotocols=offered, max_size=None) as ws:
@@ -142,15 +145,21 @@ async def main(url, seconds):
                     for c in m["channels"]:
                         advertised[c["topic"]] = c
                     if end is None and "/hysteron/trace" in advertised:
-                        c = advertised["/hysteron/trace"]
-                        await ws.send(json.dumps({"op": "subscribe",
-                                                  "subscriptions": [{"id": 7, "channelId": c["id"]}]}))
+                        subs = [{"id": 7, "channelId": advertised["/hysteron/trace"]["id"]}]
+                        # The rate a viewer asks for is the thinned channel it subscribes to.
+                        if THINNED in advertised:
+                            subs.append({"id": 8, "channelId": advertised[THINNED]["id"]})
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                         end = time.monotonic() + seconds
             elif frame[0] == 0x01:
                 sub, stamp = struct.unpack_from("<IQ", frame, 1)
-                assert sub == 7, sub
-                seqs.append(json.loads(frame[13:])["seq"])
-                stamps.append(stamp)
+                assert sub in (7, 8), sub
+                seq = json.loads(frame[13:])["seq"]
+                if sub == 7:
+                    seqs.append(seq)
+                    stamps.append(stamp)
+                else:
+                    thinned.append(seq)
     c = advertised["/hysteron/trace"]
     span = (stamps[-1] - stamps[0]) / 1e9 if len(stamps) > 1 else 0
     print(json.dumps({
@@ -165,6 +174,10 @@ async def main(url, seconds):
         "schema_encoding": c["schemaEncoding"],
         "schema_name": c["schemaName"],
         "topics": sorted(advertised),
+        "thinned_messages": len(thinned),
+        "thinned_in_order": all(b > a for a, b in zip(thinned, thinned[1:])),
+        "thinned_steps": sorted(set(b - a for a, b in zip(thinned, thinned[1:]))),
+        "thinned_on_grid": all(q % 10 == 0 for q in thinned),
         "subprotocol": subprotocol,
     }))
 
@@ -305,6 +318,16 @@ fn a_foxglove_client_receives_the_trace_in_order_during_a_1khz_realtime_run() {
             assert_eq!(r["schema_name"], "hysteron::TraceRow");
             // 3 s at 1 kHz: every row unless the viewer's queue dropped some (counted).
             assert!(r["messages"].as_u64().unwrap() > 300, "{r}");
+            // The 100 Hz channel it asked for as well: every tenth row, in order, at a tenth of
+            // the full channel's count (the steps are 10 unless the queue dropped some).
+            assert_eq!(r["thinned_in_order"], true, "{r}");
+            assert_eq!(r["thinned_on_grid"], true, "{r}");
+            let (full, thin) = (
+                r["messages"].as_u64().unwrap() as f64,
+                r["thinned_messages"].as_u64().unwrap() as f64,
+            );
+            assert!(thin > 30.0 && (thin / full - 0.1).abs() < 0.03, "{r}");
+            assert_eq!(r["thinned_steps"][0], 10, "{r}");
         }
         let o = child.wait_with_output().unwrap();
         assert!(o.status.success(), "{}", show(&o));

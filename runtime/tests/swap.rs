@@ -698,6 +698,19 @@ fn lockstep_scheduled_swaps_are_deterministic() {
                 .collect::<Vec<_>>(),
         );
         traces.push(std::fs::read(out.join("trace.csv")).unwrap());
+        // Each swap is an event of the record, at the plant time of its first driven period.
+        let (_, msgs) = hysteron_telemetry::replay::read(&out.join("trace.mcap")).unwrap();
+        let events: Vec<Value> = msgs
+            .iter()
+            .filter(|m| m.topic == "/hysteron/events")
+            .map(|m| serde_json::from_slice(&m.data).unwrap())
+            .filter(|e: &Value| e["kind"] == "swap")
+            .collect();
+        assert_eq!(events.len(), 3, "{events:?}");
+        for (e, w) in events.iter().zip(swaps) {
+            assert_eq!(e["at_seq"], w["at_seq"], "{e}");
+            assert_eq!(e["detail"]["outcome"], "confirmed", "{e}");
+        }
     }
     assert_eq!(at[0], at[1]);
     // Scheduled swaps begin exactly at their sequence in lockstep.

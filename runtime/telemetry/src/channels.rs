@@ -22,6 +22,17 @@ use std::io::Write;
 
 /// Topic of the trace rows (one message per period).
 pub const TRACE_TOPIC: &str = "/hysteron/trace";
+/// Rates of the live view's thinned trace channels, Hz: a viewer asks for a rate by
+/// subscribing to `/hysteron/trace/<rate>Hz` (the protocol's subscribe has no rate of its own).
+/// Only rates below the loop's are offered; a thinned channel carries every row whose `seq` is
+/// a multiple of loop rate / its rate, so all viewers at one rate see the same rows.
+pub const LIVE_TRACE_RATES_HZ: &[f64] = &[100.0, 10.0];
+
+/// Topic of the live view's trace thinned to `rate_hz`.
+pub fn thinned_trace_topic(rate_hz: f64) -> String {
+    format!("{TRACE_TOPIC}/{rate_hz}Hz")
+}
+
 /// Topic of the estimator's parameter updates.
 pub const PARAMETERS_TOPIC: &str = "/hysteron/parameters";
 /// Topic of the run's events (restarts, swaps).

@@ -95,6 +95,8 @@ pub(crate) struct Publisher {
     params: Arc<RawChannel>,
     events: Arc<RawChannel>,
     latency: Arc<RawChannel>,
+    /// The live view's thinned trace channels and the row interval of each (none in a file).
+    thinned: Vec<(Arc<RawChannel>, u64)>,
     trace_codec: TraceCodec,
     param_codec: ParameterCodec,
     histogram: LatencyHistogram,
@@ -148,6 +150,7 @@ impl Publisher {
                 "hysteron::LatencyHistogram",
                 LatencyHistogram::schema(),
             )?,
+            thinned: Vec::new(),
             trace_codec: TraceCodec::new(shape.lockstep),
             param_codec: ParameterCodec::default(),
             histogram: LatencyHistogram::default(),
@@ -155,6 +158,27 @@ impl Publisher {
             histogram_second: 0,
             buf: Vec::with_capacity(1024),
         })
+    }
+
+    /// Add the thinned trace channels of [`channels::LIVE_TRACE_RATES_HZ`] below `loop_rate_hz`.
+    pub(crate) fn with_thinned_trace(
+        mut self,
+        ctx: &Arc<Context>,
+        loop_rate_hz: f64,
+    ) -> Result<Self, TelemetryError> {
+        for &rate in channels::LIVE_TRACE_RATES_HZ {
+            let every = (loop_rate_hz / rate).round() as u64;
+            if every >= 2 {
+                let ch = channel(
+                    ctx,
+                    &channels::thinned_trace_topic(rate),
+                    TraceCodec::schema_name(),
+                    TraceCodec::schema(),
+                )?;
+                self.thinned.push((ch, every));
+            }
+        }
+        Ok(self)
     }
 
     /// Encode and log one record at its plant time; `rate_hz` places a parameter update at
@@ -166,6 +190,11 @@ impl Publisher {
                 let t = channels::log_time(row.t);
                 self.trace
                     .log_with_meta(&self.buf, PartialMetadata::with_log_time(t));
+                for (ch, every) in &self.thinned {
+                    if row.seq % every == 0 {
+                        ch.log_with_meta(&self.buf, PartialMetadata::with_log_time(t));
+                    }
+                }
                 if !self.lockstep {
                     self.histogram.push(row);
                     let second = t / 1_000_000_000;

@@ -1,6 +1,10 @@
 //! The live view: the record's channels served over the Foxglove WebSocket protocol by the
 //! SDK's server, fed by a thread of its own.
 //!
+//! Rates: every trace row goes out on `/hysteron/trace`, and the same rows thinned to each of
+//! [`crate::channels::LIVE_TRACE_RATES_HZ`] on `/hysteron/trace/<rate>Hz`, so a viewer that
+//! cannot take the loop's rate subscribes to the rate it can.
+//!
 //! Never back-pressures the recorder: [`Live::offer`] is a `try_send` on a bounded channel (a
 //! full one drops the record and counts it). Per client, the SDK's server queues at most
 //! `BACKLOG` messages and drops the oldest beyond that, so a slow client sees a thinned
@@ -84,7 +88,7 @@ impl Live {
     /// Serve the record's channels on `addr` (`HOST:PORT`).
     pub fn start(addr: &str, shape: RunShape, rate_hz: f64) -> Result<Live, TelemetryError> {
         let ctx = Context::new();
-        let mut publisher = Publisher::new(&ctx, shape)?;
+        let mut publisher = Publisher::new(&ctx, shape)?.with_thinned_trace(&ctx, rate_hz)?;
         let (server, bound) = serve(&ctx, addr, None)?;
         let (tx, rx): (Sender<Record>, Receiver<Record>) = bounded(CAPACITY);
         let join = std::thread::Builder::new()

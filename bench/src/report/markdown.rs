@@ -261,32 +261,46 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
         }
     }
     if !ran.is_empty() {
+        // Every role any loop ran, in name order: a loop without an estimator has an empty
+        // cell in its column, not its neighbours' figures shifted into it.
+        let mut roles: Vec<&str> = ran
+            .iter()
+            .flat_map(|l| l.cpu.iter().map(|c| c.role.as_str()))
+            .collect();
+        roles.sort_unstable();
+        roles.dedup();
         let _ = writeln!(
             o,
             "\n### CPU per process (% of one core)\n\n| rate (Hz) | {} |\n|---:|{}",
-            ran[0]
-                .cpu
-                .iter()
-                .map(|c| c.role.clone())
-                .collect::<Vec<_>>()
-                .join(" | "),
-            "---:|".repeat(ran[0].cpu.len())
+            roles.join(" | "),
+            "---:|".repeat(roles.len())
         );
         for l in &ran {
+            let cells: Vec<String> = roles
+                .iter()
+                .map(|role| {
+                    l.cpu
+                        .iter()
+                        .find(|c| c.role == *role)
+                        .map_or("–".to_string(), |c| f(c.percent_of_core))
+                })
+                .collect();
             let _ = writeln!(
                 o,
                 "| {} | {} |",
                 crate::report::loop_label(l.rate_hz, l.variant.as_deref()),
-                l.cpu
-                    .iter()
-                    .map(|c| f(c.percent_of_core))
-                    .collect::<Vec<_>>()
-                    .join(" | ")
+                cells.join(" | ")
             );
         }
         // What waking up alone costs here: the plant and the controller each wait on a timer
         // once per period, so twice the bare timer loop's CPU is spent before any work.
+        let mut floors_shown: Vec<f64> = Vec::new();
         for t in &r.timers {
+            // One line a rate (a rate may have had its timer measured more than once).
+            if floors_shown.contains(&t.rate_hz) {
+                continue;
+            }
+            floors_shown.push(t.rate_hz);
             let floor = 2.0 * t.cpu_percent_of_core();
             let _ = writeln!(
                 o,

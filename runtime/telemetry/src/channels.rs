@@ -139,6 +139,33 @@ fn num(out: &mut Vec<u8>, x: f64) {
     }
 }
 
+/// The value of field `slot` of the sample whose bytes are `b`: a number, `null` for a
+/// non-finite `f64` or a `u64::MAX` ("none"), an array of the first `max_len` elements.
+fn value(out: &mut Vec<u8>, b: &[u8], slot: &Slot, max_len: usize) {
+    match slot.kind {
+        Kind::F64 => num(out, f64_at(b, slot.offset)),
+        Kind::U64 => match u64_at(b, slot.offset) {
+            u64::MAX => out.extend_from_slice(b"null"),
+            v => {
+                let _ = write!(out, "{v}");
+            }
+        },
+        Kind::U32 => {
+            let _ = write!(out, "{}", u32_at(b, slot.offset));
+        }
+        Kind::F64s(n) => {
+            out.push(b'[');
+            for i in 0..n.min(max_len) {
+                if i > 0 {
+                    out.push(b',');
+                }
+                num(out, f64_at(b, slot.offset + 8 * i));
+            }
+            out.push(b']');
+        }
+    }
+}
+
 fn key(out: &mut Vec<u8>, first: &mut bool, name: &str) {
     if !*first {
         out.push(b',');
@@ -209,29 +236,10 @@ impl TraceCodec {
         let mut first = true;
         for s in &self.slots {
             key(out, &mut first, s.name);
-            let wall = self.lockstep && WALL_CLOCK_FIELDS.contains(&s.name);
-            match s.kind {
-                _ if wall => out.extend_from_slice(b"null"),
-                Kind::F64 => num(out, f64_at(b, s.offset)),
-                Kind::U64 => match u64_at(b, s.offset) {
-                    u64::MAX => out.extend_from_slice(b"null"),
-                    v => {
-                        let _ = write!(out, "{v}");
-                    }
-                },
-                Kind::U32 => {
-                    let _ = write!(out, "{}", u32_at(b, s.offset));
-                }
-                Kind::F64s(n) => {
-                    out.push(b'[');
-                    for i in 0..n {
-                        if i > 0 {
-                            out.push(b',');
-                        }
-                        num(out, f64_at(b, s.offset + 8 * i));
-                    }
-                    out.push(b']');
-                }
+            if self.lockstep && WALL_CLOCK_FIELDS.contains(&s.name) {
+                out.extend_from_slice(b"null");
+            } else {
+                value(out, b, s, usize::MAX);
             }
         }
         let _ = write!(
@@ -302,28 +310,7 @@ impl ParameterCodec {
         let mut first = true;
         for s in &self.slots {
             key(out, &mut first, s.name);
-            match s.kind {
-                Kind::F64 => num(out, f64_at(b, s.offset)),
-                Kind::U64 => match u64_at(b, s.offset) {
-                    u64::MAX => out.extend_from_slice(b"null"),
-                    v => {
-                        let _ = write!(out, "{v}");
-                    }
-                },
-                Kind::U32 => {
-                    let _ = write!(out, "{}", u32_at(b, s.offset));
-                }
-                Kind::F64s(n) => {
-                    out.push(b'[');
-                    for i in 0..n.min(len) {
-                        if i > 0 {
-                            out.push(b',');
-                        }
-                        num(out, f64_at(b, s.offset + 8 * i));
-                    }
-                    out.push(b']');
-                }
-            }
+            value(out, b, s, len);
         }
         let ack = p.flags & hysteron_base::samples::parameter_flags::ACK_ONLY != 0;
         let _ = write!(out, ",\"ack_only\":{ack}");

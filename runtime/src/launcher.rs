@@ -1070,18 +1070,24 @@ pub fn restart_event(r: &RestartRecord) -> hysteron_telemetry::Event {
     }
 }
 
-/// A swap as a record event (`None`: the new controller never drove); `rate_hz` places a
-/// record without its plant time.
+/// A swap as a record event, at the first period the new controller drove, or — abandoned
+/// before it drove — at the period its handover ended (or began); `None` for a swap that never
+/// reached the plant (its candidate did not start). `rate_hz` places a sequence without its
+/// plant time.
 pub fn swap_event(
     s: &crate::swap::record::SwapRecord,
     rate_hz: f64,
 ) -> Option<hysteron_telemetry::Event> {
-    let at_seq = s.at_seq?;
+    let at_seq = s.at_seq.or(s.end_seq).or(s.begin_seq)?;
+    let at_s = match (s.at_seq, s.at_s) {
+        (Some(_), Some(t)) => t,
+        _ => at_seq as f64 / rate_hz,
+    };
     let detail = serde_json::to_value(s).unwrap_or_default();
     Some(hysteron_telemetry::Event {
         kind: "swap".into(),
         at_seq,
-        at_s: s.at_s.unwrap_or(at_seq as f64 / rate_hz),
+        at_s,
         text: format!(
             "swap {}: {} → {} ({})",
             s.swap_id,
@@ -1332,10 +1338,15 @@ mod tests {
             1.25,
             "its own time first"
         );
+        // Abandoned before it drove: at the end of its handover.
         s.at_seq = None;
+        s.end_seq = Some(1700);
+        let e = swap_event(&s, 1000.0).expect("an abandoned swap is an event");
+        assert_eq!((e.at_seq, e.at_s), (1700, 1.7));
+        s.end_seq = None;
         assert!(
             swap_event(&s, 1000.0).is_none(),
-            "a swap that never drove has no time"
+            "a swap that never reached the plant has no time"
         );
         let r = RestartRecord {
             node: "controller".into(),

@@ -52,6 +52,21 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
                 .push(format!("core {core} does not exist on this machine")),
         }
     }
+    // Lock the memory before taking SCHED_FIFO: mlockall faults in every mapped page (the
+    // binary's tens of MB of text among them) inside one system call, and a FIFO thread doing
+    // that on a shared core holds it against the other FIFO thread there — the running
+    // controller, while a swap's candidate starts — until it is done. At normal priority the
+    // running controller preempts it whenever it wakes.
+    if req.mlockall {
+        if try_mlockall() {
+            out.mlocked = true;
+        } else {
+            out.warnings.push(format!(
+                "mlockall refused ({}); page faults may add latency",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
     if req.fifo_priority > 0 {
         if try_sched_fifo(req.fifo_priority) {
             out.fifo = true;
@@ -60,16 +75,6 @@ pub fn apply(role: &str, req: &RtRequest) -> RtOutcome {
             out.warnings.push(format!(
                 "SCHED_FIFO {} refused ({}); running at normal priority",
                 req.fifo_priority,
-                std::io::Error::last_os_error()
-            ));
-        }
-    }
-    if req.mlockall {
-        if try_mlockall() {
-            out.mlocked = true;
-        } else {
-            out.warnings.push(format!(
-                "mlockall refused ({}); page faults may add latency",
                 std::io::Error::last_os_error()
             ));
         }

@@ -425,7 +425,8 @@ impl CsvRow {
     }
 }
 
-fn num(s: &str) -> f64 {
+/// One numeric `trace.csv` cell: empty (no value) or unparsable is NaN.
+pub(crate) fn num(s: &str) -> f64 {
     if s.is_empty() {
         f64::NAN
     } else {

@@ -88,11 +88,9 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Column `i` as `record::num` reads a cell (a missing column is no value too).
 fn f(c: &[&str], i: usize) -> f64 {
-    match c.get(i) {
-        None | Some(&"") => f64::NAN,
-        Some(s) => s.parse().unwrap_or(f64::NAN),
-    }
+    c.get(i).map_or(f64::NAN, |s| crate::record::num(s))
 }
 
 /// A µs column back to the row's ns (`none` when empty).

@@ -136,6 +136,19 @@ impl Simd {
     }
 }
 
+/// What a Newton lane sweep returns.
+#[derive(Clone, Copy, Debug)]
+struct LaneSums {
+    /// P of (2.5) after the step.
+    p: f64,
+    /// dP/dE.
+    slope: f64,
+    /// d²P/dE² (`ANCHOR` only, else 0).
+    curvature: f64,
+    /// The largest g₊ + g₋ of a cell (`ANCHOR` only, else 0).
+    g_sum_max: f64,
+}
+
 /// Where each well's g of a Newton lane sweep comes from (see `lane_sweep`).
 const ANCHOR: u8 = 0;
 const NEAR: u8 = 1;
@@ -482,8 +495,8 @@ impl ThermalKernel {
     }
 
     /// The Newton inverse's sweep at e: one implicit-Euler step of (2.7) for every cell, x₊'
-    /// into `t_x`; returns (P of (2.5), dP/dE, the largest g₊ + g₋ of a cell when `SRC` is
-    /// `ANCHOR`, else 0). Each well's g comes from `SRC`:
+    /// into `t_x`; returns P of (2.5), dP/dE and, when `SRC` is `ANCHOR`, d²P/dE² and the
+    /// largest g₊ + g₋ of a cell. Each well's g comes from `SRC`:
     /// - `ANCHOR`: the closed form of (2.6)/(2.8) for every well that is not flushed, kept in
     ///   `anchor_p`/`anchor_m` for the `NEAR` iterates about e_a = e;
     /// - `NEAR`: the anchor's quintic Taylor polynomial in h = z − z_a (no erfcx, no
@@ -498,12 +511,7 @@ impl ThermalKernel {
     /// of the library's: tested to 1e-14·P_sat), so the inverse's iterates differ from the
     /// scalar kernel's only within the Newton tolerance, and the forward kernel is untouched.
     #[inline(always)]
-    fn lane_sweep<V: Lanes, const SRC: u8>(
-        &mut self,
-        e: f64,
-        e_a: f64,
-        delta: f64,
-    ) -> (f64, f64, f64) {
+    fn lane_sweep<V: Lanes, const SRC: u8>(&mut self, e: f64, e_a: f64, delta: f64) -> LaneSums {
         let n = self.x.len();
         let ke = V::splat(self.kappa * e);
         let ke_a = V::splat(self.kappa * e_a);
@@ -517,7 +525,7 @@ impl ThermalKernel {
             V::splat(self.inv_eta),
         );
         let two_pr = V::splat(2.0 * self.remanence);
-        let (zero, one) = (V::splat(0.0), V::splat(1.0));
+        let (zero, one, two) = (V::splat(0.0), V::splat(1.0), V::splat(2.0));
         let flush = V::splat(MILLS_FLUSH);
         let z_one = V::splat(self.z_one);
         let capped = self.capped;
@@ -525,7 +533,8 @@ impl ThermalKernel {
         let mut p = self.slope * e + self.offset;
         let mut d = self.slope;
         let mut g_max = zero;
-        let (mut acc_p, mut acc_d) = ([zero; 2], [zero; 2]);
+        let (mut acc_p, mut acc_d, mut acc_c) = ([zero; 2], [zero; 2], [zero; 2]);
+        let kappa = V::splat(self.kappa);
         let mut base = 0;
         while base < n {
             let m = (n - base).min(V::N);
@@ -652,12 +661,37 @@ impl ThermalKernel {
             let slot = (base / V::N) % (MAX_LANES / V::N);
             acc_p[slot] = acc_p[slot] + w * (up - down);
             acc_d[slot] = acc_d[slot] + w * (jump - slope_p - slope_m);
+            if SRC == ANCHOR {
+                // d²/dE² of the cell's relay, for the inverse's Halley step. With
+                // g'' = g'(2g − z) − g, the rates' r'' (0 where capped), dz±/dE = ∓κ and
+                // D = 1 + Δ(r₊ + r₋): x₊'' = (κ²Δ(r₋''y − x r₊'') − 2x₊'κΔ(r₋' − r₊'))/D, and
+                // (x A₊ − y A₋)'' = x₊''(A₊ + A₋) + 2x₊'(A₊' + A₋') + x A₊'' − y A₋'' with
+                // A± = P_R + βg(z±) of (2.6), A₊' = −g'(z₊)/η, A₋' = g'(z₋)/η, A±'' = κg''(z±)/η.
+                // (The snap of `step_fraction` is not differentiated: the step only proposes
+                // an iterate, which is then evaluated like any other.)
+                let (g1p, g1m) = (gp * (gp - zp), gm * (gm - zm));
+                let g2p = g1p * (two * gp - zp) - gp;
+                let g2m = g1m * (two * gm - zm) - gm;
+                let ddrp = V::select(cap_p, zero, g2p);
+                let ddrm = V::select(cap_m, zero, g2m);
+                let dxx =
+                    (kappa * kd * (ddrm * yn - xn * ddrp) - two * dx * kd * (drm - drp)) * inv;
+                let curv = dxx * (two_pr + beta * (gp + gm))
+                    + two * dx * (g1m - g1p) * inv_eta
+                    + kappa * inv_eta * (xn * g2p - yn * g2m);
+                acc_c[slot] = acc_c[slot] + w * curv;
+            }
             base += V::N;
         }
         p += combine_partial_sums::<V>(&acc_p);
         d += combine_partial_sums::<V>(&acc_d);
         let g_max = g_max.to_array();
-        (p, d, g_max[..V::N].iter().fold(0.0, |a, &b| f64::max(a, b)))
+        LaneSums {
+            p,
+            slope: d,
+            curvature: combine_partial_sums::<V>(&acc_c),
+            g_sum_max: g_max[..V::N].iter().fold(0.0, |a, &b| f64::max(a, b)),
+        }
     }
 
     /// `lane_sweep` in AVX2 registers.
@@ -666,12 +700,7 @@ impl ThermalKernel {
     /// The processor must support AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn lane_sweep_avx2<const SRC: u8>(
-        &mut self,
-        e: f64,
-        e_a: f64,
-        delta: f64,
-    ) -> (f64, f64, f64) {
+    unsafe fn lane_sweep_avx2<const SRC: u8>(&mut self, e: f64, e_a: f64, delta: f64) -> LaneSums {
         self.lane_sweep::<Avx2, SRC>(e, e_a, delta)
     }
 
@@ -686,13 +715,13 @@ impl ThermalKernel {
         e: f64,
         e_a: f64,
         delta: f64,
-    ) -> (f64, f64, f64) {
+    ) -> LaneSums {
         self.lane_sweep::<Avx512, SRC>(e, e_a, delta)
     }
 
     /// `lane_sweep` in the widest registers the processor has (AVX-512, AVX2), else in
     /// scalars: the same bits either way.
-    fn newton_sweep<const SRC: u8>(&mut self, e: f64, e_a: f64, delta: f64) -> (f64, f64, f64) {
+    fn newton_sweep<const SRC: u8>(&mut self, e: f64, e_a: f64, delta: f64) -> LaneSums {
         match self.simd {
             // SAFETY: `simd` is `Avx512` only where the processor reports AVX-512F.
             #[cfg(target_arch = "x86_64")]
@@ -727,20 +756,23 @@ impl ThermalKernel {
         let mut radius = 0.0;
         let (e, p, saturated) = loop {
             let h = self.kappa * (e - anchor);
-            let (p, d) = if !self.taylor {
+            // d²P/dE² where the sweep gives it (0: a Newton step)
+            let (p, d, c) = if !self.taylor {
                 // most wells flushed or far beyond z_one: the scalar sweep skips their g cell
                 // by cell, which groups of lanes cannot
-                self.sweep::<true, true>(e, delta)
+                let (p, d) = self.sweep::<true, true>(e, delta);
+                (p, d, 0.0)
             } else if h.abs() <= radius {
-                let (p, d, _) = self.newton_sweep::<NEAR>(e, anchor, delta);
-                (p, d)
+                let s = self.newton_sweep::<NEAR>(e, anchor, delta);
+                (s.p, s.slope, 0.0)
             } else {
-                let (p, d, g_sum) = self.newton_sweep::<ANCHOR>(e, e, delta);
+                let s = self.newton_sweep::<ANCHOR>(e, e, delta);
                 anchor = e;
                 let gain = mass
-                    * (self.spread + 2.0 * delta * (2.0 * self.remanence + self.spread * g_sum));
+                    * (self.spread
+                        + 2.0 * delta * (2.0 * self.remanence + self.spread * s.g_sum_max));
                 radius = (720.0 * budget / gain).powf(1.0 / 6.0);
-                (p, d)
+                (s.p, s.slope, s.curvature)
             };
             let f = p - target;
             if d > 0.0 && d.is_finite() {
@@ -762,7 +794,17 @@ impl ThermalKernel {
                     break (e, p, true);
                 }
             }
-            let mut next = e - f / d;
+            // Halley's step where the curvature is known (the anchor, usually the first
+            // iterate, whose error is largest: cubic rather than quadratic convergence saves
+            // an iterate), unless its correction to Newton's is large (far from the root)
+            let newton = -f / d;
+            let halley = 0.5 * c * newton / d;
+            let step = if halley.abs() <= 0.5 {
+                newton / (1.0 + halley)
+            } else {
+                newton
+            };
+            let mut next = e + step;
             if !(next > lo && next < hi) {
                 next = if next >= hi && !hi_done {
                     hi
@@ -1190,7 +1232,9 @@ mod tests {
                     let delta = 1e-3 / tau;
                     let (ps, ds) = k.sweep::<true, true>(e, delta);
                     let xs = k.t_x.clone();
-                    let (pl, dl, _) = k.newton_sweep::<ANCHOR>(e, e, delta);
+                    let LaneSums {
+                        p: pl, slope: dl, ..
+                    } = k.newton_sweep::<ANCHOR>(e, e, delta);
                     worst_p = worst_p.max((pl - ps).abs() / p_sat);
                     worst_d = worst_d.max((dl - ds).abs() / ds.abs());
                     let dx = xs.iter().zip(&k.t_x).map(|(a, b)| (a - b).abs());
@@ -1206,6 +1250,45 @@ mod tests {
             assert!(worst_p <= 1e-14, "{n} {spread}: P {worst_p:e}");
             assert!(worst_d <= 1e-9, "{n} {spread}: dP/dE {worst_d:e}");
             assert!(worst_x <= 1e-14, "{n} {spread}: fractions {worst_x:e}");
+        }
+    }
+
+    /// The anchor sweep's d²P/dE², which only proposes Halley's iterate, is the derivative of
+    /// its dP/dE: against a central difference of the exact sweep's dP/dE, away from the kinks
+    /// (a capped rate reaching 1/τ, a fraction snapping to 0 or 1) where it has none.
+    #[test]
+    fn anchor_curvature_is_the_derivative_of_the_slope() {
+        let wide = 0.05 * 0.045;
+        for (n, tau, rate) in [
+            (8, 1e-5, RateBeyondCoercive::Capped),
+            (16, 1e-2, RateBeyondCoercive::Capped),
+            (7, 1e-4, RateBeyondCoercive::Extended),
+        ] {
+            let p = params(n, wide, tau, rate);
+            let mut k = ThermalKernel::new(&p);
+            let delta = 1e-3 / tau;
+            let (mut checked, mut worst): (usize, f64) = (0, 0.0);
+            for i in 0..200 {
+                let e = p.field_max * (i as f64 * 0.037).sin();
+                let c = k.newton_sweep::<ANCHOR>(e, e, delta).curvature;
+                let step = 1e-4 * p.field_max;
+                let (_, d_hi) = k.sweep::<false, true>(e + step, delta);
+                let (_, d_lo) = k.sweep::<false, true>(e - step, delta);
+                let (_, d_hi2) = k.sweep::<false, true>(e + 0.5 * step, delta);
+                let (_, d_lo2) = k.sweep::<false, true>(e - 0.5 * step, delta);
+                let fd = (d_hi - d_lo) / (2.0 * step);
+                let fd2 = (d_hi2 - d_lo2) / step;
+                // the difference quotient is smooth here when halving the step barely moves it
+                let scale = fd.abs().max(k.slope / p.field_max);
+                if (fd - fd2).abs() <= 1e-4 * scale {
+                    checked += 1;
+                    worst = worst.max((c - fd2).abs() / scale);
+                }
+                k.forward(e, 1e-3);
+            }
+            println!("{n}x{n} τ {tau:e}: {checked} fields checked, worst {worst:.2e}");
+            assert!(checked >= 100, "{n}: only {checked} smooth fields");
+            assert!(worst <= 1e-3, "{n} τ {tau:e}: curvature off by {worst:e}");
         }
     }
 

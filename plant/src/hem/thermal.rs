@@ -743,6 +743,12 @@ impl ThermalKernel {
     /// h⁶ ≤ 720·budget/(mass·that factor) keeps every iterate's P, and the committed state's,
     /// within `TAYLOR_BUDGET`·P_sat of the exact kernel. An iterate outside it is a new anchor.
     /// Without `taylor` (a narrow well spread) every iterate is an exact lazy `sweep`.
+    ///
+    /// The step from an anchor is Halley's, on the anchor sweep's exact d²P/dE²: the first
+    /// iterate's error is the largest of the call (the targets jump by much more than the
+    /// Taylor radius from one period to the next), and cubic convergence from it usually leaves
+    /// one Taylor iterate to confirm the root instead of two. The step only proposes iterates;
+    /// each is evaluated and bracketed as a Newton iterate is, so convergence is not at stake.
     pub fn inverse_newton(&mut self, target: f64, dt: f64, e_max: f64, tol: f64) -> (f64, bool) {
         let delta = dt / self.tau;
         let mass = self.slope / self.inv_eta;

@@ -433,9 +433,8 @@ mod tests {
     #[test]
     fn line_numbers_point_into_the_file() {
         let text = DEFAULT_CONFIG.replace("rate_hz = 1000", "rate_hz = 0");
-        let dir = std::env::temp_dir().join(format!("hysteron-cfg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("bad.toml");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.toml");
         std::fs::write(&p, &text).unwrap();
         let e = load(&Input::File(p.clone()), &[]).unwrap_err();
         assert_eq!(e.key, "group.rate_hz");

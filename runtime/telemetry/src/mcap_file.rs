@@ -301,9 +301,8 @@ mod tests {
 
     #[test]
     fn only_a_flush_reaches_the_file_and_patches_stay_in_memory() {
-        let dir = std::env::temp_dir().join(format!("hysteron-committing-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("c.bin");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.bin");
         let mut c = Committing::new(File::create(&p).unwrap());
         c.write_all(b"head....tail").unwrap();
         assert_eq!(std::fs::read(&p).unwrap().len(), 0);

@@ -217,9 +217,11 @@ impl ComputeRun {
     }
 }
 
-/// Busy time after which the measuring thread rests, and for how long (see the module docs).
-const WORK_SLICE_NS: u64 = 20_000_000;
-const REST_NS: u64 = 2_000_000;
+/// Busy time after which the measuring thread rests, and for how long (see the module docs);
+/// the stall probe (`crate::stalls`) rests by the same rule, so it spins under the same
+/// conditions as the steps it puts a floor under.
+pub(crate) const WORK_SLICE_NS: u64 = 20_000_000;
+pub(crate) const REST_NS: u64 = 2_000_000;
 
 /// Times `samples` steps of the variant's controller in closed loop with the plant, on a fresh
 /// thread pinned as `run` says.

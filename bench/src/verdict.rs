@@ -55,6 +55,53 @@ pub struct Verdict {
     pub allowed_misses: Option<u64>,
 }
 
+/// The p99.9 goal of a compute row, µs (reported, never part of the pass/fail verdict), by its
+/// quadrature, kernel and inverse.
+pub fn compute_target_us(quadrature: &str, kernel: &str, inverse: &str) -> Option<f64> {
+    match (quadrature, kernel, inverse) {
+        ("32x32", "relaxation_free", "exact") => Some(5.0),
+        ("8x8", "relaxation_free", "exact") => Some(1.0),
+        ("32x32", "thermal", _) => Some(50.0),
+        _ => None,
+    }
+}
+
+/// A compute row judged against its p99.9 goal, with the machine's floor beside it: a goal
+/// below what this core's stalls allow a step of that row's p50 (`crate::stalls`) cannot be met
+/// here by any code, which the verdict says, and it still counts a miss as a miss.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ComputeGoal {
+    pub target_p999_us: f64,
+    pub met: bool,
+    /// The machine's p99.9 floor for this row when the goal is below it.
+    pub below_machine_floor_us: Option<f64>,
+}
+
+impl ComputeGoal {
+    /// `p999_us`: the row's p99.9; `floor_us`: the machine's p99.9 floor for its p50, if measured.
+    pub fn judge(target_p999_us: f64, p999_us: f64, floor_us: Option<f64>) -> ComputeGoal {
+        ComputeGoal {
+            target_p999_us,
+            met: p999_us <= target_p999_us,
+            below_machine_floor_us: floor_us.filter(|&f| target_p999_us < f),
+        }
+    }
+
+    /// `≤ 5 met`, `≤ 5 missed`, `≤ 5 missed (goal below this machine's floor: 7.31 µs)`;
+    /// `emphasis` wraps "missed" (Markdown's `**`).
+    pub fn describe(&self, emphasis: &str) -> String {
+        let mut s = if self.met {
+            format!("≤ {} met", self.target_p999_us)
+        } else {
+            format!("≤ {} {emphasis}missed{emphasis}", self.target_p999_us)
+        };
+        if let Some(floor) = self.below_machine_floor_us {
+            s += &format!(" (goal below this machine's floor: {floor:.2} µs)");
+        }
+        s
+    }
+}
+
 /// The largest miss count that passes for `cycles` periods against a timer overrun rate.
 pub fn allowed_misses(cycles: u64, timer_overrun_rate: f64) -> u64 {
     let twice = (2.0 * timer_overrun_rate * cycles as f64).ceil() as u64;
@@ -222,6 +269,23 @@ mod tests {
             "{}",
             bad.reason
         );
+    }
+
+    #[test]
+    fn a_compute_goal_below_the_machine_floor_is_named_and_still_missed() {
+        let g = ComputeGoal::judge(20.0, 61.0, Some(27.5));
+        assert!(!g.met);
+        assert_eq!(g.below_machine_floor_us, Some(27.5));
+        assert_eq!(
+            g.describe("**"),
+            "≤ 20 **missed** (goal below this machine's floor: 27.50 µs)"
+        );
+        // A goal above the floor: a plain miss, or a plain pass.
+        let g = ComputeGoal::judge(20.0, 61.0, Some(19.0));
+        assert_eq!(g.describe(""), "≤ 20 missed");
+        assert_eq!(ComputeGoal::judge(5.0, 4.0, None).describe("**"), "≤ 5 met");
+        assert_eq!(compute_target_us("32x32", "thermal", "newton"), Some(50.0));
+        assert_eq!(compute_target_us("8x8", "thermal", "newton"), None);
     }
 
     #[test]

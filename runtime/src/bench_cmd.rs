@@ -2,7 +2,8 @@
 //! the plant and the controller, it measures
 //! 1. **compute** — one inversion-plus-control step of the real L1 controller for each
 //!    quadrature size, kernel and inverse, pinned on the controller's core while a plant process
-//!    steps the real simulator on the other;
+//!    steps the real simulator on the other, then, under the same load, the machine's stalls on
+//!    that core (oslat's spinning clock reads), which put a floor under the rows' p99.9;
 //! 2. **baselines** — the absolute-deadline timer loop (cyclictest's measurement) and the raw
 //!    iceoryx2 ping-pong between two processes (event, busy-poll and the runtime's hybrid
 //!    wake-up), back to back and paced at each rate;
@@ -35,8 +36,10 @@ use bench::cpu::TreeSampler;
 use bench::ipc::{self, PingPongConfig, PingPongResult, WakeMode};
 use bench::machine::MachineInfo;
 use bench::report::{
-    self, loop_label, BenchResults, ComputeResult, LoopOutcome, LoopResult, PlantStepResult,
+    self, loop_label, BenchResults, ComputeResult, LoopOutcome, LoopResult, MachineStalls,
+    PlantStepResult,
 };
+use bench::stalls::{self, StallConfig};
 use bench::timer::{self, TimerConfig};
 use bench::verdict::{self, VerdictInputs};
 
@@ -54,6 +57,9 @@ pub const LONG_DURATION_S: f64 = 60.0;
 pub const DEFAULT_COMPUTE_SAMPLES: usize = 20_000;
 pub const LONG_COMPUTE_SAMPLES: usize = 500_000;
 pub const DEFAULT_RATES_HZ: [f64; 2] = [1000.0, 10_000.0];
+/// Longest the stall probe spins, s: at this machine's rates 3 s hold about a hundred gaps
+/// above 100 µs and thousands above 1 µs, enough for the floors of the compute rows.
+const STALLS_MAX_S: f64 = 3.0;
 /// The back-to-back ping-pong collects hundreds of thousands of round trips per second; more
 /// than 2 s adds nothing.
 const BACK_TO_BACK_MAX_S: f64 = 2.0;
@@ -332,11 +338,35 @@ fn measure_compute(cfg: &RunConfig, plan: &Plan, results: &mut BenchResults) {
                 .push(format!("compute `{}` not measured: {e:#}", v.name)),
         }
     }
+    measure_stalls(plan, load.is_ok(), results);
     if let Ok(child) = load {
         // It would run for its whole --duration: stop it now.
         stop_child(child, Duration::ZERO);
     }
     measure_plant_steps(cfg, plan, results);
+}
+
+/// The machine's stalls on the controller's core, under the compute rows' conditions (pinned,
+/// the same policy, the plant load still running on the other core): the floor under their
+/// tails. Once per bench, for the bench's duration up to [`STALLS_MAX_S`].
+fn measure_stalls(plan: &Plan, plant_load: bool, results: &mut BenchResults) {
+    let probe = stalls::run_stall_probe(&StallConfig {
+        duration_s: plan.duration_s.min(STALLS_MAX_S),
+        core: plan.controller_core,
+        fifo: plan.fifo,
+    });
+    let g = probe.gaps.summary();
+    say(format!(
+        "machine stalls over {:.2} s spun: > 1 µs {:.0}/s, > 10 µs {:.0}/s, > 100 µs {:.0}/s; gap p50 {:.1} µs p99 {:.1} µs max {:.0} µs",
+        probe.spun_s(),
+        probe.rate_above_per_s(1_000),
+        probe.rate_above_per_s(10_000),
+        probe.rate_above_per_s(100_000),
+        g.p50,
+        g.p99,
+        g.max
+    ));
+    results.stalls = Some(MachineStalls { probe, plant_load });
 }
 
 /// The plant's own work per period at each rate, on the plant's core with nothing else

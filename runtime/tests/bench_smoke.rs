@@ -100,6 +100,38 @@ fn smoke_bench_writes_every_report_in_its_documented_shape() {
     }
     assert!(compute.iter().any(|c| c["inverse"] == "step"));
     assert!(compute.iter().any(|c| c["inverse"] == "exact"));
+    for c in compute {
+        numbers(c, &["machine_floor_p999"], "compute_us[]");
+        assert!(
+            c["machine_floor_p999"].as_f64() >= c["p50"].as_f64(),
+            "the floor is at least the step: {c}"
+        );
+    }
+
+    let stalls = object(&json, "machine_stalls", "root");
+    let stalls = Value::Object(stalls.clone());
+    numbers(
+        &stalls,
+        &["spun_s", "reads", "read_ns", "gap_floor_us"],
+        "machine_stalls",
+    );
+    assert!(stalls["spun_s"].as_f64().unwrap() >= 0.5, "{stalls}");
+    numbers(
+        &stalls["gaps_us"],
+        &["p50", "p99", "max", "n"],
+        "machine_stalls.gaps_us",
+    );
+    let above = array(&stalls, "above");
+    assert_eq!(above.len(), 8, "1, 2, 5, 10, 20, 50, 100 µs and 1 ms");
+    for a in above {
+        numbers(a, &["above_us", "count", "per_s"], "machine_stalls.above[]");
+    }
+    assert!(
+        above
+            .windows(2)
+            .all(|w| w[0]["count"].as_u64() >= w[1]["count"].as_u64()),
+        "counts do not increase with the threshold: {stalls}"
+    );
 
     let plant_steps = array(&json, "plant_step");
     assert_eq!(plant_steps.len(), 1, "one plant step row per rate");
@@ -183,6 +215,7 @@ fn smoke_bench_writes_every_report_in_its_documented_shape() {
     for section in [
         "## Verdict",
         "## Compute",
+        "## Machine stalls (oslat-style)",
         "## Plant",
         "## Loop",
         "## Baseline: absolute-deadline timer",
@@ -190,6 +223,10 @@ fn smoke_bench_writes_every_report_in_its_documented_shape() {
     ] {
         assert!(md.contains(section), "bench.md lacks {section}");
     }
+    assert!(
+        md.contains("| machine floor p99.9 |"),
+        "bench.md's compute table lacks the machine floor column"
+    );
     for png in [
         "histogram-1000hz.png",
         "percentiles-1000hz.png",

@@ -7,6 +7,7 @@ use serde_json::{json, Map, Value};
 use super::{BenchResults, LoopOutcome};
 use crate::hist::{round3, Distribution};
 use crate::ipc::PingPongResult;
+use crate::stalls::GAP_FLOOR_NS;
 
 fn p4(d: &Distribution) -> Value {
     let s = d.summary();
@@ -47,9 +48,34 @@ pub fn to_json(r: &BenchResults) -> Value {
                 "p50": round3(s.p50), "p99": round3(s.p99), "p999": round3(s.p999), "max": round3(s.max), "n": s.n,
                 "p9999": round3(s.p9999), "mean": round3(s.mean),
                 "configured": c.configured, "core": c.core, "plant_load_on_other_core": c.plant_load,
+                "machine_floor_p999": r.compute_floor_us(c).map(round3),
+                "target_p999": r.compute_goal(c).map(|g| g.target_p999_us),
+                "target_met": r.compute_goal(c).map(|g| g.met),
+                "target_below_machine_floor": r.compute_goal(c).map(|g| g.below_machine_floor_us.is_some()),
             })
         })
         .collect();
+
+    let machine_stalls = r.stalls.as_ref().map(|st| {
+        let p = &st.probe;
+        let above: Vec<Value> = p
+            .table()
+            .into_iter()
+            .map(|(threshold_ns, count, per_s)| {
+                json!({ "above_us": round3(threshold_ns as f64 / 1e3), "count": count, "per_s": round3(per_s) })
+            })
+            .collect();
+        json!({
+            "spun_s": round3(p.spun_s()),
+            "reads": p.reads,
+            "read_ns": round3(p.mean_read_ns()),
+            "gap_floor_us": round3(GAP_FLOOR_NS as f64 / 1e3),
+            "above": above,
+            "gaps_us": p4(&p.gaps),
+            "core": p.core, "pinned": p.rt.pinned, "sched_fifo": p.rt.sched_fifo,
+            "plant_load_on_other_core": st.plant_load,
+        })
+    });
 
     let plant_steps: Vec<Value> = r
         .plant_steps
@@ -165,6 +191,7 @@ pub fn to_json(r: &BenchResults) -> Value {
 
     json!({
         "compute_us": compute,
+        "machine_stalls": machine_stalls,
         "plant_step": plant_steps,
         "loop": loops,
         "baseline_timer": timers,

@@ -3,9 +3,10 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::{BenchResults, ComputeResult, LoopOutcome};
+use super::{BenchResults, ComputeResult, LoopOutcome, MachineStalls};
 use crate::hist::Distribution;
 use crate::ipc::PingPongResult;
+use crate::stalls::GAP_FLOOR_NS;
 
 /// A rate (misses per period) for a table: "0" or one decimal of scientific notation.
 fn sci(x: f64) -> String {
@@ -28,14 +29,10 @@ fn f(x: f64) -> String {
     }
 }
 
-/// The compute targets per variant (reported, never asserted): p99.9 in µs.
+/// The compute targets per variant (reported, never asserted): p99.9 in µs
+/// (`crate::verdict::compute_target_us`).
 pub fn compute_target_us(c: &ComputeResult) -> Option<f64> {
-    match (c.quadrature.as_str(), c.kernel.as_str(), c.inverse.as_str()) {
-        ("32x32", "relaxation_free", "exact") => Some(5.0),
-        ("8x8", "relaxation_free", "exact") => Some(1.0),
-        ("32x32", "thermal", _) => Some(50.0),
-        _ => None,
-    }
+    crate::verdict::compute_target_us(&c.quadrature, &c.kernel, &c.inverse)
 }
 
 fn rel(path: &Path, dir: &Path) -> String {
@@ -73,6 +70,57 @@ fn dist_cells(d: &Distribution) -> String {
         f(s.p9999),
         f(s.max)
     )
+}
+
+fn stalls_section(o: &mut String, st: &MachineStalls) {
+    let p = &st.probe;
+    let g = p.gaps.summary();
+    let _ = writeln!(
+        o,
+        "\n## Machine stalls (oslat-style)\n\nA thread pinned on the controller's core{} (pinned: {}, SCHED_FIFO: {}, plant load on the other core: {}) read CLOCK_MONOTONIC in a tight loop for {:.2} s ({} reads, {:.0} ns each) and recorded every gap between two consecutive reads longer than {} µs: time the core was taken from it (interrupts, the hypervisor, other tasks), which any step running there would have been stretched by. As for the compute rows, it rested 2 ms after every 20 ms of spinning (the real-time throttle); rests are neither spun time nor gaps. rt-tests' `oslat` makes the same measurement.\n",
+        p.core.map(|c| format!(" ({c})")).unwrap_or_default(),
+        p.rt.pinned,
+        p.rt.sched_fifo,
+        if st.plant_load { "yes" } else { "no" },
+        p.spun_s(),
+        p.reads,
+        p.mean_read_ns(),
+        GAP_FLOOR_NS as f64 / 1e3
+    );
+    let _ = writeln!(
+        o,
+        "| gap longer than (µs) | count | per second of spinning |\n|---:|---:|---:|"
+    );
+    for (threshold_ns, count, per_s) in p.table() {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} |",
+            threshold_ns as f64 / 1e3,
+            count,
+            f(per_s)
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\nGaps longer than {} µs: p50 {} µs, p99 {} µs, max {} µs (n {}).",
+        GAP_FLOOR_NS as f64 / 1e3,
+        f(g.p50),
+        f(g.p99),
+        f(g.max),
+        g.n
+    );
+    let _ = writeln!(
+        o,
+        "\nThe compute table's machine floor for a step of duration d is d + s, with s the shortest gap such that (gaps longer than s per second) × d ≤ 1e-3: the stalls taken as a Poisson process independent of the step, so a step is stretched by more than s with probability ≈ rate(> s) × d. It is a lower bound: the step's own spread, and two stalls in one step, only add to it."
+    );
+    if p.mean_read_ns() > GAP_FLOOR_NS as f64 / 4.0 {
+        let _ = writeln!(
+            o,
+            "\n**The clock read itself costs {:.0} ns here**, near the {} µs floor: the short gaps count reads, not the machine.",
+            p.mean_read_ns(),
+            GAP_FLOOR_NS as f64 / 1e3
+        );
+    }
 }
 
 pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &Path) -> String {
@@ -123,18 +171,17 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
     );
     let _ = writeln!(
         o,
-        "| variant | quadrature | kernel | inverse | p50 | p99 | p99.9 | p99.99 | max | n | target p99.9 |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|---|"
+        "| variant | quadrature | kernel | inverse | p50 | p99 | p99.9 | p99.99 | max | n | machine floor p99.9 | target p99.9 |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---|"
     );
     for c in &r.compute {
         let s = c.step.summary();
-        let target = match compute_target_us(c) {
-            Some(t) if s.p999 <= t => format!("≤ {t} met"),
-            Some(t) => format!("≤ {t} **missed**"),
-            None => String::new(),
-        };
+        let target = r
+            .compute_goal(c)
+            .map(|g| g.describe("**"))
+            .unwrap_or_default();
         let _ = writeln!(
             o,
-            "| {}{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {}{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             c.name,
             if c.configured { " (configured)" } else { "" },
             c.quadrature,
@@ -146,8 +193,19 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
             f(s.p9999),
             f(s.max),
             s.n,
+            r.compute_floor_us(c).map(f).unwrap_or_else(|| "–".into()),
             target
         );
+    }
+    if r.stalls.is_some() {
+        let _ = writeln!(
+            o,
+            "\nMachine floor p99.9: the p99.9 a step as long as the row's p50 would have on this core from the machine's stalls alone (next section), whatever its code does. A target below it cannot be met on this machine; it is still counted as missed."
+        );
+    }
+
+    if let Some(st) = &r.stalls {
+        stalls_section(&mut o, st);
     }
 
     if !r.plant_steps.is_empty() {

@@ -24,8 +24,9 @@ use crate::hgrm;
 use crate::hist::Distribution;
 use crate::ipc::PingPongResult;
 use crate::machine::MachineInfo;
+use crate::stalls::StallResult;
 use crate::timer::TimerResult;
-use crate::verdict::Verdict;
+use crate::verdict::{self, ComputeGoal, Verdict};
 
 /// One compute variant's step-time distribution.
 #[derive(Clone, Debug)]
@@ -41,6 +42,14 @@ pub struct ComputeResult {
     pub configured: bool,
     /// Core the timing thread was pinned on, and whether the plant load ran on the other core.
     pub core: Option<usize>,
+    pub plant_load: bool,
+}
+
+/// The stall probe's run (`crate::stalls`), under the compute rows' conditions.
+#[derive(Clone, Debug)]
+pub struct MachineStalls {
+    pub probe: StallResult,
+    /// Whether the plant load ran on the other core while it spun (as for the compute rows).
     pub plant_load: bool,
 }
 
@@ -137,6 +146,8 @@ pub struct BenchResults {
     pub duration_s: f64,
     pub machine: MachineInfo,
     pub compute: Vec<ComputeResult>,
+    /// The machine's stalls on the controller's core, measured once per bench.
+    pub stalls: Option<MachineStalls>,
     /// The plant's per-period work, one row per rate.
     pub plant_steps: Vec<PlantStepResult>,
     pub loops: Vec<LoopOutcome>,
@@ -162,6 +173,7 @@ impl BenchResults {
             duration_s: 0.0,
             machine: MachineInfo::probe(false, false),
             compute: Vec::new(),
+            stalls: None,
             plant_steps: Vec::new(),
             loops: Vec::new(),
             timers: Vec::new(),
@@ -184,6 +196,26 @@ impl BenchResults {
         ))
     }
 
+    /// The p99.9 floor the machine's stalls put under a compute row, µs: a step of the row's
+    /// p50 on this core (`StallResult::p999_floor_ns`); `None` without a stall probe.
+    pub fn compute_floor_us(&self, c: &ComputeResult) -> Option<f64> {
+        let stalls = self.stalls.as_ref()?;
+        stalls
+            .probe
+            .p999_floor_ns(c.step.summary().p50 * 1e3)
+            .map(|ns| ns / 1e3)
+    }
+
+    /// A compute row against its p99.9 goal, if it has one, with the machine's floor.
+    pub fn compute_goal(&self, c: &ComputeResult) -> Option<ComputeGoal> {
+        let target = verdict::compute_target_us(&c.quadrature, &c.kernel, &c.inverse)?;
+        Some(ComputeGoal::judge(
+            target,
+            c.step.summary().p999,
+            self.compute_floor_us(c),
+        ))
+    }
+
     pub fn timer_at(&self, rate_hz: f64) -> Option<&TimerResult> {
         self.timers.iter().find(|t| t.rate_hz == rate_hz)
     }
@@ -200,6 +232,9 @@ impl BenchResults {
         let mut d: Vec<&Distribution> = Vec::new();
         for c in &self.compute {
             d.push(&c.step);
+        }
+        if let Some(s) = &self.stalls {
+            d.push(&s.probe.gaps);
         }
         for p in &self.plant_steps {
             d.push(&p.step);

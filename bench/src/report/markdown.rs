@@ -78,7 +78,7 @@ fn stalls_section(o: &mut String, st: &MachineStalls) {
     let _ = writeln!(
         o,
         "\n## Machine stalls (oslat-style)\n\nA thread pinned on the controller's core{} (pinned: {}, SCHED_FIFO: {}, plant load on the other core: {}) read CLOCK_MONOTONIC in a tight loop for {:.2} s ({} reads, {:.0} ns each) and recorded every gap between two consecutive reads longer than {} µs: time the core was taken from it (interrupts, the hypervisor, other tasks), which any step running there would have been stretched by. As for the compute rows, it rested 2 ms after every 20 ms of spinning (the real-time throttle); rests are neither spun time nor gaps. rt-tests' `oslat` makes the same measurement.\n",
-        p.core.map(|c| format!(" ({c})")).unwrap_or_default(),
+        p.core.map(|c| format!(" (core {c})")).unwrap_or_default(),
         p.rt.pinned,
         p.rt.sched_fifo,
         if st.plant_load { "yes" } else { "no" },

@@ -61,6 +61,10 @@ pub fn compute_target_us(quadrature: &str, kernel: &str, inverse: &str) -> Optio
     match (quadrature, kernel, inverse) {
         ("32x32", "relaxation_free", "exact") => Some(5.0),
         ("8x8", "relaxation_free", "exact") => Some(1.0),
+        // the thermal Newton inverse in a 10 kHz loop: 20 µs of the 50 µs command window,
+        // the rest left to the round trip
+        ("32x32", "thermal", "newton") => Some(20.0),
+        ("8x8", "thermal", "newton") => Some(3.0),
         ("32x32", "thermal", _) => Some(50.0),
         _ => None,
     }
@@ -284,8 +288,10 @@ mod tests {
         let g = ComputeGoal::judge(20.0, 61.0, Some(19.0));
         assert_eq!(g.describe(""), "≤ 20 missed");
         assert_eq!(ComputeGoal::judge(5.0, 4.0, None).describe("**"), "≤ 5 met");
-        assert_eq!(compute_target_us("32x32", "thermal", "newton"), Some(50.0));
-        assert_eq!(compute_target_us("8x8", "thermal", "newton"), None);
+        assert_eq!(compute_target_us("32x32", "thermal", "newton"), Some(20.0));
+        assert_eq!(compute_target_us("8x8", "thermal", "newton"), Some(3.0));
+        assert_eq!(compute_target_us("32x32", "thermal", "step"), Some(50.0));
+        assert_eq!(compute_target_us("8x8", "thermal", "step"), None);
     }
 
     #[test]

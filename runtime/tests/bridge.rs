@@ -298,8 +298,12 @@ with zenoh.open(conf) as s:
     status = [json.loads(r.ok.payload.to_string()) for r in s.get(f"hysteron/{group}/status") if r.ok]
     refused = [json.loads(r.err.payload.to_string()) for r in s.get(f"hysteron/{group}/stop") if r.err]
     seqs = [r["seq"] for r in rows]
+    # "none" (u64::MAX) is null on the wire: no integer is that large.
+    none_as_int = [k for r in rows for k, x in r.items() if isinstance(x, int) and x >= 2**64 - 1]
+    wall = sorted({type(r[k]).__name__ for r in rows for k in ("latency_ns", "compute_ns")})
     print(json.dumps({"rows": len(rows), "first": rows[0] if rows else None,
         "decimated": all((b - a) % 10 == 0 for a, b in zip(seqs, seqs[1:])),
+        "none_as_int": none_as_int, "wall_clock_types": wall,
         "status": status, "refused": refused}))
 "#;
 
@@ -370,6 +374,17 @@ fn commands_off_and_a_python_client_reads_the_telemetry() {
             assert!(first.get(f.name).is_some(), "{} missing: {first}", f.name);
         }
         assert_eq!(first["layout"].as_u64(), Some(TraceRow::LAYOUT_HASH));
+        assert_eq!(
+            v["none_as_int"],
+            serde_json::json!([]),
+            "u64::MAX is null: {v}"
+        );
+        for t in v["wall_clock_types"].as_array().unwrap() {
+            assert!(
+                t == "int" || t == "NoneType",
+                "latency_ns, compute_ns: an integer or null: {v}"
+            );
+        }
         assert_eq!(v["status"][0]["group"], g.as_str(), "{v}");
         assert_eq!(v["refused"][0]["outcome"], "refused", "{v}");
     }

@@ -15,6 +15,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod json;
+
 /// Number of coefficients a [`ParameterUpdate`] can carry (Galerkin density coefficients, §6).
 pub const MAX_COEFFICIENTS: usize = 64;
 

@@ -320,7 +320,7 @@ impl<'a> Bridge<'a> {
             let last = row.has(trace_flags::LAST);
             if row.seq % every == 0 || last {
                 self.rows_published += 1;
-                self.put(keys::TRACE, json::sample(&row).to_string());
+                self.put(keys::TRACE, json::sample(&row));
             }
             if last && !self.ended {
                 self.ended = true;
@@ -329,7 +329,7 @@ impl<'a> Bridge<'a> {
         }
         while let Ok(Some(p)) = self.params.receive() {
             if p.layout_ok() {
-                let v = json::sample(&*p).to_string();
+                let v = json::sample(&*p);
                 self.put(keys::PARAMETERS, v);
             }
         }

@@ -2,11 +2,13 @@
 //! the samples' field tables ([`Sample::FIELDS`]) so a field added to a sample reaches the
 //! MCAP file and the live view without a second list to keep in step.
 //!
-//! Encoding rules (the schemas say the same):
+//! Encoding rules (the schemas say the same). A field's value is written by the samples' one
+//! JSON writer ([`hysteron_base::samples::json`]), which the Zenoh bridge uses too:
 //! - `f64` fields are JSON numbers, written as Rust's shortest round-trip decimal (the digits
 //!   `trace.csv` has); a non-finite value is `null`.
 //! - `u64`/`u32` fields are JSON integers; `u64::MAX`, the samples' "none" (no command this
 //!   period), is `null`.
+//! - the parameter channel's `coefficients` has only the first `len` elements.
 //! - `layout` and `reserved` words are left out: they describe the shared-memory sample, not
 //!   the signal.
 //! - Lockstep leaves the wall-clock fields (`latency_ns`, `compute_ns`, `wake_late_ns`) `null`,
@@ -15,6 +17,7 @@
 //! - Derived fields a viewer plots directly come after the sample's own: see
 //!   [`TRACE_DERIVED`].
 
+use hysteron_base::samples::json::{bytes_of, write_f64, write_key, JsonField, Kind, Scalar};
 use hysteron_base::samples::{trace_flags, Field, ParameterUpdate, Sample, TraceRow};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -71,123 +74,30 @@ pub const LATENCY_BUCKET_US: f64 = 10.0;
 /// Buckets of the latency histogram; the last one also holds every longer latency.
 pub const LATENCY_BUCKETS: usize = 100;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Kind {
-    F64,
-    U64,
-    U32,
-    /// An array of `f64`, `n` long.
-    F64s(usize),
-}
-
-/// One encoded field: where it is in the `#[repr(C)]` layout and how it is written.
-#[derive(Debug, Clone, Copy)]
-struct Slot {
-    name: &'static str,
-    kind: Kind,
-    offset: usize,
-}
-
-fn kind_of(f: &Field) -> Kind {
-    match f.ty {
-        "f64" => Kind::F64,
-        "u64" => Kind::U64,
-        "u32" => Kind::U32,
-        t if t.starts_with("[f64") => Kind::F64s(f.size / 8),
-        t => panic!("field {} has type {t}, which no channel encodes", f.name),
-    }
-}
-
-fn slots(fields: &'static [Field]) -> Vec<Slot> {
+/// The channel's fields of a sample: every field but `layout` and `reserved`.
+fn slots(fields: &'static [Field]) -> Vec<JsonField> {
     fields
         .iter()
         .filter(|f| f.name != "layout" && f.name != "reserved")
-        .map(|f| Slot {
-            name: f.name,
-            kind: kind_of(f),
-            offset: f.offset,
-        })
+        .map(JsonField::of)
         .collect()
 }
 
-/// The bytes of a sample. Sound for the samples of `hysteron_base::samples`: `#[repr(C)]`,
-/// `Copy`, and without implicit padding (their layouts spell every hole out as `reserved`).
-fn bytes_of<T: Sample>(s: &T) -> &[u8] {
-    // SAFETY: see above; the slice lives as long as the borrow of `s`.
-    unsafe { std::slice::from_raw_parts((s as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
-}
-
-fn f64_at(b: &[u8], o: usize) -> f64 {
-    f64::from_ne_bytes(b[o..o + 8].try_into().expect("8 bytes"))
-}
-
-fn u64_at(b: &[u8], o: usize) -> u64 {
-    u64::from_ne_bytes(b[o..o + 8].try_into().expect("8 bytes"))
-}
-
-fn u32_at(b: &[u8], o: usize) -> u32 {
-    u32::from_ne_bytes(b[o..o + 4].try_into().expect("4 bytes"))
-}
-
-fn num(out: &mut Vec<u8>, x: f64) {
-    if x.is_finite() {
-        // Display is the shortest decimal that parses back to the same bits, never an
-        // exponent: valid JSON, and the digits trace.csv has.
-        let _ = write!(out, "{x}");
-    } else {
-        out.extend_from_slice(b"null");
-    }
-}
-
-/// The value of field `slot` of the sample whose bytes are `b`: a number, `null` for a
-/// non-finite `f64` or a `u64::MAX` ("none"), an array of the first `max_len` elements.
-fn value(out: &mut Vec<u8>, b: &[u8], slot: &Slot, max_len: usize) {
+fn schema_of(slot: &JsonField) -> Value {
+    let scalar = |s: Scalar| match s {
+        Scalar::F64 => json!({"type": ["number", "null"]}),
+        Scalar::U64 | Scalar::U32 => json!({"type": ["integer", "null"]}),
+    };
     match slot.kind {
-        Kind::F64 => num(out, f64_at(b, slot.offset)),
-        Kind::U64 => match u64_at(b, slot.offset) {
-            u64::MAX => out.extend_from_slice(b"null"),
-            v => {
-                let _ = write!(out, "{v}");
-            }
-        },
-        Kind::U32 => {
-            let _ = write!(out, "{}", u32_at(b, slot.offset));
-        }
-        Kind::F64s(n) => {
-            out.push(b'[');
-            for i in 0..n.min(max_len) {
-                if i > 0 {
-                    out.push(b',');
-                }
-                num(out, f64_at(b, slot.offset + 8 * i));
-            }
-            out.push(b']');
-        }
-    }
-}
-
-fn key(out: &mut Vec<u8>, first: &mut bool, name: &str) {
-    if !*first {
-        out.push(b',');
-    }
-    *first = false;
-    out.push(b'"');
-    out.extend_from_slice(name.as_bytes());
-    out.extend_from_slice(b"\":");
-}
-
-fn schema_of(slot: &Slot) -> Value {
-    match slot.kind {
-        Kind::F64 => json!({"type": ["number", "null"]}),
-        Kind::U64 | Kind::U32 => json!({"type": ["integer", "null"]}),
-        Kind::F64s(_) => json!({"type": "array", "items": {"type": ["number", "null"]}}),
+        Kind::Scalar(s) => scalar(s),
+        Kind::Array(s, _) => json!({"type": "array", "items": scalar(s)}),
     }
 }
 
 /// The trace channel's encoder.
 #[derive(Debug, Clone)]
 pub struct TraceCodec {
-    slots: Vec<Slot>,
+    slots: Vec<JsonField>,
     lockstep: bool,
 }
 
@@ -235,11 +145,11 @@ impl TraceCodec {
         out.push(b'{');
         let mut first = true;
         for s in &self.slots {
-            key(out, &mut first, s.name);
+            write_key(out, &mut first, s.name);
             if self.lockstep && WALL_CLOCK_FIELDS.contains(&s.name) {
                 out.extend_from_slice(b"null");
             } else {
-                value(out, b, s, usize::MAX);
+                s.write_value(b, usize::MAX, out);
             }
         }
         let _ = write!(
@@ -248,15 +158,15 @@ impl TraceCodec {
             row.has(trace_flags::MISSED),
             row.has(trace_flags::SAFE_STATE)
         );
-        key(out, &mut first, "tracking_error");
-        num(out, row.y - row.ym);
-        key(out, &mut first, "inversion_error");
-        num(out, row.u - row.u_d);
-        key(out, &mut first, "latency_us");
+        write_key(out, &mut first, "tracking_error");
+        write_f64(out, row.y - row.ym);
+        write_key(out, &mut first, "inversion_error");
+        write_f64(out, row.u - row.u_d);
+        write_key(out, &mut first, "latency_us");
         if self.lockstep || row.latency_ns == u64::MAX {
             out.extend_from_slice(b"null");
         } else {
-            num(out, row.latency_ns as f64 / 1e3);
+            write_f64(out, row.latency_ns as f64 / 1e3);
         }
         out.push(b'}');
     }
@@ -265,7 +175,7 @@ impl TraceCodec {
 /// The parameter channel's encoder: the update's fields, `coefficients` cut to `len`.
 #[derive(Debug, Clone)]
 pub struct ParameterCodec {
-    slots: Vec<Slot>,
+    slots: Vec<JsonField>,
 }
 
 impl Default for ParameterCodec {
@@ -309,8 +219,8 @@ impl ParameterCodec {
         out.push(b'{');
         let mut first = true;
         for s in &self.slots {
-            key(out, &mut first, s.name);
-            value(out, b, s, len);
+            write_key(out, &mut first, s.name);
+            s.write_value(b, len, out);
         }
         let ack = p.flags & hysteron_base::samples::parameter_flags::ACK_ONLY != 0;
         let _ = write!(out, ",\"ack_only\":{ack}");

@@ -375,10 +375,12 @@ impl Percentiles {
     }
 }
 
-/// One parsed row of `trace.csv` (what the summary and plots need).
+/// One parsed row of `trace.csv`: every column, read by the one parser of the file
+/// ([`CsvRow::parse`]); the summary and the plots read these fields, the MCAP export the
+/// [`TraceRow`] they give back ([`CsvRow::trace_row`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CsvRow {
-    /// Sequence.
+    /// Sequence (0 when the cell is not an integer).
     pub seq: u64,
     /// Plant time.
     pub t: f64,
@@ -388,6 +390,8 @@ pub struct CsvRow {
     pub ym: f64,
     /// Position.
     pub y: f64,
+    /// Velocity.
+    pub ydot: f64,
     /// Desired actuator output.
     pub u_d: f64,
     /// Applied field.
@@ -404,13 +408,98 @@ pub struct CsvRow {
     pub safe_state: bool,
     /// Controller id.
     pub controller_id: u32,
+    /// The controller's compute time, µs (NaN when empty or missing).
+    pub compute_us: f64,
     /// The plant's wake-up lateness, µs (NaN when empty: lockstep).
     pub wake_late_us: f64,
+    /// Estimator parameter version (0 when the column is missing).
+    pub parameter_version: u64,
     /// `trace_flags` bits (0 when the column is missing).
     pub flags: u32,
+    /// The line has a flags column (a file of an older version has not): without it,
+    /// [`CsvRow::trace_row`] takes the bits the missed and safe-state columns give.
+    pub has_flags: bool,
+}
+
+/// A µs cell back to the row's ns (`none` when it holds no finite value).
+fn ns(us: f64, none: u64) -> u64 {
+    if us.is_finite() {
+        (us * 1e3).round() as u64
+    } else {
+        none
+    }
 }
 
 impl CsvRow {
+    /// Columns a line has at least (through `missed`); later ones, which files of older
+    /// versions lack, read as their defaults.
+    pub const MIN_COLUMNS: usize = 13;
+
+    /// One line of `trace.csv` (not its header), its cells in the order of [`COLUMNS`];
+    /// `Err(n)`: the line has only `n` cells.
+    pub fn parse(line: &str) -> Result<CsvRow, usize> {
+        let c: Vec<&str> = line.split(',').collect();
+        if c.len() < Self::MIN_COLUMNS {
+            return Err(c.len());
+        }
+        let cell = |i: usize| c.get(i).map_or(f64::NAN, |s| num(s));
+        let flags = c.get(17).and_then(|s| s.parse().ok());
+        Ok(CsvRow {
+            seq: c[0].parse().unwrap_or(0),
+            t: num(c[1]),
+            r: num(c[2]),
+            ym: num(c[3]),
+            y: num(c[4]),
+            ydot: num(c[5]),
+            u_d: num(c[6]),
+            v: num(c[7]),
+            u: num(c[8]),
+            sigma: num(c[9]),
+            controller_id: c[10].parse().unwrap_or(0),
+            latency_us: num(c[11]),
+            missed: c[12] == "1",
+            safe_state: c.get(13).is_some_and(|s| *s == "1"),
+            compute_us: cell(14),
+            wake_late_us: cell(15),
+            parameter_version: c.get(16).and_then(|s| s.parse().ok()).unwrap_or(0),
+            flags: flags.unwrap_or(0),
+            has_flags: flags.is_some(),
+        })
+    }
+
+    /// The row the plant published, as far as the file keeps it: the wall-clock columns, µs,
+    /// back in ns (an empty latency or compute time is `u64::MAX`, "none"; an empty wake-up
+    /// lateness 0); the late-command count, which the file has not, 0.
+    pub fn trace_row(&self) -> TraceRow {
+        let mut row = TraceRow::new();
+        row.seq = self.seq;
+        row.t = self.t;
+        row.r = self.r;
+        row.ym = self.ym;
+        row.y = self.y;
+        row.ydot = self.ydot;
+        row.u_d = self.u_d;
+        row.v = self.v;
+        row.u = self.u;
+        row.sigma = self.sigma;
+        row.controller_id = self.controller_id;
+        row.latency_ns = ns(self.latency_us, u64::MAX);
+        row.compute_ns = ns(self.compute_us, u64::MAX);
+        row.wake_late_ns = ns(self.wake_late_us, 0);
+        row.parameter_version = self.parameter_version;
+        row.flags = if self.has_flags {
+            self.flags
+        } else {
+            (if self.missed { trace_flags::MISSED } else { 0 })
+                | (if self.safe_state {
+                    trace_flags::SAFE_STATE
+                } else {
+                    0
+                })
+        };
+        row
+    }
+
     /// The columns wall-clock figures need.
     pub fn timed(&self) -> crate::rowtime::TimedRow {
         crate::rowtime::TimedRow {
@@ -445,30 +534,12 @@ pub fn read_trace(path: &Path, mut f: impl FnMut(&CsvRow)) -> io::Result<u64> {
         if i == 0 {
             continue;
         }
-        let c: Vec<&str> = line.split(',').collect();
-        if c.len() < 13 {
-            return Err(io::Error::new(
+        let row = CsvRow::parse(&line).map_err(|cells| {
+            io::Error::new(
                 io::ErrorKind::InvalidData,
-                format!("{}: line {} has {} columns", path.display(), i + 1, c.len()),
-            ));
-        }
-        let row = CsvRow {
-            seq: c[0].parse().unwrap_or(0),
-            t: num(c[1]),
-            r: num(c[2]),
-            ym: num(c[3]),
-            y: num(c[4]),
-            u_d: num(c[6]),
-            v: num(c[7]),
-            u: num(c[8]),
-            sigma: num(c[9]),
-            controller_id: c[10].parse().unwrap_or(0),
-            latency_us: num(c[11]),
-            missed: c[12] == "1",
-            safe_state: c.get(13).is_some_and(|s| *s == "1"),
-            wake_late_us: c.get(15).map_or(f64::NAN, |s| num(s)),
-            flags: c.get(17).and_then(|s| s.parse().ok()).unwrap_or(0),
-        };
+                format!("{}: line {} has {cells} columns", path.display(), i + 1),
+            )
+        })?;
         f(&row);
         n += 1;
     }
@@ -552,6 +623,29 @@ mod tests {
         assert!(seen[2].missed);
         assert!(seen[2].latency_us.is_nan());
         assert_eq!(seen[0].latency_us, 10.0);
+    }
+
+    #[test]
+    fn a_line_of_an_older_version_reads_with_defaults_and_a_short_one_is_refused() {
+        // Through safe_state only: no compute, wake-up, version or flags columns.
+        let r = CsvRow::parse("7,0.007,0,0,1e-6,0,,0.5,0,,2,,1,1").unwrap();
+        assert_eq!(
+            (r.seq, r.controller_id, r.flags, r.has_flags),
+            (7, 2, 0, false)
+        );
+        assert!(r.missed && r.safe_state && r.compute_us.is_nan() && r.wake_late_us.is_nan());
+        assert!(r.u_d.is_nan() && r.sigma.is_nan());
+        let t = r.trace_row();
+        assert_eq!(t.flags, trace_flags::MISSED | trace_flags::SAFE_STATE);
+        assert_eq!((t.latency_ns, t.compute_ns), (u64::MAX, u64::MAX));
+        assert_eq!((t.wake_late_ns, t.parameter_version), (0, 0));
+        assert_eq!((t.y, t.v), (1e-6, 0.5));
+        // A flags column, when there is one, is the row's flags.
+        let r = CsvRow::parse("7,0.007,0,0,0,0,0,0,0,0,2,12.5,1,0,3,0.25,4,33").unwrap();
+        let t = r.trace_row();
+        assert_eq!((t.flags, t.latency_ns, t.compute_ns), (33, 12_500, 3_000));
+        assert_eq!((t.wake_late_ns, t.parameter_version), (250, 4));
+        assert_eq!(CsvRow::parse("1,2,3"), Err(3));
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use crate::config::{self, group::Mode, Input};
 use crate::error::{CliError, Invalid};
 use crate::estimation::{read_parameters, PARAMETERS_FILE};
-use crate::samples::{parameter_flags, trace_flags, ParameterUpdate, TraceRow, MAX_COEFFICIENTS};
+use crate::samples::{parameter_flags, ParameterUpdate, TraceRow, MAX_COEFFICIENTS};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use hysteron_telemetry::{Event, McapFile, Record, RunShape, DEFAULT_LIVE_ADDR, MCAP_FILE};
@@ -88,60 +88,14 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Column `i` as `record::num` reads a cell (a missing column is no value too).
-fn f(c: &[&str], i: usize) -> f64 {
-    c.get(i).map_or(f64::NAN, |s| crate::record::num(s))
-}
-
-/// A µs column back to the row's ns (`none` when empty).
-fn ns(c: &[&str], i: usize, none: u64) -> u64 {
-    let us = f(c, i);
-    if us.is_finite() {
-        (us * 1e3).round() as u64
-    } else {
-        none
-    }
-}
-
-fn int<T: std::str::FromStr + Default>(c: &[&str], i: usize) -> T {
-    c.get(i).and_then(|s| s.parse().ok()).unwrap_or_default()
-}
-
-/// One `trace.csv` line as the row the plant published (the wall-clock columns, µs, back in
-/// ns; a column a run folder of an older version lacks, as its default).
+/// One `trace.csv` line as the row the plant published ([`crate::record::CsvRow::trace_row`]);
+/// `None` when it is not a row (too few cells, a sequence that is not an integer).
 pub fn parse_trace_line(line: &str) -> Option<TraceRow> {
-    let c: Vec<&str> = line.split(',').collect();
-    if c.len() < 13 {
-        return None;
-    }
-    let mut row = TraceRow::new();
-    row.seq = c[0].parse().ok()?;
-    row.t = f(&c, 1);
-    row.r = f(&c, 2);
-    row.ym = f(&c, 3);
-    row.y = f(&c, 4);
-    row.ydot = f(&c, 5);
-    row.u_d = f(&c, 6);
-    row.v = f(&c, 7);
-    row.u = f(&c, 8);
-    row.sigma = f(&c, 9);
-    row.controller_id = int(&c, 10);
-    row.latency_ns = ns(&c, 11, u64::MAX);
-    row.compute_ns = ns(&c, 14, u64::MAX);
-    row.wake_late_ns = ns(&c, 15, 0);
-    row.parameter_version = int(&c, 16);
-    row.flags = match c.get(17).and_then(|s| s.parse().ok()) {
-        Some(flags) => flags,
-        None => {
-            (if c[12] == "1" { trace_flags::MISSED } else { 0 })
-                | (if c.get(13) == Some(&"1") {
-                    trace_flags::SAFE_STATE
-                } else {
-                    0
-                })
-        }
-    };
-    Some(row)
+    let row = crate::record::CsvRow::parse(line).ok()?;
+    // The summary reads such a sequence as 0; a row exported under a made-up sequence would
+    // put it at the wrong time.
+    line.split(',').next()?.parse::<u64>().ok()?;
+    Some(row.trace_row())
 }
 
 /// The events summary.json records (restarts, swaps that drove).
@@ -222,6 +176,16 @@ pub fn export_mcap(out: &Path) -> Result<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::samples::trace_flags;
+
+    #[test]
+    fn a_line_that_is_no_row_is_refused() {
+        assert!(
+            parse_trace_line("seq,t,r,ym,y,ydot,u_d,v,u,sigma,controller_id,l,missed").is_none()
+        );
+        assert!(parse_trace_line("1,0.001,0").is_none());
+        assert!(parse_trace_line("1,0.001,0,0,0,0,0,0,0,0,0,,0").is_some());
+    }
 
     #[test]
     fn a_written_row_parses_back_to_itself() {

@@ -134,11 +134,6 @@ impl JsonField {
     }
 }
 
-/// The writers of every field of `T`, in layout order.
-pub fn fields_of<T: Sample>() -> Vec<JsonField> {
-    T::FIELDS.iter().map(JsonField::of).collect()
-}
-
 /// The bytes of a sample. Sound for the samples of [`crate::samples`]: `#[repr(C)]`, `Copy`,
 /// and without implicit padding (their layouts spell every hole out as `reserved`, which the
 /// samples' tests check), so every byte is initialised.

@@ -16,9 +16,8 @@
 //! ```
 //! use runtime::record::Recorder;
 //! use runtime::samples::TraceRow;
-//! let dir = std::env::temp_dir().join(format!("hysteron-doc-{}", std::process::id()));
-//! std::fs::create_dir_all(&dir).unwrap();
-//! let mut rec = Recorder::create(&dir.join("trace.csv"), true).unwrap();
+//! let dir = tempfile::tempdir().unwrap();
+//! let mut rec = Recorder::create(&dir.path().join("trace.csv"), true).unwrap();
 //! let mut row = TraceRow::new();
 //! row.latency_ns = 12_000;
 //! rec.push(&row).unwrap();
@@ -589,15 +588,16 @@ impl ErrorStats {
 mod tests {
     use super::*;
 
-    fn tmp(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("hysteron-rec-{}-{name}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d.join("trace.csv")
+    /// A trace.csv path in a folder removed when the returned guard drops.
+    fn tmp() -> (tempfile::TempDir, std::path::PathBuf) {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("trace.csv");
+        (d, p)
     }
 
     #[test]
     fn rows_round_trip_and_gaps_are_counted() {
-        let p = tmp("rt");
+        let (_dir, p) = tmp();
         let mut rec = Recorder::create(&p, true).unwrap();
         for seq in [0u64, 1, 3] {
             let mut row = TraceRow::new();
@@ -650,7 +650,7 @@ mod tests {
 
     #[test]
     fn lockstep_rows_carry_no_wall_clock() {
-        let p = tmp("ls");
+        let (_dir, p) = tmp();
         let mut rec = Recorder::create(&p, false).unwrap();
         let mut row = TraceRow::new();
         row.latency_ns = 1234;

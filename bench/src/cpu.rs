@@ -214,31 +214,55 @@ impl Drop for TreeSampler {
     }
 }
 
+/// A role's share is the CPU of all its processes over the time any of them was observed (the
+/// union of their lifetimes): processes that run one after the other (restarts) add their
+/// lifetimes, processes side by side (a swap's candidate beside the running controller) share
+/// theirs.
 fn summarize(tracks: &BTreeMap<u32, Track>, hz: f64) -> Vec<RoleCpu> {
-    let mut by_role: BTreeMap<String, (Vec<u32>, f64, f64)> = BTreeMap::new();
+    let mut by_role: BTreeMap<String, (Vec<u32>, f64, Vec<(Instant, Instant)>)> = BTreeMap::new();
     for (pid, t) in tracks {
-        let seconds = t.last_at.duration_since(t.first_at).as_secs_f64();
         let cpu_s = (t.last_ticks - t.first_ticks.min(t.last_ticks)) as f64 / hz;
         let e = by_role.entry(t.role.clone()).or_default();
         e.0.push(*pid);
         e.1 += cpu_s;
-        // Processes of one role that run one after the other (restarts) add their lifetimes;
-        // running side by side (a swap) they would overlap, and the role's share is then the
-        // sum of their shares — over the longest lifetime, a fair lower bound.
-        e.2 = e.2.max(seconds);
+        e.2.push((t.first_at, t.last_at));
     }
     by_role
         .into_iter()
-        .map(|(role, (pids, cpu_s, wall_s))| RoleCpu {
-            role,
-            pids,
-            percent_of_core: if wall_s > 0.0 {
-                100.0 * cpu_s / wall_s
-            } else {
-                0.0
-            },
+        .map(|(role, (pids, cpu_s, lifetimes))| {
+            let wall_s = union_seconds(lifetimes);
+            RoleCpu {
+                role,
+                pids,
+                percent_of_core: if wall_s > 0.0 {
+                    100.0 * cpu_s / wall_s
+                } else {
+                    0.0
+                },
+            }
         })
         .collect()
+}
+
+/// Length of the union of the intervals, s.
+fn union_seconds(mut spans: Vec<(Instant, Instant)>) -> f64 {
+    spans.sort();
+    let mut total = Duration::ZERO;
+    let mut open: Option<(Instant, Instant)> = None;
+    for (start, end) in spans {
+        open = match open {
+            Some((s, e)) if start <= e => Some((s, e.max(end))),
+            Some((s, e)) => {
+                total += e - s;
+                Some((start, end))
+            }
+            None => Some((start, end)),
+        };
+    }
+    if let Some((s, e)) = open {
+        total += e - s;
+    }
+    total.as_secs_f64()
 }
 
 #[cfg(test)]
@@ -270,6 +294,37 @@ mod tests {
         assert_eq!(role_of(7, 1, &args, "hysteron"), "controller");
         assert_eq!(role_of(1, 1, &args, "hysteron"), "launcher");
         assert_eq!(role_of(7, 1, &[], "sleep"), "sleep");
+    }
+
+    #[test]
+    fn a_restarted_role_is_judged_over_all_its_lifetimes_and_a_swap_over_their_union() {
+        let t0 = Instant::now();
+        let at = |s: f64| t0 + Duration::from_secs_f64(s);
+        let track = |role: &str, from: f64, to: f64, cpu_ticks: u64| Track {
+            role: role.into(),
+            resolved: true,
+            first_ticks: 1000,
+            first_at: at(from),
+            last_ticks: 1000 + cpu_ticks,
+            last_at: at(to),
+        };
+        let tracks: BTreeMap<u32, Track> = [
+            // a controller restarted three times, each instance 1 s at half a core
+            (1, track("controller", 0.0, 1.0, 50)),
+            (2, track("controller", 1.0, 2.0, 50)),
+            (3, track("controller", 2.5, 3.5, 50)),
+            (4, track("controller", 3.5, 4.5, 50)),
+            // two processes of one role side by side for a second, as a swap's candidate
+            // beside the running node: 0.8 s of CPU over the 2 s of their union
+            (5, track("estimator", 0.0, 2.0, 40)),
+            (6, track("estimator", 1.0, 2.0, 40)),
+        ]
+        .into_iter()
+        .collect();
+        let roles = summarize(&tracks, 100.0);
+        let share = |r: &str| roles.iter().find(|x| x.role == r).unwrap().percent_of_core;
+        assert!((share("controller") - 50.0).abs() < 1e-9, "{roles:?}");
+        assert!((share("estimator") - 40.0).abs() < 1e-9, "{roles:?}");
     }
 
     #[test]

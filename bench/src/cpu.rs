@@ -219,28 +219,42 @@ impl Drop for TreeSampler {
 /// lifetimes, processes side by side (a swap's candidate beside the running controller) share
 /// theirs.
 fn summarize(tracks: &BTreeMap<u32, Track>, hz: f64) -> Vec<RoleCpu> {
-    let mut by_role: BTreeMap<String, (Vec<u32>, f64, Vec<(Instant, Instant)>)> = BTreeMap::new();
+    #[derive(Default)]
+    struct Role {
+        pids: Vec<u32>,
+        cpu_s: f64,
+        lifetimes: Vec<(Instant, Instant)>,
+    }
+    let mut by_role: BTreeMap<String, Role> = BTreeMap::new();
     for (pid, t) in tracks {
-        let cpu_s = (t.last_ticks - t.first_ticks.min(t.last_ticks)) as f64 / hz;
         let e = by_role.entry(t.role.clone()).or_default();
-        e.0.push(*pid);
-        e.1 += cpu_s;
-        e.2.push((t.first_at, t.last_at));
+        e.pids.push(*pid);
+        e.cpu_s += (t.last_ticks - t.first_ticks.min(t.last_ticks)) as f64 / hz;
+        e.lifetimes.push((t.first_at, t.last_at));
     }
     by_role
         .into_iter()
-        .map(|(role, (pids, cpu_s, lifetimes))| {
-            let wall_s = union_seconds(lifetimes);
-            RoleCpu {
+        .map(
+            |(
                 role,
-                pids,
-                percent_of_core: if wall_s > 0.0 {
-                    100.0 * cpu_s / wall_s
-                } else {
-                    0.0
+                Role {
+                    pids,
+                    cpu_s,
+                    lifetimes,
                 },
-            }
-        })
+            )| {
+                let wall_s = union_seconds(lifetimes);
+                RoleCpu {
+                    role,
+                    pids,
+                    percent_of_core: if wall_s > 0.0 {
+                        100.0 * cpu_s / wall_s
+                    } else {
+                        0.0
+                    },
+                }
+            },
+        )
         .collect()
 }
 

@@ -164,8 +164,9 @@ impl StallResult {
     /// step of duration `d` is stretched by more than `s` with probability
     /// `1 − exp(−rate(> s)·d) ≈ rate(> s)·d`. Its p99.9 is then at least `d + s` for every `s`
     /// with that probability above 1e-3; the smallest `s` where it falls to 1e-3 gives the
-    /// floor. It is a lower bound: the step's own spread, and several stalls in one step, only
-    /// add to it.
+    /// floor. For the stalls the probe saw it is a lower bound (the step's own spread, and
+    /// several stalls in one step, only add to it); the step runs at another moment, whose
+    /// stalls may be fewer or more, so against a measured row it is an estimate, not a bound.
     ///
     /// `s` is read off the recorded gaps themselves, not only the fixed thresholds: with `n`
     /// gaps above [`GAP_FLOOR_NS`] and at most `m = spun · 1e-3 / d` allowed above `s`, `s` is

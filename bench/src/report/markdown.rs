@@ -111,7 +111,7 @@ fn stalls_section(o: &mut String, st: &MachineStalls) {
     );
     let _ = writeln!(
         o,
-        "\nThe compute table's machine floor for a step of duration d is d + s, with s the shortest gap such that (gaps longer than s per second) × d ≤ 1e-3: the stalls taken as a Poisson process independent of the step, so a step is stretched by more than s with probability ≈ rate(> s) × d. It is a lower bound: the step's own spread, and two stalls in one step, only add to it."
+        "\nThe compute table's machine floor for a step of duration d is d + s, with s the shortest gap such that (gaps longer than s per second) × d ≤ 1e-3: the stalls taken as a Poisson process independent of the step, so a step is stretched by more than s with probability ≈ rate(> s) × d. For the stalls seen here it is a lower bound (the step's own spread, and two stalls in one step, only add to it); the compute rows ran at other moments, whose stalls may be fewer or more, so beside a row it is an estimate of what the machine alone costs, not a bound."
     );
     if p.mean_read_ns() > GAP_FLOOR_NS as f64 / 4.0 {
         let _ = writeln!(
@@ -200,7 +200,7 @@ pub fn to_markdown(r: &BenchResults, plots: &[PathBuf], hgrm: &[PathBuf], dir: &
     if r.stalls.is_some() {
         let _ = writeln!(
             o,
-            "\nMachine floor p99.9: the p99.9 a step as long as the row's p50 would have on this core from the machine's stalls alone (next section), whatever its code does. A target below it cannot be met on this machine; it is still counted as missed."
+            "\nMachine floor p99.9: the p99.9 a step as long as the row's p50 would have on this core from the machine's stalls alone (next section), whatever its code does. A target below it is out of reach on this machine (an estimate: the stalls were measured at another moment); it is still counted as missed."
         );
     }
 

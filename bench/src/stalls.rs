@@ -60,6 +60,8 @@ pub struct StallResult {
     pub spun_ns: u64,
     /// Clock reads made while spinning.
     pub reads: u64,
+    /// Rests taken (each at least `REST_NS`, none of it spun time).
+    pub rests: u64,
     /// Every gap longer than [`GAP_FLOOR_NS`].
     pub gaps: Distribution,
     /// Sum of those gaps, ns (exact, for the read cost).
@@ -87,6 +89,7 @@ impl StallResult {
         StallResult {
             spun_ns: 0,
             reads: 0,
+            rests: 0,
             gaps: Distribution::new(&format!(
                 "machine stalls, gaps above {} us{}",
                 GAP_FLOOR_NS / 1000,
@@ -238,6 +241,7 @@ fn spin_on_this_thread(cfg: &StallConfig) -> StallResult {
         }
         if in_slice >= WORK_SLICE_NS {
             spun += in_slice;
+            r.rests += 1;
             sleep_until(t + REST_NS);
             // The rest is not a gap: the next slice starts at the first read after it.
             slice_start = now_ns();
@@ -312,12 +316,15 @@ mod tests {
         });
         let wall = now_ns() - t0;
         assert!(r.spun_ns >= 50_000_000, "{}", r.spun_ns);
-        // The rests are not spun time: 50 ms in 20 ms slices rests twice, and the run's wall
-        // time holds both rests beside the spun time.
+        // The rests are not spun time: 50 ms in 20 ms slices rests at most twice (fewer when
+        // a stall carries a slice past the budget), and the run's wall time holds every rest
+        // beside the spun time.
+        assert!(r.rests <= 2, "{} rests", r.rests);
         assert!(
-            wall >= r.spun_ns + 2 * REST_NS,
-            "wall {wall} spun {}",
-            r.spun_ns
+            wall >= r.spun_ns + r.rests * REST_NS,
+            "wall {wall} spun {} rests {}",
+            r.spun_ns,
+            r.rests
         );
         // The loop stops at the first read past its budget: over it by at most the last gap.
         assert!(

@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::{BenchResults, ComputeResult, LoopOutcome, MachineStalls};
+use super::{BenchResults, LoopOutcome, MachineStalls};
 use crate::hist::Distribution;
 use crate::ipc::PingPongResult;
 use crate::stalls::GAP_FLOOR_NS;
@@ -27,12 +27,6 @@ fn f(x: f64) -> String {
     } else {
         format!("{x:.2}")
     }
-}
-
-/// The compute targets per variant (reported, never asserted): p99.9 in µs
-/// (`crate::verdict::compute_target_us`).
-pub fn compute_target_us(c: &ComputeResult) -> Option<f64> {
-    crate::verdict::compute_target_us(&c.quadrature, &c.kernel, &c.inverse)
 }
 
 fn rel(path: &Path, dir: &Path) -> String {

@@ -277,14 +277,19 @@ fn python() -> Option<PathBuf> {
     }
 }
 
-/// Reads the documented telemetry as a Zenoh client: trace rows, the status query, events.
-const PY_CLIENT: &str = r#"
+/// The clients' prologue: a Zenoh client session config `conf` for the endpoint `argv[1]`,
+/// the group in `argv[2]` (`group`).
+const PY_SESSION: &str = r#"
 import json, sys, time, zenoh
 ep, group = sys.argv[1], sys.argv[2]
 conf = zenoh.Config()
 conf.insert_json5("mode", '"client"')
 conf.insert_json5("connect/endpoints", json.dumps([ep]))
 conf.insert_json5("scouting/multicast/enabled", "false")
+"#;
+
+/// Reads the documented telemetry as a Zenoh client: trace rows, the status query, events.
+const PY_CLIENT: &str = r#"
 with zenoh.open(conf) as s:
     sub = s.declare_subscriber(f"hysteron/{group}/trace")
     rows = []
@@ -309,12 +314,6 @@ with zenoh.open(conf) as s:
 
 /// Waits for the run's end as a Zenoh client: the events, then the summary.
 const PY_END: &str = r#"
-import json, sys, time, zenoh
-ep, group = sys.argv[1], sys.argv[2]
-conf = zenoh.Config()
-conf.insert_json5("mode", '"client"')
-conf.insert_json5("connect/endpoints", json.dumps([ep]))
-conf.insert_json5("scouting/multicast/enabled", "false")
 with zenoh.open(conf) as s:
     ev = s.declare_subscriber(f"hysteron/{group}/events")
     su = s.declare_subscriber(f"hysteron/{group}/summary")
@@ -362,7 +361,7 @@ fn commands_off_and_a_python_client_reads_the_telemetry() {
 
     if let Some(py) = python() {
         let o = Command::new(&py)
-            .args(["-c", PY_CLIENT, &ep, &g])
+            .args(["-c", &format!("{PY_SESSION}{PY_CLIENT}"), &ep, &g])
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", show(&o));
@@ -392,7 +391,7 @@ fn commands_off_and_a_python_client_reads_the_telemetry() {
     let end = python().map(|py| {
         use std::io::BufRead;
         let mut c = Command::new(&py)
-            .args(["-c", PY_END, &ep, &g])
+            .args(["-c", &format!("{PY_SESSION}{PY_END}"), &ep, &g])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()

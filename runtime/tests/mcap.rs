@@ -208,15 +208,21 @@ fn check_rows(py: &Path, dir: &Path, out: &Path, mode: &str, min_rows: usize) ->
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
+/// A 2 s lockstep run of the default config into `<dir>/run`.
+fn lockstep_run(dir: &Path, name: &str) -> PathBuf {
+    let out = dir.join("run");
+    let mut sets = base_sets(&group(name), 2.0);
+    sets.push("group.mode=lockstep".into());
+    let o = up(&out, &sets);
+    assert!(o.status.success(), "{}", show(&o));
+    out
+}
+
 #[test]
 fn the_mcap_of_a_lockstep_run_has_every_trace_row_with_equal_values() {
     let Some(py) = python() else { return };
     let dir = tempdir();
-    let out = dir.path().join("run");
-    let mut sets = base_sets(&group("mcap-lockstep"), 2.0);
-    sets.push("group.mode=lockstep".into());
-    let o = up(&out, &sets);
-    assert!(o.status.success(), "{}", show(&o));
+    let out = lockstep_run(dir.path(), "mcap-lockstep");
     let r = check_rows(&py, dir.path(), &out, "full", 0);
     eprintln!("{r}");
     assert_eq!(r["rows"], 2000);
@@ -385,11 +391,7 @@ fn a_killed_launcher_leaves_an_mcap_readable_up_to_its_last_chunk() {
 fn replay_serves_a_finished_run_in_order() {
     let Some(py) = python() else { return };
     let dir = tempdir();
-    let out = dir.path().join("run");
-    let mut sets = base_sets(&group("mcap-replay"), 2.0);
-    sets.push("group.mode=lockstep".into());
-    let o = up(&out, &sets);
-    assert!(o.status.success(), "{}", show(&o));
+    let out = lockstep_run(dir.path(), "mcap-replay");
     let mut child = hysteron()
         .arg("replay")
         .arg(&out)

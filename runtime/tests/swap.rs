@@ -73,6 +73,7 @@ struct Row {
     missed: bool,
     safe: bool,
     flags: u32,
+    wake_late_us: f64,
 }
 
 fn trace(out: &Path) -> Vec<Row> {
@@ -87,6 +88,7 @@ fn trace(out: &Path) -> Vec<Row> {
             missed: r.flag("missed"),
             safe: r.flag("safe_state"),
             flags: r.parse("flags"),
+            wake_late_us: r.num("wake_late_us"),
         })
         .collect()
 }
@@ -98,9 +100,107 @@ fn assert_contiguous(rows: &[Row], cycles: u64) {
     }
 }
 
-/// Misses near the switch that the plant's own timer does not explain.
-fn excess_misses(s: &Value) -> u64 {
-    s["misses_around_switch"].as_u64().unwrap() - s["timer_misses_around_switch"].as_u64().unwrap()
+/// Asserts that the `swaps` cost the loop no misses beyond what this machine costs it
+/// elsewhere in the same run.
+///
+/// A miss the plant's timer explains (it woke more than half the command window late in that
+/// period or the one before, as `timer_misses_around_switch` counts) is the machine's. The
+/// others are stalls of the controller's core. On this VM they come from the host: `perf
+/// sched` shows the core idle while the woken controller waits for it, for 2 to 100 ms. Over
+/// 30 runs of the NaN test they took 0.4 % of the periods, in bursts about once a second,
+/// spread evenly over the run, and one landed within the 100 periods around the switch in
+/// about one run in eight. So "none there" cannot be asked of one run. What is asked: the
+/// stalls around the switch are no more than a binomial draw of the run's stalls puts there
+/// (tail ≥ 1e-4). A swap that takes the core in its window (the candidate's start-up, a
+/// rollback's exit) more than twice fails this; two stalls there when the run had none
+/// elsewhere pass (tail 1e-3 at 3000 periods).
+fn assert_no_misses_from_the_swaps(swaps: &[Value], rows: &[Row]) {
+    // The loop's first periods, before the controller's first answer, miss in most runs.
+    const START: u64 = 10;
+    // Misses this close together are one stall.
+    const SAME_STALL: u64 = 3;
+    let half_window_us = 250.0; // 1 kHz, command_window 0.5
+    let late = |k: usize| rows[k].wake_late_us > half_window_us;
+    let unexplained: Vec<u64> = rows
+        .iter()
+        .enumerate()
+        .filter(|(k, r)| r.missed && r.seq >= START && !late(*k) && !(*k > 0 && late(k - 1)))
+        .map(|(_, r)| r.seq)
+        .collect();
+    let mut stalls: Vec<(u64, u64)> = Vec::new();
+    for &k in &unexplained {
+        match stalls.last_mut() {
+            Some(last) if k - last.1 <= SAME_STALL => last.1 = k,
+            _ => stalls.push((k, k)),
+        }
+    }
+    let around = runtime::swap::record::AROUND;
+    let near_a_switch = |k: u64| {
+        swaps
+            .iter()
+            .filter_map(|w| w["at_seq"].as_u64())
+            .any(|at| k + around >= at && k < at + around)
+    };
+    let window = (START..rows.len() as u64)
+        .filter(|&k| near_a_switch(k))
+        .count();
+    let near = stalls
+        .iter()
+        .filter(|s| (s.0..=s.1).any(near_a_switch))
+        .count();
+    let all = stalls.len();
+    let p = window as f64 / (rows.len() as u64 - START) as f64;
+    // P(X ≥ near), X ~ Binomial(all, p).
+    let tail: f64 = (near..=all)
+        .map(|k| {
+            let choose = (0..k).fold(1.0, |c, i| c * (all - i) as f64 / (i + 1) as f64);
+            choose * p.powi(k as i32) * (1.0 - p).powi((all - k) as i32)
+        })
+        .sum();
+    assert!(
+        tail >= 1e-4,
+        "{near} of the run's {all} stalls without a timer overrun fall within ±{around} periods \
+         of a switch (binomial tail {tail:.1e}); stalls (first, last seq): {stalls:?}; {swaps:?}"
+    );
+}
+
+/// [`assert_no_misses_from_the_swaps`] for a run's one swap.
+fn assert_no_misses_from_the_swap(sw: &Value, rows: &[Row]) {
+    assert_no_misses_from_the_swaps(std::slice::from_ref(sw), rows);
+}
+
+/// 3000 on-time periods with a swap at 1000 and a stall of the controller's core (missed, the
+/// plant's timer on time) starting at each of `stalls`.
+fn stalled_run(stalls: &[u64]) -> (Value, Vec<Row>) {
+    let rows = (0..3000)
+        .map(|seq| Row {
+            seq,
+            y: 0.0,
+            ym: 0.0,
+            v: 0.0,
+            cid: 1,
+            missed: stalls.iter().any(|&s| (s..s + 4).contains(&seq)),
+            safe: false,
+            flags: 0,
+            wake_late_us: 20.0,
+        })
+        .collect();
+    (serde_json::json!({ "at_seq": 1000 }), rows)
+}
+
+#[test]
+fn the_swap_miss_check_allows_the_machine_its_stalls() {
+    let (sw, rows) = stalled_run(&[400, 990, 2200]);
+    assert_no_misses_from_the_swap(&sw, &rows);
+    let (sw, rows) = stalled_run(&[960, 1020]);
+    assert_no_misses_from_the_swap(&sw, &rows);
+}
+
+#[test]
+#[should_panic(expected = "3 of the run's 3 stalls")]
+fn the_swap_miss_check_fails_a_swap_that_takes_the_core() {
+    let (sw, rows) = stalled_run(&[960, 990, 1020]);
+    assert_no_misses_from_the_swap(&sw, &rows);
 }
 
 const SWITCH: u32 = runtime::swap::trace_bits::SWITCH;
@@ -138,16 +238,12 @@ fn same_kind_l1_swap_at_1khz_is_bumpless_and_continuous() {
         sw["warm_max_diff"].as_f64().unwrap() <= 1e-9 * 1.8e6,
         "{sw}"
     );
-    assert_eq!(
-        excess_misses(sw),
-        0,
-        "misses near the switch beyond the timer's: {sw}"
-    );
     assert_eq!(s["samples"]["lost"], 0);
 
     // Continuous trace: every period, the old instance up to the switch, the new one after.
     let rows = trace(&out);
     assert_contiguous(&rows, 4000);
+    assert_no_misses_from_the_swap(sw, &rows);
     let at = sw["at_seq"].as_u64().unwrap();
     let (from, to) = (
         sw["from_id"].as_u64().unwrap() as u32,
@@ -291,10 +387,10 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     // Bounded jump: reported, finite, within the actuator's range.
     let jump = sw["jump"].as_f64().unwrap();
     assert!(jump.is_finite() && jump <= 2.0 * 1.8e6, "{sw}");
-    assert_eq!(excess_misses(sw), 0, "{sw}");
 
     let rows = trace(&out);
     assert_contiguous(&rows, 6000);
+    assert_no_misses_from_the_swap(sw, &rows);
     assert!(
         rows.iter().all(|r| !r.safe || r.missed),
         "no safe state from the swap"
@@ -499,10 +595,13 @@ fn a_candidate_that_sends_nan_is_rolled_back_in_the_same_period() {
     let at = sw["at_seq"].as_u64().unwrap() as usize;
     let rows = trace(&out);
     assert_contiguous(&rows, 3000);
-    let nan_at = (at..at + 20)
+    let nan_at = (at..rows.len())
         .find(|&k| rows[k].flags & FALLBACK != 0)
         .expect("a fallback period");
-    assert_eq!(nan_at, at + 5, "the new controller drove five periods");
+    // The fault counts the commands the candidate computed. A period the whole loop missed
+    // (its core was taken: it took the newest sample when it ran again) is none of them.
+    let driven = rows[at..nan_at].iter().filter(|r| !r.missed).count();
+    assert_eq!(driven, 5, "the new controller drove five periods");
     assert_ne!(
         rows[nan_at].flags & INVALID,
         0,
@@ -513,13 +612,13 @@ fn a_candidate_that_sends_nan_is_rolled_back_in_the_same_period() {
         "the old controller's command of the same period applied"
     );
     assert!(rows[nan_at].v.is_finite() && !rows[nan_at].missed);
-    for r in &rows[at..nan_at] {
+    for r in rows[at..nan_at].iter().filter(|r| !r.missed) {
         assert_eq!(r.cid, 2);
     }
     for r in rows[nan_at..].iter().filter(|r| !r.missed) {
         assert_eq!(r.cid, 1, "back to the old controller at row {}", r.seq);
     }
-    assert_eq!(excess_misses(sw), 0, "{sw}");
+    assert_no_misses_from_the_swap(sw, &rows);
 }
 
 #[test]
@@ -885,8 +984,7 @@ fn twenty_consecutive_live_swaps_at_1khz() {
     assert!(codes.iter().all(|c| *c == Some(0)), "{codes:?}");
     assert_eq!(swaps.len(), 20);
     assert!(jr[jr.len() - 1] <= 1e-9);
-    assert_eq!(
-        sum("misses_around_switch"),
-        sum("timer_misses_around_switch")
-    );
+    let rows = trace(&out);
+    assert_contiguous(&rows, 16_000);
+    assert_no_misses_from_the_swaps(&swaps, &rows);
 }

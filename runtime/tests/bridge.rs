@@ -5,8 +5,11 @@
 //! so they do not share the two cores.
 
 mod common;
-use common::{group, hysteron, show, summary, tempdir, trace_rows, wait_rows};
-use runtime::samples::{trace_flags, Sample, TraceRow};
+use common::{
+    binomial_tail, core_stalls, group, hysteron, show, summary, tempdir, trace_rows, wait_rows,
+    START_PERIODS,
+};
+use runtime::samples::{Sample, TraceRow};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -217,7 +220,9 @@ fn a_killed_bridge_is_restarted_and_the_loop_does_not_notice() {
     }
     let after = remote_status(&ep, &g);
     assert_eq!(after["bridge"]["instance"], 2, "{after}");
-    wait_rows(&out, kill_seq as usize + 2000);
+    // The 2000 periods after the kill are judged against the rest of the run: 1000 before
+    // it and 4000 after them.
+    wait_rows(&out, kill_seq as usize + 6000);
     // The restarted bridge serves commands: stop the run as Ctrl-C does.
     let o = run(&["stop", "--remote", &ep, "--group", &g]);
     assert!(o.status.success(), "{}", show(&o));
@@ -232,36 +237,40 @@ fn a_killed_bridge_is_restarted_and_the_loop_does_not_notice() {
     for (i, r) in rows.iter().enumerate() {
         assert_eq!(r.parse::<u64>("seq"), i as u64, "trace gap at row {i}");
     }
-    // The periods after the kill and the restart miss no more often than those before it,
-    // counting only misses the plant's own timer does not explain (an overrun or a skipped
-    // period is the VM's, not the bridge's): the rate is compared within the run, since the
-    // shared machine's load sets it.
-    let own = trace_flags::OVERRUN | trace_flags::SKIPPED;
-    let excess = |from: u64, to: u64| {
-        let w: Vec<_> = rows
-            .iter()
-            .filter(|r| (from..to).contains(&r.parse::<u64>("seq")))
-            .collect();
-        let n = w
-            .iter()
-            .filter(|r| r.flag("missed") && r.parse::<u32>("flags") & own == 0)
-            .count();
-        (n, w.len())
-    };
-    let (before_n, before_len) = excess(0, kill_seq);
-    let (after_n, after_len) = excess(kill_seq, kill_seq + 2000);
+    // The periods after the kill and the restart stall no more often than the rest of the
+    // run: the stalls of the controller's core (misses the plant's timer does not explain,
+    // common::core_stalls) in the 2000 periods after the kill are no more than a binomial
+    // draw of the run's stalls puts there (tail ≥ 1e-4). The rate is compared within the
+    // run, since the shared machine's load sets it.
+    let plain: Vec<_> = rows
+        .iter()
+        .map(|r| (r.parse("seq"), r.flag("missed"), r.num("wake_late_us")))
+        .collect();
+    let half_window_us = 250.0; // 1 kHz, command_window 0.5
+    let stalls = core_stalls(&plain, half_window_us);
+    let after = kill_seq..kill_seq + 2000;
+    let near = stalls
+        .iter()
+        .filter(|s| s.1 >= after.start && s.0 < after.end)
+        .count();
+    let share = 2000.0 / (rows.len() as u64 - START_PERIODS) as f64;
+    let tail = binomial_tail(near, stalls.len(), share);
     eprintln!(
-        "bridge killed at seq {kill_seq}: misses beyond the timer's {before_n} in {before_len} \
-         periods before, {after_n} in {after_len} after; run: {} misses in {} rows",
+        "bridge killed at seq {kill_seq}: {near} of the run's {} stalls in the 2000 periods \
+         after (binomial tail {tail:.1e}); run: {} misses in {} rows",
+        stalls.len(),
         s["deadline"]["misses"],
         rows.len()
     );
-    assert_eq!(after_len, 2000, "the run went on after the kill");
-    let rate = |n: usize, len: usize| n as f64 / len.max(1) as f64;
     assert!(
-        rate(after_n, after_len) <= 2.0 * rate(before_n, before_len) + 0.005,
-        "{after_n} misses in the {after_len} periods after the bridge was killed, \
-         {before_n} in {before_len} before"
+        rows.len() as u64 >= after.end + 4000,
+        "the run went on after the kill"
+    );
+    assert!(
+        tail >= 1e-4,
+        "{near} of the run's {} stalls of the controller's core fall in the 2000 periods \
+         after the bridge was killed (binomial tail {tail:.1e}): {stalls:?}",
+        stalls.len()
     );
 }
 

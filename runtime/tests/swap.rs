@@ -5,7 +5,10 @@
 //! same run, never with a fixed time).
 
 mod common;
-use common::{group, hysteron, show, summary, tempdir, trace_rows, wait_rows};
+use common::{
+    binomial_tail, core_stalls, group, hysteron, show, summary, tempdir, trace_rows, wait_rows,
+    START_PERIODS,
+};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -103,37 +106,21 @@ fn assert_contiguous(rows: &[Row], cycles: u64) {
 /// Asserts that the `swaps` cost the loop no misses beyond what this machine costs it
 /// elsewhere in the same run.
 ///
-/// A miss the plant's timer explains (it woke more than half the command window late in that
-/// period or the one before, as `timer_misses_around_switch` counts) is the machine's. The
-/// others are stalls of the controller's core. On this VM they come from the host: `perf
-/// sched` shows the core idle while the woken controller waits for it, for 2 to 100 ms. Over
-/// 30 runs of the NaN test they took 0.4 % of the periods, in bursts about once a second,
+/// Misses the plant's timer does not explain are stalls of the controller's core
+/// ([`common::core_stalls`]). Over 30 runs of the NaN test they took 0.4 % of the periods,
 /// spread evenly over the run, and one landed within the 100 periods around the switch in
-/// about one run in eight. So "none there" cannot be asked of one run. What is asked: the
-/// stalls around the switch are no more than a binomial draw of the run's stalls puts there
-/// (tail ≥ 1e-4). A swap that takes the core in its window (the candidate's start-up, a
-/// rollback's exit) more than twice fails this; two stalls there when the run had none
-/// elsewhere pass (tail 1e-3 at 3000 periods).
+/// about one run in eight: "none there" cannot be asked of one run. What is asked: the stalls
+/// around the switches are no more than a binomial draw of the run's stalls puts there (tail
+/// ≥ 1e-4). A swap that takes the core in its window (the candidate's start-up, a rollback's
+/// exit) more than twice fails this; two stalls there when the run had none elsewhere pass
+/// (tail 1e-3 at 3000 periods).
 fn assert_no_misses_from_the_swaps(swaps: &[Value], rows: &[Row]) {
-    // The loop's first periods, before the controller's first answer, miss in most runs.
-    const START: u64 = 10;
-    // Misses this close together are one stall.
-    const SAME_STALL: u64 = 3;
     let half_window_us = 250.0; // 1 kHz, command_window 0.5
-    let late = |k: usize| rows[k].wake_late_us > half_window_us;
-    let unexplained: Vec<u64> = rows
+    let plain: Vec<_> = rows
         .iter()
-        .enumerate()
-        .filter(|(k, r)| r.missed && r.seq >= START && !late(*k) && !(*k > 0 && late(k - 1)))
-        .map(|(_, r)| r.seq)
+        .map(|r| (r.seq, r.missed, r.wake_late_us))
         .collect();
-    let mut stalls: Vec<(u64, u64)> = Vec::new();
-    for &k in &unexplained {
-        match stalls.last_mut() {
-            Some(last) if k - last.1 <= SAME_STALL => last.1 = k,
-            _ => stalls.push((k, k)),
-        }
-    }
+    let stalls = core_stalls(&plain, half_window_us);
     let around = runtime::swap::record::AROUND;
     let near_a_switch = |k: u64| {
         swaps
@@ -141,7 +128,7 @@ fn assert_no_misses_from_the_swaps(swaps: &[Value], rows: &[Row]) {
             .filter_map(|w| w["at_seq"].as_u64())
             .any(|at| k + around >= at && k < at + around)
     };
-    let window = (START..rows.len() as u64)
+    let window = (START_PERIODS..rows.len() as u64)
         .filter(|&k| near_a_switch(k))
         .count();
     let near = stalls
@@ -149,14 +136,11 @@ fn assert_no_misses_from_the_swaps(swaps: &[Value], rows: &[Row]) {
         .filter(|s| (s.0..=s.1).any(near_a_switch))
         .count();
     let all = stalls.len();
-    let p = window as f64 / (rows.len() as u64 - START) as f64;
-    // P(X ≥ near), X ~ Binomial(all, p).
-    let tail: f64 = (near..=all)
-        .map(|k| {
-            let choose = (0..k).fold(1.0, |c, i| c * (all - i) as f64 / (i + 1) as f64);
-            choose * p.powi(k as i32) * (1.0 - p).powi((all - k) as i32)
-        })
-        .sum();
+    let tail = binomial_tail(
+        near,
+        all,
+        window as f64 / (rows.len() as u64 - START_PERIODS) as f64,
+    );
     assert!(
         tail >= 1e-4,
         "{near} of the run's {all} stalls without a timer overrun fall within ±{around} periods \

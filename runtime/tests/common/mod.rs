@@ -184,3 +184,44 @@ pub fn python_venv(name: &str, packages: &[&str]) -> Result<PathBuf, String> {
     )?;
     Ok(py)
 }
+
+/// Stalls of the controller's core in a run: `(first, last)` seq of each run of misses (gaps
+/// of at most 3 periods are one stall) that the plant's timer does not explain. `rows` are
+/// `(seq, missed, wake_late_us)` in seq order from seq 0; a miss is the timer's when the plant
+/// woke more than `half_window_us` late in that period or the one before (as the swap record's
+/// `timer_misses_around_switch` counts). The first `START_PERIODS`, before the controller's
+/// first answer, are left out.
+///
+/// Why a run of misses and not each miss: on this VM the host leaves the controller's vCPU
+/// unscheduled for 2 to 100 ms about once a second (`perf sched` shows the core idle while
+/// the woken controller waits), so misses come in bursts and one burst is one event.
+pub fn core_stalls(rows: &[(u64, bool, f64)], half_window_us: f64) -> Vec<(u64, u64)> {
+    const SAME_STALL: u64 = 3;
+    let late = |k: usize| rows[k].2 > half_window_us;
+    let mut stalls: Vec<(u64, u64)> = Vec::new();
+    for (k, &(seq, missed, _)) in rows.iter().enumerate() {
+        if !missed || seq < START_PERIODS || late(k) || (k > 0 && late(k - 1)) {
+            continue;
+        }
+        match stalls.last_mut() {
+            Some(last) if seq - last.1 <= SAME_STALL => last.1 = seq,
+            _ => stalls.push((seq, seq)),
+        }
+    }
+    stalls
+}
+
+/// Periods at a run's start that [`core_stalls`] leaves out: the loop's first periods miss
+/// in most runs, before the controller has answered once.
+pub const START_PERIODS: u64 = 10;
+
+/// P(X ≥ k) for X ~ Binomial(n, p): how likely `k` or more of a run's `n` stalls fall in a
+/// stretch holding the share `p` of its periods, were they spread by chance.
+pub fn binomial_tail(k: usize, n: usize, p: f64) -> f64 {
+    (k..=n)
+        .map(|j| {
+            let choose = (0..j).fold(1.0, |c, i| c * (n - i) as f64 / (i + 1) as f64);
+            choose * p.powi(j as i32) * (1.0 - p).powi((n - j) as i32)
+        })
+        .sum()
+}

@@ -971,45 +971,9 @@ fn swap(exe: &Path, group: &str, cfg: &config::RunConfig, fault: &str) -> Result
 }
 
 fn read_trace(path: &Path) -> Result<Vec<TimedRow>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().context("empty trace")?.split(',').collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("trace.csv has no {name} column"))
-    };
-    let (seq, lat, missed, safe, late, flags, cid) = (
-        col("seq")?,
-        col("latency_us")?,
-        col("missed")?,
-        col("safe_state")?,
-        col("wake_late_us")?,
-        col("flags")?,
-        col("controller_id")?,
-    );
-    let mut rows = Vec::new();
-    for l in lines {
-        let c: Vec<&str> = l.split(',').collect();
-        if c.len() < header.len() {
-            continue; // a row cut off by the end of the file
-        }
-        let (Ok(seq), Ok(flags)) = (c[seq].parse(), c[flags].parse()) else {
-            continue; // a row cut off by the end of the file (a full disk)
-        };
-        rows.push(TimedRow {
-            seq,
-            latency_us: c[lat].parse().unwrap_or(f64::NAN),
-            missed: c[missed] == "1",
-            safe: c[safe] == "1",
-            wake_late_us: c[late].parse().unwrap_or(f64::NAN),
-            flags,
-            controller_id: c[cid].parse().unwrap_or(0),
-        });
-    }
-    Ok(rows)
+    let rows = crate::record::whole_rows(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(rows.iter().map(|r| r.timed()).collect())
 }
 
 #[derive(serde::Deserialize)]

@@ -545,6 +545,19 @@ pub fn read_trace(path: &Path, mut f: impl FnMut(&CsvRow)) -> io::Result<u64> {
     Ok(n)
 }
 
+/// Every whole row of `trace.csv`, for readers that judge what was recorded: a last line cut
+/// off (the disk filled up while it was written) is left out, where [`read_trace`] refuses
+/// the file.
+pub fn whole_rows(path: &Path) -> io::Result<Vec<CsvRow>> {
+    let text = std::fs::read_to_string(path)?;
+    Ok(text
+        .lines()
+        .skip(1)
+        .filter_map(|l| CsvRow::parse(l).ok())
+        .filter(|r| r.has_flags)
+        .collect())
+}
+
 /// RMS and max |·| accumulator over finite values.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ErrorStats {

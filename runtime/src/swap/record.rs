@@ -187,28 +187,14 @@ impl SwapRecord {
     }
 }
 
-/// `(seq, missed, wake_late_us)` of every row of a trace.csv.
+/// `(seq, missed, wake_late_us)` of every whole row of a trace.csv (the lateness NaN in
+/// lockstep).
 pub fn trace_misses(path: &Path) -> Result<Vec<(u64, bool, f64)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n);
-    let (Some(seq), Some(missed)) = (col("seq"), col("missed")) else {
-        anyhow::bail!("{}: no seq/missed columns", path.display());
-    };
-    let late = col("wake_late_us");
-    Ok(lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            (
-                c.get(seq).and_then(|s| s.parse().ok()).unwrap_or(0),
-                c.get(missed).is_some_and(|m| *m == "1"),
-                late.and_then(|i| c.get(i))
-                    .and_then(|s| s.parse().ok())
-                    .unwrap_or(0.0),
-            )
-        })
+    let rows = crate::record::whole_rows(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(rows
+        .iter()
+        .map(|r| (r.seq, r.missed, r.wake_late_us))
         .collect())
 }
 

@@ -646,6 +646,8 @@ struct Watchdog {
     /// `group.watchdog_periods`; 0: off.
     periods: u64,
     period_ms: f64,
+    /// `group.watchdog_min_ms`.
+    min_ms: f64,
     /// The estimator's publishing interval, periods (`publish_every·every_n`).
     estimator_interval: u64,
     /// The controller instance the counts below are about.
@@ -687,6 +689,7 @@ impl Watchdog {
         Watchdog {
             periods,
             period_ms: 1e3 / g.rate_hz,
+            min_ms: g.watchdog_min_ms,
             estimator_interval,
             controller: 1,
             controller_drove: false,
@@ -758,7 +761,8 @@ impl Watchdog {
     }
 
     /// What shows the live node of `role` hung, as the restart's reason; `None`: it is not.
-    /// Silent for the limit in periods of the record and in periods of wall time both.
+    /// Silent for the limit in periods of the record and in periods of wall time both, and
+    /// for `group.watchdog_min_ms` at least.
     fn hung(&self, role: Role) -> Option<String> {
         if self.periods == 0 {
             return None;
@@ -773,7 +777,7 @@ impl Watchdog {
             _ => return None,
         };
         let wall_ms = since.elapsed().as_secs_f64() * 1e3;
-        if silent < limit || wall_ms < limit as f64 * self.period_ms {
+        if silent < limit || wall_ms < (limit as f64 * self.period_ms).max(self.min_ms) {
             return None;
         }
         Some(match role {
@@ -1367,14 +1371,37 @@ mod tests {
     }
 
     /// The default config's watchdog, judging after 5 periods.
-    fn watchdog_of_5() -> Watchdog {
+    /// 5 periods at 1 kHz, and `min_ms` of wall time.
+    fn watchdog(min_ms: f64) -> Watchdog {
         let cfg = config::load(
             &config::Input::Embedded,
-            &["group.watchdog_periods=5".into()],
+            &[
+                "group.watchdog_periods=5".into(),
+                format!("group.watchdog_min_ms={min_ms}"),
+            ],
         )
         .unwrap()
         .config;
         Watchdog::new(&cfg)
+    }
+
+    fn watchdog_of_5() -> Watchdog {
+        watchdog(0.0)
+    }
+
+    #[test]
+    fn the_watchdog_waits_its_wall_time_floor_however_many_periods_passed() {
+        let mut w = watchdog(200.0);
+        w.row(&row(0, 0, 1));
+        for k in 1..40 {
+            w.row(&row(k, trace_flags::MISSED, 0));
+        }
+        // 39 silent periods and 10 ms: a host stall of a healthy node, not a hang.
+        std::thread::sleep(Duration::from_millis(10));
+        assert!(w.hung(Role::Controller).is_none());
+        std::thread::sleep(Duration::from_millis(200));
+        let why = w.hung(Role::Controller).expect("hung");
+        assert!(why.starts_with("no valid command for 39 periods"), "{why}");
     }
 
     fn row(seq: u64, flags: u32, controller_id: u32) -> TraceRow {

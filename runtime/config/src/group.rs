@@ -482,6 +482,11 @@ pub struct GroupConfig {
     /// hung: the launcher kills it and restarts it under its policy. 0 turns the watchdog off.
     #[serde(default = "default_watchdog_periods")]
     pub watchdog_periods: u64,
+    /// … and silent at least this long in wall time, ms. The periods alone are 5 ms at
+    /// 20 kHz, and a host that deschedules a vCPU stalls a healthy node for that long now and
+    /// then; a restart costs over 100 ms of control, far more than the stall.
+    #[serde(default = "default_watchdog_min_ms")]
+    pub watchdog_min_ms: f64,
 }
 
 /// `group.overrun`.
@@ -502,6 +507,10 @@ pub enum Overrun {
 
 fn default_watchdog_periods() -> u64 {
     100
+}
+
+fn default_watchdog_min_ms() -> f64 {
+    50.0
 }
 
 /// Most periods the watchdog may wait (an hour at 10 kHz is far past any hang worth waiting).
@@ -651,6 +660,13 @@ impl GroupConfig {
                 "group.watchdog_periods",
                 self.watchdog_periods,
                 "give the periods a live node may stay silent before it is restarted, e.g. 100 (0: no watchdog)",
+            ));
+        }
+        if !(self.watchdog_min_ms.is_finite() && (0.0..=3.6e6).contains(&self.watchdog_min_ms)) {
+            return Err(err(
+                "group.watchdog_min_ms",
+                self.watchdog_min_ms,
+                "give the wall time, ms, a live node must also stay silent before it is restarted, e.g. 50 (0: the periods alone)",
             ));
         }
         for (key, r) in [
@@ -815,6 +831,11 @@ mod tests {
             g.validate().unwrap_err().key,
             "group.restart.estimator.backoff_ms"
         );
+        for bad in [-1.0, f64::NAN] {
+            let mut g = base();
+            g.watchdog_min_ms = bad;
+            assert_eq!(g.validate().unwrap_err().key, "group.watchdog_min_ms");
+        }
     }
 
     #[test]
@@ -827,6 +848,7 @@ mod tests {
         assert_eq!(c.backoff_ms_after(200), MAX_BACKOFF_MS);
         assert_eq!(g.overrun, Overrun::Skip);
         assert_eq!(g.watchdog_periods, 100);
+        assert_eq!(g.watchdog_min_ms, 50.0);
         let o: GroupConfig = toml::from_str(
             "name = \"t\"\nrate_hz = 1000\nduration_s = 1\nmode = \"realtime\"\noverrun = \"catch_up\"",
         )

@@ -328,11 +328,16 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     let _rt = realtime_lock();
     let dir = tempdir();
     let g = group("mrac-l1");
+    // A second of shadow on this VM: in six runs the candidate missed 0 to 5 deadlines the
+    // old controller met (host stalls of the shared core ending late in a window, where the
+    // old one, a priority higher, answers first), once 3 in a row, which abandons it under
+    // the default `max_misses`. The abandon rule has tests of its own; this one is about the
+    // warm-up.
     let cfg = config(
         dir.path(),
         "cfg",
         Some("configs/l1_vs_mrac.toml"),
-        "[[swap]]\nat_s = 1.5\ncontroller = \"l1\"\nshadow_periods = 1000\n",
+        "[[swap]]\nat_s = 1.5\ncontroller = \"l1\"\nshadow_periods = 1000\nmax_misses = 10\n",
     );
     let out = dir.path().join("run");
     let o = up_cmd(
@@ -381,36 +386,43 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     );
     // Tracking recovers: the candidate ran its predictor, filter and inverse-filter model on
     // the applied field in shadow (ControlLaw::track), so right after the switch it tracks
-    // about as well as L1 that drove from t = 0 (same config, same windows, run below).
+    // about as well as L1 that drove from t = 0 (same config, same windows). Judged in
+    // lockstep, the same loop every time: in realtime a stall of this VM's host holds the
+    // field for ms and then ramps it to zero, and on this unstable plant the transient that
+    // follows moved either run's error by up to 30× from one run to the next.
+    let lockstep = |name: &str, cfg: &Path, kind: &str| {
+        let out = dir.path().join(name);
+        let o = up_cmd(
+            cfg,
+            &out,
+            &[
+                format!("group.name={g}-{name}"),
+                "group.duration_s=6".into(),
+                "group.mode=lockstep".into(),
+                format!("controller.kind={kind}"),
+            ],
+        )
+        .output()
+        .unwrap();
+        assert!(o.status.success(), "{}", show(&o));
+        (summary(&out), trace(&out))
+    };
+    let (s, swapped) = lockstep("swapped", &cfg, "mrac");
+    assert_eq!(s["swaps"][0]["outcome"], "confirmed", "{s}");
+    let switch = s["swaps"][0]["at_seq"].as_u64().unwrap() as usize;
+    let plain_cfg = config(dir.path(), "plain", Some("configs/l1_vs_mrac.toml"), "");
+    let (_, plain) = lockstep("plain", &plain_cfg, "l1");
     let rms = |rows: &[Row], a: usize, b: usize| {
-        let e: Vec<f64> = rows[a..b]
-            .iter()
-            .filter(|r| !r.missed)
-            .map(|r| r.y - r.ym)
-            .collect();
-        (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
+        let e = &rows[a..b];
+        (e.iter().map(|r| (r.y - r.ym).powi(2)).sum::<f64>() / e.len() as f64).sqrt()
     };
     let (first, last) = (
-        rms(&rows, at as usize, at as usize + 250),
-        rms(&rows, 5000, 6000),
+        rms(&swapped, switch, switch + 250),
+        rms(&swapped, 5000, 6000),
     );
-    let plain_cfg = config(dir.path(), "plain", Some("configs/l1_vs_mrac.toml"), "");
-    let plain_out = dir.path().join("plain");
-    let o = up_cmd(
-        &plain_cfg,
-        &plain_out,
-        &[format!("group.name={g}-plain"), "group.duration_s=6".into()],
-    )
-    .output()
-    .unwrap();
-    assert!(o.status.success(), "{}", show(&o));
-    let plain_rows = trace(&plain_out);
-    let (plain_first, plain_last) = (
-        rms(&plain_rows, at as usize, at as usize + 250),
-        rms(&plain_rows, 5000, 6000),
-    );
+    let (plain_first, plain_last) = (rms(&plain, switch, switch + 250), rms(&plain, 5000, 6000));
     eprintln!(
-        "MRAC -> L1 at seq {at} (jump {jump} V/m): RMS(y - ym) first 250 periods {first:.5}, \
+        "MRAC -> L1 at seq {switch} (lockstep): RMS(y - ym) first 250 periods {first:.5}, \
          last second {last:.5}; plain L1 {plain_first:.5}, {plain_last:.5}"
     );
     assert!(

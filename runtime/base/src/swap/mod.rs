@@ -13,4 +13,7 @@ pub mod trace_bits {
     pub const SWITCH: u32 = 1 << 17;
     /// The old controller's command was applied because the new one's was missing or invalid.
     pub const FALLBACK: u32 = 1 << 18;
+    /// The new controller's command was due and did not come within the window while the old
+    /// one's did: a deadline the candidate missed (its `max_misses` in a row abandon it).
+    pub const CANDIDATE_MISSED: u32 = 1 << 19;
 }

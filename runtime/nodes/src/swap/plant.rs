@@ -571,8 +571,8 @@ impl Switchboard {
                 in_row,
                 again,
             } => {
-                self.resolve_warm(chosen.is_none(), answer_from, good, in_row, again);
                 trace_bits::HANDOVER
+                    | self.resolve_warm(chosen.is_none(), answer_from, good, in_row, again)
             }
             Phase::Confirm {
                 good,
@@ -584,6 +584,7 @@ impl Switchboard {
 
     /// Warm-up: the old controller drives; the candidate's command (from `answer_from` on) is
     /// judged against it. `plan.warm` good periods switch at the next sample boundary.
+    /// Returns the period's trace bits beyond `HANDOVER`.
     fn resolve_warm(
         &mut self,
         missed: bool,
@@ -591,14 +592,15 @@ impl Switchboard {
         mut good: u32,
         mut in_row: u32,
         again: bool,
-    ) {
+    ) -> u32 {
         let k = self.k;
         if missed {
             self.figures.misses_during += 1;
         }
         if k < answer_from {
-            return;
+            return 0;
         }
+        let mut bits = 0;
         match self.to_slot.state {
             SlotState::Valid => {
                 good += 1;
@@ -608,23 +610,24 @@ impl Switchboard {
                     self.figures.warm_max_diff = self.figures.warm_max_diff.max(d);
                     if self.plan.expect_identical && rel > BUMPLESS_REL_TOL {
                         self.abandon(Reason::NotReproduced, k, rel);
-                        return;
+                        return bits;
                     }
                 }
             }
             SlotState::Invalid => {
                 self.abandon(Reason::InvalidCommand, k, self.to_slot.cmd.v);
-                return;
+                return bits;
             }
             // Neither command came (a skipped period, or the loop as a whole missed): the
             // plant's own period, neither good nor a miss of the candidate's.
             SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
+                bits |= trace_bits::CANDIDATE_MISSED;
                 in_row += 1;
                 if in_row >= self.plan.max_misses {
                     self.abandon(Reason::MissedDeadlines, k, in_row as f64);
-                    return;
+                    return bits;
                 }
             }
         }
@@ -643,6 +646,7 @@ impl Switchboard {
                 again,
             }
         };
+        bits
     }
 
     /// After the switch: the candidate drives; when its command is invalid or missing, the
@@ -686,7 +690,7 @@ impl Switchboard {
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
                 in_row += 1;
-                bits |= self.fall_back(chosen, taken_ns);
+                bits |= trace_bits::CANDIDATE_MISSED | self.fall_back(chosen, taken_ns);
                 if in_row >= self.plan.max_misses {
                     if chosen.is_none() {
                         self.figures.misses_during += 1;
@@ -1052,8 +1056,14 @@ mod tests {
         let mut sb = Switchboard::new(false, &[]);
         sb.prepare(plan(false));
         sb.ready(7);
-        period(&mut sb, 0, &[(1, 1.0)]);
-        let (.., ev) = period(&mut sb, 1, &[(1, 1.0)]);
+        let (_, _, bits, _) = period(&mut sb, 0, &[(1, 1.0)]);
+        assert_eq!(bits, trace_bits::HANDOVER | trace_bits::CANDIDATE_MISSED);
+        let (_, _, bits, ev) = period(&mut sb, 1, &[(1, 1.0)]);
+        assert_ne!(
+            bits & trace_bits::CANDIDATE_MISSED,
+            0,
+            "the miss that abandons it"
+        );
         assert!(matches!(
             ev[0],
             Event::Done {
@@ -1071,8 +1081,9 @@ mod tests {
         sb.prepare(plan(false));
         sb.ready(7);
         for k in 0..5 {
-            let (id, _, _, ev) = period(&mut sb, k, &[]);
+            let (id, _, bits, ev) = period(&mut sb, k, &[]);
             assert_eq!(id, None);
+            assert_eq!(bits & trace_bits::CANDIDATE_MISSED, 0);
             assert!(
                 ev.iter().all(|e| matches!(e, Event::Begin { .. })),
                 "{ev:?}"
@@ -1096,6 +1107,7 @@ mod tests {
         let (id, _, bits, _) = period(&mut sb, 2, &[(1, 1.0)]);
         assert_eq!(id, Some(1));
         assert_ne!(bits & trace_bits::FALLBACK, 0);
+        assert_ne!(bits & trace_bits::CANDIDATE_MISSED, 0);
         for k in 3..6 {
             period(&mut sb, k, &[(2, 2.0), (1, 1.0)]);
         }

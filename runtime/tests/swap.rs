@@ -328,11 +328,10 @@ fn cross_kind_mrac_to_l1_warms_up_in_shadow() {
     let _rt = realtime_lock();
     let dir = tempdir();
     let g = group("mrac-l1");
-    // A second of shadow on this VM: in six runs the candidate missed 0 to 5 deadlines the
-    // old controller met (host stalls of the shared core ending late in a window, where the
-    // old one, a priority higher, answers first), once 3 in a row, which abandons it under
-    // the default `max_misses`. The abandon rule has tests of its own; this one is about the
-    // warm-up.
+    // A second of shadow on this VM: in six runs the candidate missed 0 to 2 deadlines the
+    // old controller met, in the period after a host stall (the old one, a priority higher,
+    // resumes first), twice in a row once; 3 in a row abandon it under the default
+    // `max_misses`. The abandon rule has tests of its own; this one is about the warm-up.
     let cfg = config(
         dir.path(),
         "cfg",

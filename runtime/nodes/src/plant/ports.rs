@@ -83,6 +83,10 @@ impl PlantPorts {
 
     /// Offer every command that arrives to `arbiter` until it is settled, the window
     /// (realtime: from the sample's stamp) or the lockstep timeout passes, or a stop comes.
+    /// A realtime wait that timed out more than half the window past its end (the plant
+    /// itself stalled in it) tells the switchboard ([`Switchboard::window_cut`]).
+    ///
+    /// [`Switchboard::window_cut`]: crate::swap::plant::Switchboard::window_cut
     pub(crate) fn wait_command(
         &self,
         arbiter: &mut CommandArbiter,
@@ -110,6 +114,12 @@ impl PlantPorts {
             }
             arbiter.settled()
         });
+        if !self.lockstep
+            && outcome == Waited::TimedOut
+            && now_ns() > give_up.saturating_add(self.window_ns / 2)
+        {
+            arbiter.board_mut().window_cut();
+        }
         match poll_error {
             Some(e) => Err(e).port("command receive"),
             None => Ok(outcome),

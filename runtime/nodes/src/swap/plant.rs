@@ -25,9 +25,9 @@
 //!
 //! Periods that are the plant's own: a period the plant skipped after a stall of its own
 //! ([`Switchboard::skip_period`] instead of `begin_period`: no sample went out, so no
-//! controller could answer it) and a period the whole loop missed (neither controller's
-//! command came: the plant woke late, or the shared core was taken) say nothing about the
-//! candidate. Such a period is a loop miss (`misses_during`) but neither a candidate miss nor a
+//! controller could answer it), a period the whole loop missed (neither controller's
+//! command came: the plant woke late, or the shared core was taken) and a period whose wait
+//! the plant overslept ([`Switchboard::window_cut`]) say nothing about the candidate. Such a period is a loop miss (`misses_during`) but neither a candidate miss nor a
 //! good period, and it does not break "in a row": the candidate is abandoned after
 //! `max_misses` misses in a row *of the periods it could answer*. No `BEGIN` is issued in a
 //! skipped period (it must reach the controllers with its sample); the next period that runs
@@ -245,6 +245,8 @@ pub struct Switchboard {
     n_retired: usize,
     from_slot: Slot,
     to_slot: Slot,
+    /// This period's wait ended well past its window ([`Switchboard::window_cut`]).
+    cut: bool,
     k: u64,
     deadline_ns: u64,
     figures: Figures,
@@ -277,6 +279,7 @@ impl Switchboard {
             n_retired: 0,
             from_slot: Slot::empty(),
             to_slot: Slot::empty(),
+            cut: false,
             k: 0,
             deadline_ns: 0,
             figures: Figures::new(),
@@ -440,6 +443,18 @@ impl Switchboard {
         self.deadline_ns = deadline_ns;
         self.from_slot = Slot::empty();
         self.to_slot = Slot::empty();
+        self.cut = false;
+    }
+
+    /// This period's wait for commands ended well past its window: the plant itself was not
+    /// running when the window closed (a stall of its own during the wait), so the commands
+    /// it found on waking are those the controllers had sent by then, and on the shared core
+    /// the running controller, a priority higher, resumes first. A missing candidate command
+    /// then says nothing about the candidate: the period is the plant's own (the old
+    /// controller's command is still applied where the candidate's would have been). Call
+    /// before [`Switchboard::resolve`].
+    pub fn window_cut(&mut self) {
+        self.cut = true;
     }
 
     /// Period `k` was skipped by the plant (it stalled past it; no sample goes out): the
@@ -618,9 +633,10 @@ impl Switchboard {
                 self.abandon(Reason::InvalidCommand, k, self.to_slot.cmd.v);
                 return bits;
             }
-            // Neither command came (a skipped period, or the loop as a whole missed): the
-            // plant's own period, neither good nor a miss of the candidate's.
-            SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
+            // Neither command came (a skipped period, or the loop as a whole missed), or the
+            // plant's wait was cut: the plant's own period, neither good nor a miss of the
+            // candidate's.
+            SlotState::Empty if self.from_slot.state == SlotState::Empty || self.cut => {}
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
                 bits |= trace_bits::CANDIDATE_MISSED;
@@ -687,6 +703,7 @@ impl Switchboard {
             }
             // The plant's own period, as in the warm-up.
             SlotState::Empty if self.from_slot.state == SlotState::Empty => {}
+            SlotState::Empty if self.cut => bits |= self.fall_back(chosen, taken_ns),
             SlotState::Empty => {
                 self.figures.candidate_misses += 1;
                 in_row += 1;
@@ -1073,6 +1090,55 @@ mod tests {
             }
         ));
         assert_eq!(sb.figures().candidate_misses, 2);
+    }
+
+    /// [`period`] with the plant's wait cut by a stall of its own.
+    fn cut_period(sb: &mut Switchboard, k: u64, cmds: &[(u32, f64)]) -> (Option<u32>, u32) {
+        sb.begin_period(k, 1_000 * k);
+        sb.take_events();
+        let (mut chosen, mut taken) = (None, 0);
+        for &(id, v) in cmds {
+            let c = cmd(id, k, v);
+            if sb.route(&c, 5) && c.is_valid() {
+                chosen = Some(c);
+                taken = 5;
+            }
+        }
+        sb.window_cut();
+        let bits = sb.resolve(&mut chosen, &mut taken);
+        (chosen.map(|c| c.controller_id), bits)
+    }
+
+    #[test]
+    fn a_wait_the_plant_overslept_is_not_the_candidates_fault() {
+        // Warm-up (max_misses 2): two cut periods with only the old command, then a miss.
+        let mut sb = Switchboard::new(false, &[]);
+        sb.prepare(plan(false));
+        sb.ready(7);
+        for k in 0..2 {
+            let (id, bits) = cut_period(&mut sb, k, &[(1, 1.0)]);
+            assert_eq!(id, Some(1));
+            assert_eq!(bits & trace_bits::CANDIDATE_MISSED, 0);
+        }
+        period(&mut sb, 2, &[(1, 1.0)]);
+        assert_eq!(sb.figures().candidate_misses, 1);
+        assert!(sb.in_handover(), "one miss of the periods it could answer");
+        // After the switch a cut period falls back to the old command, and is no miss.
+        let mut sb = Switchboard::new(false, &[]);
+        let mut p = plan(false);
+        p.warm = 1;
+        sb.prepare(p);
+        sb.ready(7);
+        period(&mut sb, 0, &[(1, 1.0), (2, 1.0)]);
+        assert_eq!(period(&mut sb, 1, &[(2, 2.0), (1, 1.0)]).0, Some(2));
+        let (id, bits) = cut_period(&mut sb, 2, &[(1, 1.0)]);
+        assert_eq!(id, Some(1));
+        assert_ne!(bits & trace_bits::FALLBACK, 0);
+        assert_eq!(bits & trace_bits::CANDIDATE_MISSED, 0);
+        assert_eq!(sb.figures().candidate_misses, 0);
+        // The period after is judged again.
+        let (_, _, bits, _) = period(&mut sb, 3, &[(1, 1.0)]);
+        assert_ne!(bits & trace_bits::CANDIDATE_MISSED, 0);
     }
 
     #[test]

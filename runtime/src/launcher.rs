@@ -1370,8 +1370,8 @@ mod tests {
         assert_eq!(e.detail["new_pid"], 11);
     }
 
-    /// The default config's watchdog, judging after 5 periods.
-    /// 5 periods at 1 kHz, and `min_ms` of wall time.
+    /// The default config's watchdog, judging after 5 periods (1 kHz) and `min_ms` of wall
+    /// time.
     fn watchdog(min_ms: f64) -> Watchdog {
         let cfg = config::load(
             &config::Input::Embedded,
@@ -1385,6 +1385,7 @@ mod tests {
         Watchdog::new(&cfg)
     }
 
+    /// The periods alone.
     fn watchdog_of_5() -> Watchdog {
         watchdog(0.0)
     }

@@ -27,8 +27,9 @@
 //! ([`Switchboard::skip_period`] instead of `begin_period`: no sample went out, so no
 //! controller could answer it), a period the whole loop missed (neither controller's
 //! command came: the plant woke late, or the shared core was taken) and a period whose wait
-//! the plant overslept ([`Switchboard::window_cut`]) say nothing about the candidate. Such a period is a loop miss (`misses_during`) but neither a candidate miss nor a
-//! good period, and it does not break "in a row": the candidate is abandoned after
+//! the plant overslept ([`Switchboard::window_cut`]) say nothing about the candidate. Such a
+//! period is a loop miss (`misses_during`) but neither a candidate miss nor a good period,
+//! and it does not break "in a row": the candidate is abandoned after
 //! `max_misses` misses in a row *of the periods it could answer*. No `BEGIN` is issued in a
 //! skipped period (it must reach the controllers with its sample); the next period that runs
 //! begins, and the switch, named by the first period the new command drove, is always a
@@ -943,6 +944,16 @@ mod tests {
         k: u64,
         cmds: &[(u32, f64)],
     ) -> (Option<u32>, f64, u32, Vec<Event>) {
+        period_cut_or_not(sb, k, cmds, false)
+    }
+
+    /// [`period`], with the plant's wait `cut` ([`Switchboard::window_cut`]) or not.
+    fn period_cut_or_not(
+        sb: &mut Switchboard,
+        k: u64,
+        cmds: &[(u32, f64)],
+        cut: bool,
+    ) -> (Option<u32>, f64, u32, Vec<Event>) {
         sb.begin_period(k, 1_000 * k);
         let mut ev: Vec<Event> = sb.take_events().into_iter().flatten().collect();
         let mut chosen = None;
@@ -953,6 +964,9 @@ mod tests {
                 chosen = Some(c);
                 taken = 5;
             }
+        }
+        if cut {
+            sb.window_cut();
         }
         let bits = sb.resolve(&mut chosen, &mut taken);
         ev.extend(sb.take_events().into_iter().flatten());
@@ -1092,21 +1106,11 @@ mod tests {
         assert_eq!(sb.figures().candidate_misses, 2);
     }
 
-    /// [`period`] with the plant's wait cut by a stall of its own.
+    /// [`period`] with the plant's wait cut by a stall of its own: the command applied and
+    /// the trace bits.
     fn cut_period(sb: &mut Switchboard, k: u64, cmds: &[(u32, f64)]) -> (Option<u32>, u32) {
-        sb.begin_period(k, 1_000 * k);
-        sb.take_events();
-        let (mut chosen, mut taken) = (None, 0);
-        for &(id, v) in cmds {
-            let c = cmd(id, k, v);
-            if sb.route(&c, 5) && c.is_valid() {
-                chosen = Some(c);
-                taken = 5;
-            }
-        }
-        sb.window_cut();
-        let bits = sb.resolve(&mut chosen, &mut taken);
-        (chosen.map(|c| c.controller_id), bits)
+        let (id, _, bits, _) = period_cut_or_not(sb, k, cmds, true);
+        (id, bits)
     }
 
     #[test]

@@ -5,10 +5,7 @@
 //! so they do not share the two cores.
 
 mod common;
-use common::{
-    binomial_tail, core_stalls, group, hysteron, show, summary, tempdir, trace_rows, wait_rows,
-    START_PERIODS,
-};
+use common::{group, hysteron, show, stalls_in, summary, tempdir, trace_rows, wait_rows, StallsIn};
 use runtime::samples::{Sample, TraceRow};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -246,15 +243,8 @@ fn a_killed_bridge_is_restarted_and_the_loop_does_not_notice() {
         .iter()
         .map(|r| (r.parse("seq"), r.flag("missed"), r.num("wake_late_us")))
         .collect();
-    let half_window_us = 250.0; // 1 kHz, command_window 0.5
-    let stalls = core_stalls(&plain, half_window_us);
     let after = kill_seq..kill_seq + 2000;
-    let near = stalls
-        .iter()
-        .filter(|s| s.1 >= after.start && s.0 < after.end)
-        .count();
-    let share = 2000.0 / (rows.len() as u64 - START_PERIODS) as f64;
-    let tail = binomial_tail(near, stalls.len(), share);
+    let StallsIn { near, stalls, tail } = stalls_in(&plain, |k| after.contains(&k));
     eprintln!(
         "bridge killed at seq {kill_seq}: {near} of the run's {} stalls in the 2000 periods \
          after (binomial tail {tail:.1e}); run: {} misses in {} rows",

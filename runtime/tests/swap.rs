@@ -5,10 +5,7 @@
 //! same run, never with a fixed time).
 
 mod common;
-use common::{
-    binomial_tail, core_stalls, group, hysteron, show, summary, tempdir, trace_rows, wait_rows,
-    START_PERIODS,
-};
+use common::{group, hysteron, show, stalls_in, summary, tempdir, trace_rows, wait_rows};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -115,36 +112,25 @@ fn assert_contiguous(rows: &[Row], cycles: u64) {
 /// exit) more than twice fails this; two stalls there when the run had none elsewhere pass
 /// (tail 1e-3 at 3000 periods).
 fn assert_no_misses_from_the_swaps(swaps: &[Value], rows: &[Row]) {
-    let half_window_us = 250.0; // 1 kHz, command_window 0.5
     let plain: Vec<_> = rows
         .iter()
         .map(|r| (r.seq, r.missed, r.wake_late_us))
         .collect();
-    let stalls = core_stalls(&plain, half_window_us);
     let around = runtime::swap::record::AROUND;
-    let near_a_switch = |k: u64| {
+    let s = stalls_in(&plain, |k| {
         swaps
             .iter()
             .filter_map(|w| w["at_seq"].as_u64())
             .any(|at| k + around >= at && k < at + around)
-    };
-    let window = (START_PERIODS..rows.len() as u64)
-        .filter(|&k| near_a_switch(k))
-        .count();
-    let near = stalls
-        .iter()
-        .filter(|s| (s.0..=s.1).any(near_a_switch))
-        .count();
-    let all = stalls.len();
-    let tail = binomial_tail(
-        near,
-        all,
-        window as f64 / (rows.len() as u64 - START_PERIODS) as f64,
-    );
+    });
     assert!(
-        tail >= 1e-4,
-        "{near} of the run's {all} stalls without a timer overrun fall within ±{around} periods \
-         of a switch (binomial tail {tail:.1e}); stalls (first, last seq): {stalls:?}; {swaps:?}"
+        s.tail >= 1e-4,
+        "{} of the run's {} stalls without a timer overrun fall within ±{around} periods of a \
+         switch (binomial tail {:.1e}); stalls (first, last seq): {:?}; {swaps:?}",
+        s.near,
+        s.stalls.len(),
+        s.tail,
+        s.stalls
     );
 }
 
@@ -595,8 +581,9 @@ fn a_candidate_that_sends_nan_is_rolled_back_in_the_same_period() {
         .expect("a fallback period");
     // The fault counts the commands the candidate computed. A period the whole loop missed
     // (its core was taken: it took the newest sample when it ran again) is none of them.
-    let driven = rows[at..nan_at].iter().filter(|r| !r.missed).count();
-    assert_eq!(driven, 5, "the new controller drove five periods");
+    let driven: Vec<&Row> = rows[at..nan_at].iter().filter(|r| !r.missed).collect();
+    assert_eq!(driven.len(), 5, "the new controller drove five periods");
+    assert!(driven.iter().all(|r| r.cid == 2), "driven by the new one");
     assert_ne!(
         rows[nan_at].flags & INVALID,
         0,
@@ -607,9 +594,6 @@ fn a_candidate_that_sends_nan_is_rolled_back_in_the_same_period() {
         "the old controller's command of the same period applied"
     );
     assert!(rows[nan_at].v.is_finite() && !rows[nan_at].missed);
-    for r in rows[at..nan_at].iter().filter(|r| !r.missed) {
-        assert_eq!(r.cid, 2);
-    }
     for r in rows[nan_at..].iter().filter(|r| !r.missed) {
         assert_eq!(r.cid, 1, "back to the old controller at row {}", r.seq);
     }

@@ -185,6 +185,10 @@ pub fn python_venv(name: &str, packages: &[&str]) -> Result<PathBuf, String> {
     Ok(py)
 }
 
+/// Half the command window of the default config (1 kHz, `command_window` 0.5), µs: a plant
+/// that woke later than this in a period or the one before explains a miss there.
+pub const HALF_WINDOW_US: f64 = 250.0;
+
 /// Stalls of the controller's core in a run: `(first, last)` seq of each run of misses (gaps
 /// of at most 3 periods are one stall) that the plant's timer does not explain. `rows` are
 /// `(seq, missed, wake_late_us)` in seq order from seq 0; a miss is the timer's when the plant
@@ -214,6 +218,33 @@ pub fn core_stalls(rows: &[(u64, bool, f64)], half_window_us: f64) -> Vec<(u64, 
 /// Periods at a run's start that [`core_stalls`] leaves out: the loop's first periods miss
 /// in most runs, before the controller has answered once.
 pub const START_PERIODS: u64 = 10;
+
+/// How a run's stalls of the controller's core ([`core_stalls`], default config) fall in a
+/// stretch of it.
+#[derive(Debug)]
+pub struct StallsIn {
+    /// Stalls with a period in the stretch.
+    pub near: usize,
+    /// All the run's stalls, `(first, last)` seq.
+    pub stalls: Vec<(u64, u64)>,
+    /// P(`near` or more in the stretch), were the stalls spread by chance.
+    pub tail: f64,
+}
+
+/// [`StallsIn`] for the periods `in_stretch` says are in it. `rows` as for [`core_stalls`].
+pub fn stalls_in(rows: &[(u64, bool, f64)], in_stretch: impl Fn(u64) -> bool) -> StallsIn {
+    let stalls = core_stalls(rows, HALF_WINDOW_US);
+    let judged = rows.len() as u64 - START_PERIODS;
+    let stretch = (START_PERIODS..rows.len() as u64)
+        .filter(|&k| in_stretch(k))
+        .count();
+    let near = stalls
+        .iter()
+        .filter(|s| (s.0..=s.1).any(&in_stretch))
+        .count();
+    let tail = binomial_tail(near, stalls.len(), stretch as f64 / judged as f64);
+    StallsIn { near, stalls, tail }
+}
 
 /// P(X ≥ k) for X ~ Binomial(n, p): how likely `k` or more of a run's `n` stalls fall in a
 /// stretch holding the share `p` of its periods, were they spread by chance.

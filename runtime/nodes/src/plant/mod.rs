@@ -110,6 +110,11 @@ impl PlantShell {
         let waited = self
             .ports
             .wait_command(self.period.arbiter(), sample.stamp_ns)?;
+        if waited == Waited::TimedOut && self.ports.past_window(sample.stamp_ns) {
+            // The plant stalled in its own wait: a command it did not find then says nothing
+            // of a swap's candidate.
+            self.period.arbiter().board_mut().window_cut();
+        }
         let stopped = waited == Waited::Stopped;
         self.period.resolve();
         self.handover.publish(self.period.arbiter().board_mut());

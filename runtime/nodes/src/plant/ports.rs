@@ -83,10 +83,6 @@ impl PlantPorts {
 
     /// Offer every command that arrives to `arbiter` until it is settled, the window
     /// (realtime: from the sample's stamp) or the lockstep timeout passes, or a stop comes.
-    /// A realtime wait that timed out more than half the window past its end (the plant
-    /// itself stalled in it) tells the switchboard ([`Switchboard::window_cut`]).
-    ///
-    /// [`Switchboard::window_cut`]: crate::swap::plant::Switchboard::window_cut
     pub(crate) fn wait_command(
         &self,
         arbiter: &mut CommandArbiter,
@@ -114,16 +110,16 @@ impl PlantPorts {
             }
             arbiter.settled()
         });
-        if !self.lockstep
-            && outcome == Waited::TimedOut
-            && now_ns() > give_up.saturating_add(self.window_ns / 2)
-        {
-            arbiter.board_mut().window_cut();
-        }
         match poll_error {
             Some(e) => Err(e).port("command receive"),
             None => Ok(outcome),
         }
+    }
+
+    /// Realtime: it is now more than half a window past the window of the sample stamped
+    /// `stamp_ns`, so a wait for it that timed out was overslept (the plant itself stalled).
+    pub(crate) fn past_window(&self, stamp_ns: u64) -> bool {
+        !self.lockstep && now_ns() > stamp_ns + self.window_ns + self.window_ns / 2
     }
 
     /// Lockstep with an estimator: wait until it has acknowledged period k; true when that
